@@ -1,0 +1,34 @@
+"""jaxmrac: output-feedback adaptive control in the presence of unmodeled dynamics, in JAX.
+
+Implements the method of Chandramohan (2016): an observer-based linear controller augmented by
+an adaptive element whose basis takes a tapped delay line of past outputs and inputs, with the
+σ–μ weight-update law bounded by a parameter-dependent Riccati equation.
+
+    import jaxmrac as jm
+    system = jm.scenarios.wing_rock()
+    res = jm.simulate(system, 30.0)
+"""
+
+from . import control as control
+from . import design as design
+from . import plants as plants
+from . import scenarios as scenarios
+from . import sim as sim
+from ._errors import NoSolutionError as NoSolutionError
+from .sim import ClosedLoop as ClosedLoop
+from .sim import SimulationResult as SimulationResult
+from .sim import simulate as simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "control",
+    "design",
+    "plants",
+    "scenarios",
+    "sim",
+    "simulate",
+    "ClosedLoop",
+    "SimulationResult",
+    "NoSolutionError",
+]

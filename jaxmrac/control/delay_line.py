@@ -1,0 +1,73 @@
+r"""The tapped delay line of past outputs and inputs (thesis (2.9), §2.4).
+
+The regressor of the delay-line basis is
+
+$$\xi_k = [y_k^T,\ y_{k-D}^T,\ \dots,\ y_{k-(n_y-1)D}^T,\
+           u_{k-1}^T,\ u_{k-1-D}^T,\ \dots,\ u_{k-1-(n_u-1)D}^T]^T,$$
+
+with $D = d/\Delta t$ the delay in samples. Using $u_{k-1}$ (the thesis' $u(t - dt)$) in place of
+$u_k$ avoids a fixed-point iteration, since $u_k$ depends on $\xi_k$.
+
+Storage is one ring buffer of records $(y_k, u_{k-1})$, time-major with shape
+`(n_buf, n_y + n_u)`, $n_{buf} = (\max(n_y, n_u) - 1) D + 1$: every tap is a whole multiple of
+$D$ back from the newest record, so one write and one gather per step suffice and the buffer is
+updated in place inside `lax.scan`. Before $t = 0$ the buffer holds the initial values
+$(y_0, u_{-1})$.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+
+class DelayLine(eqx.Module):
+    """Static description of a tapped delay line; its buffer lives in the scan carry.
+
+    Arguments:
+        n_y, n_u: output and input dimensions.
+        n_y_taps, n_u_taps: number of taps of $y$ and of $u$ ($n_y$, $n_u$ of (2.9)).
+        delay_samples: the delay $D = d / \\Delta t$ between taps, a whole number of samples.
+    """
+
+    n_y: int = eqx.field(static=True)
+    n_u: int = eqx.field(static=True)
+    n_y_taps: int = eqx.field(static=True)
+    n_u_taps: int = eqx.field(static=True)
+    delay_samples: int = eqx.field(static=True)
+
+    def __check_init__(self):
+        for name in ("n_y", "n_u", "n_y_taps", "n_u_taps", "delay_samples"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise ValueError(f"{name} must be a non-negative int, got {v!r}")
+        if self.delay_samples < 1 and max(self.n_y_taps, self.n_u_taps) > 1:
+            raise ValueError("delay_samples must be >= 1 when more than one tap is used")
+
+    @property
+    def n_buf(self) -> int:
+        return (max(self.n_y_taps, self.n_u_taps, 1) - 1) * self.delay_samples + 1
+
+    @property
+    def n_regressors(self) -> int:
+        return self.n_y * self.n_y_taps + self.n_u * self.n_u_taps
+
+    def init(self, y0: Float[Array, " n_y"], u_prev0: Float[Array, " n_u"]) -> Array:
+        """A buffer holding the initial record $(y_0, u_{-1})$ in every slot."""
+        rec = jnp.concatenate([y0, u_prev0])
+        return jnp.broadcast_to(rec, (self.n_buf, rec.shape[0]))
+
+    def push(self, buf: Array, k: Int[Array, ""], y, u_prev) -> Array:
+        """Write the record $(y_k, u_{k-1})$ of sample `k` into its slot `k mod n_buf`."""
+        rec = jnp.concatenate([y, u_prev]).astype(buf.dtype)
+        return buf.at[k % self.n_buf].set(rec)
+
+    def taps(self, buf: Array, k: Int[Array, ""]) -> Float[Array, " n_xi"]:
+        """The regressor $\\xi_k$ of (2.9) read from the buffer after `push` of sample `k`."""
+        n_taps = max(self.n_y_taps, self.n_u_taps)
+        lags = jnp.arange(n_taps) * self.delay_samples
+        recs = buf[(k - lags) % self.n_buf]  # (n_taps, n_y + n_u), newest first
+        ys = recs[: self.n_y_taps, : self.n_y].reshape(-1)
+        us = recs[: self.n_u_taps, self.n_y :].reshape(-1)
+        return jnp.concatenate([ys, us])

@@ -1,0 +1,205 @@
+r"""The adaptive element: basis channels, error signal and weight-update laws.
+
+The adaptive control is $u_{ad} = \sum_b \hat W_b^T \zeta_b$ ((2.15); (4.10) with several
+blocks) and $u = u_n - u_{ad}$ (2.14). Each *channel* $b$ has a basis $\zeta_b$ fed by one
+source of regressors and its own gains, and follows the σ–μ law
+
+$$\dot{\hat W}_b = \gamma_b \Big[\zeta_b\, e^T - \sigma_b \hat W_b
+                  - \frac{\zeta_b \zeta_b^T}{c_\mu\,\mu} \hat W_b\Big],$$
+
+which is (2.23) with $c_\mu = 2$ and $e = \tilde y$; (3.1) with $e = \tilde y_f$;
+(4.18)–(4.19) with $c_\mu = 1$ (the thesis divides by $\mu$ there, by $2\mu$ in (2.23),
+(4.59)–(4.60)); and (4.20) for a *diagonal* channel with the linear basis $\zeta = u_r$, whose
+weights $\hat D = \mathrm{diag}(\hat d_i)$ obey
+$\dot{\hat d}_i = \gamma_d[u_{r_i}\tilde y_i - \sigma_d \hat d_i - u_{r_i}^2 \hat d_i/(c_\mu\mu)]$.
+
+The error signal $e$ is either the output error $\tilde y = M(y - C\hat x)$ (2.17), optionally
+filtered by $\tau\dot{\tilde y}_f = -\tilde y_f + \tilde y$ (3.2) (a cascade of `filter_order`
+identical first-order sections), or, for the classical state-feedback MRAC used as a comparison,
+$e = B^T P_m (x - x_m)$ with the full plant state $x$ and reference-model state $x_m$.
+
+Regressor sources of a channel:
+  ``"delay_line"``      — $\xi$ of (2.9) (the thesis' method);
+  ``"observer_state"``  — $\hat x$ (Kim, Yucelen & Calise, "Ref [?]" in §2.4);
+  ``"u_x"``             — $u_x = K_x\hat x$ (the $\hat W_2$ block of (4.8));
+  ``"u_r"``             — $u_r = K_r r$ (the $\hat D^T u_r$ term of (4.10));
+  ``"state"``           — the plant's modeled state $x$ (classical state-feedback MRAC).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .basis import Activation
+from .delay_line import DelayLine
+
+SOURCES = ("delay_line", "observer_state", "u_x", "u_r", "state")
+ERRORS = ("output", "state")
+
+
+class Regressors(NamedTuple):
+    """Everything a basis may read at sample k."""
+
+    delay_line: Array  # ξ of (2.9), or an empty array
+    observer_state: Array
+    u_x: Array
+    u_r: Array
+    state: Array
+
+
+class Channel(eqx.Module):
+    r"""One block $\hat W_b^T \zeta_b$ of the adaptive element with its own gains.
+
+    Arguments:
+        basis: the `Activation` applied to the regressors of `source`.
+        source: where the regressors come from (see the module docstring).
+        gamma: adaptation gain $\gamma_b \ge 0$ (0 switches the block's adaptation off).
+        sigma: σ-modification gain $\sigma_b \ge 0$.
+        diagonal: keep $\hat W_b$ diagonal (the $\hat d_i$ of (4.20)); needs a square block.
+    """
+
+    basis: Activation
+    gamma: Float[Array, ""]
+    sigma: Float[Array, ""]
+    source: str = eqx.field(static=True, default="delay_line")
+    diagonal: bool = eqx.field(static=True, default=False)
+
+    def __init__(self, basis, gamma, sigma, source="delay_line", diagonal=False):
+        if source not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+        for name, v in (("gamma", gamma), ("sigma", sigma)):
+            _check_nonnegative(name, v)
+        self.basis = basis
+        self.gamma = jnp.asarray(gamma, dtype=float)
+        self.sigma = jnp.asarray(sigma, dtype=float)
+        self.source = source
+        self.diagonal = diagonal
+
+    def regressor(self, reg: Regressors) -> Array:
+        return getattr(reg, self.source)
+
+
+class AdaptiveElement(eqx.Module):
+    r"""The adaptive augmentation: channels, error signal and the μ-term shared by all laws.
+
+    Arguments:
+        channels: tuple of `Channel`.
+        M: output map $M$ of (2.17), shape `(m, p)` (used when ``error="output"``).
+        mu: the μ of (2.23)/(2.24), $0 < \mu < \bar\mu$; ``jnp.inf`` removes the μ-term.
+        mu_divisor: $c_\mu$ in $\zeta\zeta^T/(c_\mu\mu)$: 2 for (2.23), (3.1), (4.59)–(4.60);
+            1 for (4.18)–(4.20) as printed.
+        tau: filter time constant τ of (3.2) (only used when ``filter_order > 0``).
+        filter_order: 0 for the unfiltered law (2.23); n ≥ 1 for n cascaded first-order filters.
+        delay_line: the `DelayLine` feeding ``"delay_line"`` channels (None if none uses it).
+        error: ``"output"`` for $\tilde y = M(y - C\hat x)$; ``"state"`` for $B^TP_m(x - x_m)$.
+        error_map: $B^TP_m$, shape `(m, n_x)`, for ``error="state"``.
+        adapt: False freezes all weights at zero (the nominal controller alone).
+    """
+
+    channels: tuple[Channel, ...]
+    M: Float[Array, "m p"]
+    mu: Float[Array, ""]
+    mu_divisor: Float[Array, ""]
+    tau: Float[Array, ""]
+    error_map: Float[Array, "m n_x"] | None
+    filter_order: int = eqx.field(static=True)
+    delay_line: DelayLine | None = eqx.field(default=None)
+    error: str = eqx.field(static=True, default="output")
+    adapt: bool = eqx.field(static=True, default=True)
+
+    def __init__(
+        self,
+        channels,
+        M,
+        mu,
+        *,
+        mu_divisor=2.0,
+        tau=0.0,
+        filter_order=0,
+        delay_line=None,
+        error="output",
+        error_map=None,
+        adapt=True,
+    ):
+        self.channels = tuple(channels)
+        if not self.channels:
+            raise ValueError("channels must hold at least one Channel")
+        self.M = jnp.atleast_2d(jnp.asarray(M, dtype=float))
+        mu_ = float(mu) if _concrete(mu) else None
+        if mu_ is not None and not mu_ > 0:
+            raise ValueError(f"mu must be > 0 (0 < mu < mu_bar of Lemma 2.2.1), got {mu_}")
+        _check_nonnegative("mu_divisor", mu_divisor)
+        self.mu = jnp.asarray(mu, dtype=float)
+        self.mu_divisor = jnp.asarray(mu_divisor, dtype=float)
+        if filter_order < 0 or int(filter_order) != filter_order:
+            raise ValueError(f"filter_order must be a non-negative int, got {filter_order!r}")
+        if filter_order > 0 and _concrete(tau) and not float(tau) > 0:
+            raise ValueError(f"tau must be > 0 for the filtered law (3.1)-(3.2), got {tau}")
+        self.tau = jnp.asarray(tau, dtype=float)
+        self.filter_order = int(filter_order)
+        if error not in ERRORS:
+            raise ValueError(f"error must be one of {ERRORS}, got {error!r}")
+        if error == "state" and error_map is None:
+            raise ValueError("error='state' needs error_map = B^T P_m of shape (m, n_x)")
+        self.error = error
+        self.error_map = None if error_map is None else jnp.asarray(error_map, dtype=float)
+        uses_dl = any(c.source == "delay_line" for c in self.channels)
+        if uses_dl and delay_line is None:
+            raise ValueError("a 'delay_line' channel needs delay_line=DelayLine(...)")
+        if delay_line is not None and uses_dl:
+            for c in self.channels:
+                if c.source == "delay_line" and c.basis.n_inputs != delay_line.n_regressors:
+                    raise ValueError(
+                        f"delay-line basis has {c.basis.n_inputs} inputs but the delay line "
+                        f"gives {delay_line.n_regressors} regressors "
+                        f"(n_y*n_y_taps + n_u*n_u_taps); give one potential per regressor"
+                    )
+        self.delay_line = delay_line
+        self.adapt = adapt
+
+    @property
+    def m(self) -> int:
+        return self.M.shape[0]
+
+    def init_weights(self, dtype=float) -> tuple[Array, ...]:
+        return tuple(jnp.zeros((c.basis.n_basis, self.m), dtype) for c in self.channels)
+
+    def bases(self, reg: Regressors) -> tuple[Array, ...]:
+        return tuple(c.basis(c.regressor(reg)) for c in self.channels)
+
+    def output(self, W, zetas) -> Array:
+        r"""$u_{ad} = \sum_b \hat W_b^T\zeta_b$ (2.15), (4.10)."""
+        # written as a broadcast-and-sum: a dot fusion per channel blocks the single-kernel
+        # while loop on XLA:CPU (DESIGN.md §6).
+        return sum(jnp.sum(Wb * z[:, None], axis=0) for Wb, z in zip(W, zetas))
+
+    def weight_derivative(self, W, zetas, e) -> tuple[Array, ...]:
+        r"""$\dot{\hat W}_b$ of (2.23) / (3.1) / (4.18)–(4.20) for every channel."""
+        out = []
+        inv = 1.0 / (self.mu_divisor * self.mu)
+        for c, Wb, z in zip(self.channels, W, zetas):
+            v = jnp.sum(Wb * z[:, None], axis=0)  # ζᵀW, so ζζᵀW = ζ vᵀ
+            dW = c.gamma * (z[:, None] * (e - inv * v)[None, :] - c.sigma * Wb)
+            if c.diagonal:
+                dW = dW * jnp.eye(dW.shape[0], dW.shape[1], dtype=dW.dtype)
+            out.append(dW)
+        return tuple(out)
+
+
+def _concrete(x) -> bool:
+    try:
+        float(x)
+        return True
+    except Exception:
+        return False
+
+
+def _check_nonnegative(name, v):
+    if _concrete(v):
+        fv = float(v)
+        if not (fv >= 0) or fv != fv:
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")

@@ -1,0 +1,44 @@
+"""The plant interface every example implements."""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+from jaxtyping import Array, Float
+
+
+class AbstractPlant(eqx.Module):
+    """A continuous-time plant $\\dot s = f(t, s, u)$ over its full state $s = (x, x_d)$.
+
+    The state is one flat 1-D array holding the modeled states $x$ and the unmodeled states
+    $x_d$ (thesis (2.1)–(2.2)). Every number a study may sample or differentiate (Λ,
+    Δ-coefficients, unmodeled-mode matrices) is an array field; sizes are static.
+
+    Subclasses implement:
+        vector_field(t, state, u) -> d state / dt
+        output(state) -> y            measured output (2.1), before sensor noise
+        regulated_output(state) -> y_r  the tracked output (2.1)
+        modeled_state(state) -> x     the modeled part of the state, the one the observer estimates
+    and set the static sizes `n_state`, `n_x`, `n_y`, `n_u`.
+    """
+
+    # Static sizes: subclasses define them as `ClassVar[int]` or as `eqx.field(static=True)`.
+    n_state: eqx.AbstractVar[int]
+    n_x: eqx.AbstractVar[int]
+    n_y: eqx.AbstractVar[int]
+    n_u: eqx.AbstractVar[int]
+
+    @abc.abstractmethod
+    def vector_field(
+        self, t: Float[Array, ""], state: Float[Array, " n_state"], u: Float[Array, " n_u"]
+    ) -> Float[Array, " n_state"]: ...
+
+    @abc.abstractmethod
+    def output(self, state: Float[Array, " n_state"]) -> Float[Array, " n_y"]: ...
+
+    @abc.abstractmethod
+    def regulated_output(self, state: Float[Array, " n_state"]) -> Float[Array, " n_u"]: ...
+
+    @abc.abstractmethod
+    def modeled_state(self, state: Float[Array, " n_state"]) -> Float[Array, " n_x"]: ...

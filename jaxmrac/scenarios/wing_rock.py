@@ -1,0 +1,178 @@
+r"""The wing-rock example of thesis §2.4 with the thesis' numbers as defaults.
+
+Nominal design (all on the linear model $\Delta = 0$, $x_d = 0$, $d_0 = 1$):
+$K_x$ = LQR with $\bar Q = \mathrm{diag}(20, 2)$, $R = 5$ ($[2.0000, 2.0976]$);
+$K_r = -(C_r A_m^{-1} B)^{-1} = 2$ (zero steady-state error);
+observer poles κ times those of $A_m = A - BK_x$ (κ = 8 gives $L = [16.78, 128]$; the thesis
+prints $[20.9762, 200]$, which is κ = 10 — see DESIGN.md §1).
+
+Adaptive element (2.23) with the delay-line basis (2.72): bias + 6 bipolar sigmoids of
+$\xi = [\phi_n(t), \phi_n(t-d), \phi_n(t-2d), \phi_n(t-3d), u(t-dt), u(t-d-dt)]$,
+$\phi_n = \phi/(\pi/2)$, $d = 0.15$ s, $dt = 0.005$ s. The thesis lists 5 potentials for 6
+sigmoids (`a = [0.82 0.82 0.82 0.82 5]`); we read it as 0.82 for the four roll taps and 5 for
+both input taps. γ = 1000, σ = 0.05/γ, μ = 70 (< μ̄ = 87.59 at κ = 8), M = 1.
+
+The Kim–Yucelen–Calise baseline ("Ref [?]", (2.73)): bias + 2 sigmoids of the normalised
+observer states, a = 0.82, σ = 0.005 as printed for Fig. 11.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import design
+from ..control.basis import Activation
+from ..control.delay_line import DelayLine
+from ..control.laws import AdaptiveElement, Channel
+from ..control.nominal import NominalController, Observer
+from ..plants.wing_rock import B_COEFFS, F_MATRIX, G_MATRIX, WingRock
+from ..sim.reference import Step
+from ..sim.system import ClosedLoop
+
+BASES = ("delay-line", "observer-states", "state-mrac")
+
+
+def whole_samples(name: str, value: float, dt: float) -> int:
+    """`value / dt` as an int, or a ValueError if it is not a whole number of samples."""
+    n = round(value / dt)
+    if n < 1 or abs(n * dt - value) > 1e-9 * max(1.0, abs(value)):
+        raise ValueError(
+            f"{name}={value} must be a positive whole number of samples dt={dt} "
+            f"(e.g. {max(n, 1) * dt:g})"
+        )
+    return n
+
+
+def wing_rock_design(kappa: float = 8.0, Qbar=(20.0, 2.0), R: float = 5.0):
+    """Nominal design of §2.4: returns dict with A, B, C, Kx, Kr, L, Am."""
+    A, B, C = WingRock.nominal_model()
+    Kx, _, _ = design.lqr(A, B, np.diag(Qbar), np.array([[R]]))
+    Am = A - B @ Kx
+    Kr = -np.linalg.inv(C @ np.linalg.solve(Am, B))
+    L = design.observer_gain_kappa(A, B, C, Kx, kappa)
+    return dict(A=A, B=B, C=C, Kx=Kx, Kr=Kr, L=L, Am=Am)
+
+
+def wing_rock(
+    *,
+    uncertainty: bool = True,
+    unmodeled: bool = True,
+    adaptive: bool = True,
+    basis: str = "delay-line",
+    r0_deg: float = 60.0,
+    dt: float = 0.005,
+    delay: float = 0.15,
+    kappa: float = 8.0,
+    gamma: float = 1000.0,
+    sigma: float | None = None,
+    mu: float = 70.0,
+    M: float = 1.0,
+    Q0=None,
+    potentials=None,
+    normalisation: float = math.pi / 2,
+    n_y_taps: int = 4,
+    n_u_taps: int = 2,
+    b=B_COEFFS,
+    F=F_MATRIX,
+    G=G_MATRIX,
+    observer_rule: str = "euler",
+    n_substeps: int = 1,
+    integrator="rk4",
+    divergence_bound: float = 1e4,
+    allow_mu_above_mu_bar: bool = False,
+) -> ClosedLoop:
+    r"""The wing-rock closed loop of §2.4 (Figs. 7–12).
+
+    Arguments:
+        uncertainty: include $\Delta(x)$ (2.68) (False: the linear nominal model, Fig. 7).
+        unmodeled: couple the unmodeled dynamics (2.69)–(2.70).
+        adaptive: augment the nominal controller with the adaptive element.
+        basis: ``"delay-line"`` (the thesis' method), ``"observer-states"`` (the Kim et al.
+            baseline of Fig. 11) or ``"state-mrac"`` (classical state-feedback σ-modification
+            MRAC with the true state and the reference model, for comparison).
+        r0_deg: step command in degrees.
+        dt, delay: controller period and tap delay $d$ (a whole number of samples).
+        kappa: observer poles κ times faster than $A_m$.
+        gamma, sigma, mu, M: adaptation gain, σ-modification (default 0.05/γ for the delay line,
+            0.005 for the observer-state baseline as printed), μ, output map.
+        Q0: $Q_0$ of (2.24) used for the μ̄ check (default $I_2$).
+        potentials: activation potentials (default [0.82]*4 + [5, 5] for the delay line).
+        allow_mu_above_mu_bar: by default μ ≥ μ̄(κ, M, Q0) is an error (Theorem 2.3.1 needs
+            μ < μ̄); set True to simulate anyway.
+    """
+    if basis not in BASES:
+        raise ValueError(f"basis must be one of {BASES}, got {basis!r}")
+    if mu <= 0:
+        raise ValueError(f"mu must be > 0, got {mu}")
+    for name, v in (("gamma", gamma), ("kappa", kappa)):
+        if not v > 0:
+            raise ValueError(f"{name} must be > 0, got {v}")
+    d = wing_rock_design(kappa)
+    A, B, C = d["A"], d["B"], d["C"]
+    plant = WingRock(
+        b=b, F=F, G=G, delta_gain=1.0 if uncertainty else 0.0, xd_gain=1.0 if unmodeled else 0.0
+    )
+    nominal = NominalController(Kx=jnp.asarray(d["Kx"]), Kr=jnp.asarray(d["Kr"]))
+    observer = Observer(
+        A=jnp.asarray(A),
+        B=jnp.asarray(B),
+        C=jnp.asarray(C),
+        L=jnp.asarray(d["L"]),
+        rule=observer_rule,
+    )
+    Q0 = np.eye(2) if Q0 is None else np.asarray(Q0, dtype=float)
+    Mm = np.atleast_2d(np.asarray(M, dtype=float))
+
+    element = None
+    if adaptive:
+        if basis != "state-mrac":
+            mb = design.mu_bar(A - d["L"] @ C, B, Mm @ C, Q0)
+            if mu >= mb and not allow_mu_above_mu_bar:
+                raise ValueError(
+                    f"mu={mu} must be < mu_bar={mb:.4g} (kappa={kappa}, M={M}) for Theorem "
+                    f"2.3.1; lower mu or pass allow_mu_above_mu_bar=True"
+                )
+        if basis == "delay-line":
+            D = whole_samples("delay", delay, dt)
+            dl = DelayLine(n_y=1, n_u=1, n_y_taps=n_y_taps, n_u_taps=n_u_taps, delay_samples=D)
+            a = [0.82] * n_y_taps + [5.0] * n_u_taps if potentials is None else potentials
+            scale = [normalisation] * n_y_taps + [1.0] * n_u_taps
+            ch = Channel(Activation(a, scale), gamma, 0.05 / gamma if sigma is None else sigma)
+            element = AdaptiveElement([ch], M=Mm, mu=mu, delay_line=dl)
+        elif basis == "observer-states":
+            a = [0.82, 0.82] if potentials is None else potentials
+            ch = Channel(
+                Activation(a, normalisation),
+                gamma,
+                0.005 if sigma is None else sigma,
+                source="observer_state",
+            )
+            element = AdaptiveElement([ch], M=Mm, mu=mu)
+        else:
+            Am = d["Am"]
+            Pm = design.lyap(Am.T, np.eye(2))
+            a = [0.82, 0.82] if potentials is None else potentials
+            ch = Channel(
+                Activation(a, normalisation),
+                gamma,
+                0.05 / gamma if sigma is None else sigma,
+                source="state",
+            )
+            element = AdaptiveElement([ch], M=Mm, mu=jnp.inf, error="state", error_map=B.T @ Pm)
+    return ClosedLoop(
+        plant=plant,
+        nominal=nominal,
+        observer=observer,
+        reference=Step(jnp.array([math.radians(r0_deg)])),
+        Cr=jnp.asarray(C),
+        x0=jnp.zeros(4),
+        xhat0=jnp.zeros(2),
+        dt=dt,
+        adaptive=element,
+        n_substeps=n_substeps,
+        integrator=integrator,
+        divergence_bound=divergence_bound,
+    )

@@ -1,0 +1,61 @@
+r"""Integration of the plant over one controller sample with the input held (ZOH).
+
+Default: classical fixed-step RK4 with `n_substeps` substeps of $\Delta t / n$ (4th order; see
+`tests/test_integrators.py` for the measured order against `expm` on a linear plant). Any
+diffrax solver can be chosen instead; it then takes the same `n_substeps` constant steps.
+"""
+
+from __future__ import annotations
+
+import diffrax
+import jax
+
+
+def rk4_step(f, t, s, u, dt, n_substeps: int):
+    """Advance $\\dot s = f(t, s, u)$ from `t` to `t + dt` with `u` held, by RK4."""
+    h = dt / n_substeps
+
+    def one(i, s):
+        ti = t + i * h
+        k1 = f(ti, s, u)
+        k2 = f(ti + 0.5 * h, s + 0.5 * h * k1, u)
+        k3 = f(ti + 0.5 * h, s + 0.5 * h * k2, u)
+        k4 = f(ti + h, s + h * k3, u)
+        return s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    if n_substeps == 1:
+        return one(0, s)
+    return jax.lax.fori_loop(0, n_substeps, one, s)
+
+
+def diffrax_step(solver, f, t, s, u, dt, n_substeps: int):
+    """Advance with a diffrax `solver` and `n_substeps` constant steps, `u` held."""
+    term = diffrax.ODETerm(lambda t, y, args: f(t, y, args))
+    sol = diffrax.diffeqsolve(
+        term,
+        solver,
+        t0=t,
+        t1=t + dt,
+        dt0=dt / n_substeps,
+        y0=s,
+        args=u,
+        stepsize_controller=diffrax.ConstantStepSize(),
+        saveat=diffrax.SaveAt(t1=True),
+        max_steps=n_substeps,
+    )
+    return sol.ys[0]
+
+
+def integrate(integrator, f, t, s, u, dt, n_substeps: int):
+    if integrator == "rk4":
+        return rk4_step(f, t, s, u, dt, n_substeps)
+    return diffrax_step(integrator, f, t, s, u, dt, n_substeps)
+
+
+def _check_integrator(integrator):
+    if integrator == "rk4" or isinstance(integrator, diffrax.AbstractSolver):
+        return
+    raise ValueError(
+        f"integrator must be 'rk4' or a diffrax solver instance (e.g. diffrax.Tsit5()), "
+        f"got {integrator!r}"
+    )

@@ -1,0 +1,354 @@
+r"""`simulate`: the sampled-data closed loop as one `lax.scan` over controller samples.
+
+At sample $k$ ($t_k = k\Delta t$), with $s_k$ the plant state:
+
+1. measure $y_k = C s_k + v_k$ ($v_k$ band-limited white noise, if any);
+2. push $(y_k, u_{k-1})$ into the delay line and read $\xi_k$ (2.9);
+3. $u_{n,k} = -K_x\hat x_k + K_r r_k$ (2.11), $u_{ad,k} = \sum_b \hat W_{b,k}^T\zeta_b$ (2.15),
+   $u_k = u_{n,k} - u_{ad,k}$ (2.14);
+4. output error $\tilde y_k = M(y_k - C\hat x_k)$ (2.17); filtered error (3.2) by its exact
+   discretisation $\tilde y_{f,k} = a\tilde y_{f,k-1} + (1 - a)\tilde y_k$, $a = e^{-\Delta t/\tau}$
+   (updated with the current sample, so $\tau \to 0$ recovers the unfiltered law exactly);
+5. hold $u_k$ over $[t_k, t_{k+1})$ and integrate the plant (RK4 with `n_substeps`, or diffrax);
+6. advance the weights by forward Euler of the update law, $\hat W_{k+1} = \hat W_k +
+   \Delta t\,\dot{\hat W}_k$; the observer by the `Observer` rule (forward Euler by default);
+   the reference model (2.13) by its exact discretisation.
+
+Streaming metrics accumulate in the carry so that a study can skip the histories: ISE and
+max of $y_r - y_m$, max $|u|$, the RMS of the control rate $(u_k - u_{k-1})/\Delta t$ ($k \ge 1$),
+and the divergence flag and time. A run whose plant state leaves the divergence bound or whose
+state, estimate or weights become non-finite is frozen at its last good carry (its metrics
+stop accumulating), so it cannot poison a vmapped batch or its gradient.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array
+
+from ..control.laws import Regressors
+from ..control.nominal import reference_model_discrete
+from .integrators import integrate
+from .system import ClosedLoop
+
+
+class Metrics(NamedTuple):
+    """Streaming metrics of one run (all scalars)."""
+
+    ise: Array  # ∫ |y_r - y_m|² dt
+    max_abs_error: Array  # max_k |y_r - y_m|_inf
+    max_abs_u: Array  # max_k |u_k|_inf
+    sum_du2: Array  # Σ_{k≥1} |(u_k - u_{k-1})/dt|² (see `control_rate_rms`)
+    n_rate: Array  # number of terms in sum_du2
+    diverged: Array  # bool
+    t_diverged: Array  # time of divergence (inf if none)
+
+    @property
+    def control_rate_rms(self):
+        return jnp.sqrt(self.sum_du2 / jnp.maximum(self.n_rate, 1))
+
+
+class _Carry(NamedTuple):
+    s: Array
+    xhat: Array
+    W: tuple
+    yf: Array  # (filter_order, m)
+    buf: Array  # delay-line ring buffer (n_buf, n_y + n_u) or (0, 0)
+    u_prev: Array
+    xm: Array
+    metrics: Metrics
+
+
+class SimulationResult(eqx.Module):
+    """What `simulate` returns. Histories are None when ``save=False``.
+
+    Histories hold one row per saved sample $t_k$ (every `save_every`-th sample from 0):
+    `t`, `y` (measured, noisy), `y_r` (regulated), `y_m` (reference model (2.13)), `u`, `u_ad`,
+    `u_n`, `r`, `x` (full plant state), `xhat`, `y_tilde` (output error used by the law), and
+    `W` (tuple of weight histories, one per channel). After divergence a run is frozen, so its
+    histories repeat the last good sample; `diverged` and `t_diverged` say when.
+    """
+
+    t: Array | None
+    y: Array | None
+    y_r: Array | None
+    y_m: Array | None
+    u: Array | None
+    u_ad: Array | None
+    u_n: Array | None
+    r: Array | None
+    x: Array | None
+    xhat: Array | None
+    y_tilde: Array | None
+    W: tuple | None
+    metrics: Metrics
+    final_W: tuple
+
+    @property
+    def diverged(self):
+        return self.metrics.diverged
+
+    @property
+    def t_diverged(self):
+        return self.metrics.t_diverged
+
+    @property
+    def ise(self):
+        return self.metrics.ise
+
+
+def simulate(
+    system: ClosedLoop,
+    t_final: float,
+    key: Array | None = None,
+    *,
+    save: bool = True,
+    save_every: int = 1,
+    checkpoint: bool = False,
+) -> SimulationResult:
+    r"""Simulate the closed loop from $t = 0$ to `t_final`.
+
+    Arguments:
+        system: the `ClosedLoop` (e.g. from `jaxmrac.scenarios.wing_rock()`).
+        t_final: horizon in seconds; must be a whole number of samples $\Delta t$.
+        key: `jax.random` key for the sensor noise (required when `system.noise` is set).
+        save: record time histories (False: metrics only, memory independent of horizon).
+        save_every: record every `save_every`-th sample; it must divide the number of steps.
+            It is also the block length of the nested scan, which `checkpoint` rematerialises.
+        checkpoint: wrap each block of `save_every` steps in `jax.checkpoint`, so reverse-mode
+            memory scales with the number of blocks, not steps (use with ``save=False``).
+
+    Returns:
+        A `SimulationResult`. `jit`, `vmap` and `grad` apply to this function as a whole.
+    """
+    if not isinstance(system, ClosedLoop):
+        raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
+    n_steps = _n_steps(t_final, system.dt)
+    if not (isinstance(save_every, int) and save_every >= 1 and n_steps % save_every == 0):
+        raise ValueError(
+            f"save_every must be a positive int dividing the number of steps ({n_steps}), "
+            f"got {save_every!r}"
+        )
+    if system.noise is not None and key is None:
+        raise ValueError("system has sensor noise: pass key=jax.random.key(seed)")
+    if key is None:
+        key = jax.random.key(0)
+    return _simulate(system, key, n_steps, save, save_every, checkpoint)
+
+
+def _n_steps(t_final, dt):
+    try:
+        t_final = float(t_final)
+    except TypeError:
+        raise ValueError(f"t_final must be a Python float, got {type(t_final).__name__}") from None
+    if not (t_final > 0 and math.isfinite(t_final)):
+        raise ValueError(f"t_final must be > 0, got {t_final}")
+    n = round(t_final / dt)
+    if abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
+        raise ValueError(
+            f"t_final={t_final} is not a whole number of samples dt={dt}; use e.g. {n * dt:g}"
+        )
+    return n
+
+
+@eqx.filter_jit
+def _simulate(system: ClosedLoop, key, n_steps: int, save: bool, save_every: int, checkpoint: bool):
+    carry0, consts = _init(system)
+
+    def step(k, c):
+        return _step(system, consts, key, k, c)
+
+    def block(carry, k0):
+        carry, rec = step(k0, carry)
+        if save_every > 1:
+            ks = k0 + 1 + jnp.arange(save_every - 1)
+            carry, _ = jax.lax.scan(lambda c, k: (step(k, c)[0], None), carry, ks)
+        return carry, (rec if save else None)
+
+    if checkpoint:
+        block = jax.checkpoint(block)
+    starts = jnp.arange(0, n_steps, save_every)
+    carry, recs = jax.lax.scan(block, carry0, starts)
+    hist = recs if save else {}
+    return SimulationResult(
+        t=hist.get("t"),
+        y=hist.get("y"),
+        y_r=hist.get("y_r"),
+        y_m=hist.get("y_m"),
+        u=hist.get("u"),
+        u_ad=hist.get("u_ad"),
+        u_n=hist.get("u_n"),
+        r=hist.get("r"),
+        x=hist.get("x"),
+        xhat=hist.get("xhat"),
+        y_tilde=hist.get("y_tilde"),
+        W=hist.get("W"),
+        metrics=carry.metrics,
+        final_W=carry.W,
+    )
+
+
+class _Consts(NamedTuple):
+    obs: tuple  # (Phi, Gam_u, Gam_y)
+    ref: tuple  # (Phi_m, Gam_m)
+    filt_a: Array
+
+
+def _init(system: ClosedLoop):
+    dt = system.dt
+    dtype = system.x0.dtype
+    ob = system.observer
+    a = system.adaptive
+    m = system.plant.n_u
+    y0 = system.plant.output(system.x0)
+    u_prev0 = jnp.zeros((m,), dtype)
+    if a is not None and a.delay_line is not None:
+        buf = a.delay_line.init(y0, u_prev0)
+    else:
+        buf = jnp.zeros((0, 0), dtype)
+    W = a.init_weights(dtype) if a is not None else ()
+    order = a.filter_order if a is not None else 0
+    filt_a = jnp.exp(-dt / a.tau) if (a is not None and order > 0) else jnp.zeros((), dtype)
+    metrics = Metrics(
+        ise=jnp.zeros((), dtype),
+        max_abs_error=jnp.zeros((), dtype),
+        max_abs_u=jnp.zeros((), dtype),
+        sum_du2=jnp.zeros((), dtype),
+        n_rate=jnp.zeros((), dtype),
+        diverged=jnp.zeros((), bool),
+        t_diverged=jnp.full((), jnp.inf, dtype),
+    )
+    carry = _Carry(
+        s=system.x0,
+        xhat=system.xhat0,
+        W=W,
+        yf=jnp.zeros((order, m), dtype),
+        buf=buf,
+        u_prev=u_prev0,
+        xm=jnp.zeros_like(system.xhat0),
+        metrics=metrics,
+    )
+    consts = _Consts(
+        obs=ob.discretise(dt),
+        ref=reference_model_discrete(ob.A, ob.B, system.nominal.Kx, system.nominal.Kr, dt),
+        filt_a=filt_a,
+    )
+    return carry, consts
+
+
+def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
+    dt = system.dt
+    plant, a = system.plant, system.adaptive
+    t = k * dt
+    tk = jnp.asarray(t, c.s.dtype)
+
+    # 1. measurement
+    y = plant.output(c.s)
+    if system.noise is not None:
+        y = y + system.noise.sample(key, k, dt).astype(y.dtype)
+    r = system.reference(tk)
+
+    # 3. nominal control
+    u_n = system.nominal(c.xhat, r)
+
+    # 2.-4. adaptive element
+    buf, yf, W = c.buf, c.yf, c.W
+    if a is not None:
+        if a.delay_line is not None:
+            buf = a.delay_line.push(buf, k, y, c.u_prev)
+            xi = a.delay_line.taps(buf, k)
+        else:
+            xi = jnp.zeros((0,), y.dtype)
+        x_mod = plant.modeled_state(c.s)
+        reg = Regressors(
+            delay_line=xi,
+            observer_state=c.xhat,
+            u_x=system.nominal.Kx @ c.xhat,
+            u_r=system.nominal.Kr @ r,
+            state=x_mod,
+        )
+        zetas = a.bases(reg)
+        u_ad = a.output(W, zetas)
+        if a.error == "output":
+            e = a.M @ (y - system.observer.C @ c.xhat)
+        else:
+            e = a.error_map @ (x_mod - c.xm)
+        if a.filter_order > 0:
+            fa = consts.filt_a
+            stages = []
+            inp = e
+            for i in range(a.filter_order):
+                out = fa * yf[i] + (1.0 - fa) * inp
+                stages.append(out)
+                inp = out
+            yf = jnp.stack(stages)
+            e_law = inp
+        else:
+            e_law = e
+        if a.adapt:
+            dW = a.weight_derivative(W, zetas, e_law)
+            W = tuple(Wb + dt * d for Wb, d in zip(W, dW))
+        else:
+            u_ad = jnp.zeros_like(u_n)
+    else:
+        u_ad = jnp.zeros_like(u_n)
+        e = jnp.zeros_like(u_n)
+    u = u_n - u_ad
+
+    # 5. plant, 6. observer and reference model
+    s = integrate(system.integrator, plant.vector_field, tk, c.s, u, dt, system.n_substeps)
+    Phi, Gu, Gy = consts.obs
+    xhat = Phi @ c.xhat + Gu @ u_n + Gy @ y
+    Phim, Gm = consts.ref
+    y_m = system.Cr @ c.xm
+    xm = Phim @ c.xm + Gm @ r
+
+    # metrics (for sample k) and divergence
+    y_r = plant.regulated_output(c.s)
+    err = y_r - y_m
+    mt = c.metrics
+    first = k == 0
+    du = (u - c.u_prev) / dt
+    new_metrics = Metrics(
+        ise=mt.ise + dt * jnp.sum(err**2),
+        max_abs_error=jnp.maximum(mt.max_abs_error, jnp.max(jnp.abs(err))),
+        max_abs_u=jnp.maximum(mt.max_abs_u, jnp.max(jnp.abs(u))),
+        sum_du2=mt.sum_du2 + jnp.where(first, 0.0, jnp.sum(du**2)),
+        n_rate=mt.n_rate + jnp.where(first, 0.0, 1.0),
+        diverged=mt.diverged,
+        t_diverged=mt.t_diverged,
+    )
+    new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=buf, u_prev=u, xm=xm, metrics=new_metrics)
+    ok = jnp.all(jnp.isfinite(s)) & (jnp.max(jnp.abs(s)) < system.divergence_bound)
+    ok = ok & jnp.all(jnp.isfinite(xhat)) & jnp.all(jnp.isfinite(u))
+    for Wb in W:
+        ok = ok & jnp.all(jnp.isfinite(Wb))
+    keep = ok & ~mt.diverged
+    out = jax.tree_util.tree_map(lambda n, o: jnp.where(keep, n, o), new, c)
+    just = ~ok & ~mt.diverged
+    out = out._replace(
+        metrics=out.metrics._replace(
+            diverged=mt.diverged | ~ok,
+            t_diverged=jnp.where(just, tk + dt, mt.t_diverged),
+        )
+    )
+    rec = dict(
+        t=tk,
+        y=y,
+        y_r=y_r,
+        y_m=y_m,
+        u=u,
+        u_ad=u_ad,
+        u_n=u_n,
+        r=r,
+        x=c.s,
+        xhat=c.xhat,
+        y_tilde=e,
+        W=c.W,
+    )
+    return out, rec
