@@ -1,0 +1,415 @@
+"""Linear design tools: LQR, Kalman filter, pole placement, Lyapunov equation (thesis §2.4–2.5).
+
+All functions take array-likes, validate them before computing (raising `ValueError` that names
+the offending argument), and return float64 NumPy arrays following python-control's conventions,
+so that results can be compared with `control.lqr`, `control.lqe`, `control.place` and
+`control.lyap` directly.
+
+The private `_check_*` helpers are shared with `_pdre.py` and `_bounds.py`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+__all__ = ["lqr", "lqe", "place", "observer_gain", "observer_gain_kappa", "lyap"]
+
+# Relative tolerance of the symmetry and definiteness checks. Matrices built by hand or from
+# products such as `G @ QN @ G.T` are symmetric to a few ulps; anything beyond this is a user
+# error (e.g. a transposed block), not round-off.
+_SYM_RTOL = 1e-10
+
+
+# --------------------------------------------------------------------------------------------
+# validation helpers (shared with _pdre.py and _bounds.py)
+# --------------------------------------------------------------------------------------------
+
+
+def _as_matrix(x, name: str) -> np.ndarray:
+    """`x` as a finite float64 2-D array; a scalar becomes a 1 x 1 matrix."""
+    try:
+        a = np.asarray(x)
+    except Exception as err:  # ragged lists and the like
+        raise ValueError(f"{name} must be a 2-D array of numbers: {err}") from None
+    if a.dtype == object:
+        raise ValueError(f"{name} must be a 2-D array of numbers, got dtype object")
+    if np.iscomplexobj(a):
+        raise ValueError(f"{name} must be real, got dtype {a.dtype}")
+    try:
+        a = a.astype(np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be a 2-D array of numbers: {err}") from None
+    if a.ndim == 0:
+        a = a.reshape(1, 1)
+    if a.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D array, got shape {a.shape}")
+    if a.size == 0:
+        raise ValueError(f"{name} must not be empty, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} has NaN or inf entries")
+    return a
+
+
+def _check_square(a: np.ndarray, name: str) -> int:
+    if a.shape[0] != a.shape[1]:
+        raise ValueError(f"{name} must be square, got shape {a.shape}")
+    return a.shape[0]
+
+
+def _check_shape(a: np.ndarray, shape: tuple[int, int], name: str, hint: str = "") -> None:
+    if a.shape != shape:
+        extra = f" ({hint})" if hint else ""
+        raise ValueError(f"{name} must have shape {shape}{extra}, got {a.shape}")
+
+
+def _check_symmetric(a: np.ndarray, name: str) -> np.ndarray:
+    scale = max(1.0, float(np.max(np.abs(a))))
+    asym = float(np.max(np.abs(a - a.T)))
+    if asym > _SYM_RTOL * scale:
+        raise ValueError(f"{name} must be symmetric, got max |{name} - {name}ᵀ| = {asym:.3g}")
+    return 0.5 * (a + a.T)
+
+
+def _check_psd(a: np.ndarray, name: str, *, strict: bool) -> np.ndarray:
+    """Symmetric and positive (semi)definite; returns the symmetrised matrix."""
+    a = _check_symmetric(a, name)
+    lam = float(np.min(np.linalg.eigvalsh(a)))
+    scale = max(1.0, float(np.max(np.abs(a))))
+    if strict and lam <= 0.0:
+        raise ValueError(
+            f"{name} must be symmetric positive definite, got min eigenvalue {lam:.3g}"
+        )
+    if not strict and lam < -_SYM_RTOL * scale:
+        raise ValueError(
+            f"{name} must be symmetric positive semidefinite, got min eigenvalue {lam:.3g}"
+        )
+    return a
+
+
+def _check_hurwitz(a: np.ndarray, name: str, what: str = "") -> None:
+    re = float(np.max(np.linalg.eigvals(a).real))
+    if not re < 0.0:
+        what = f" ({what})" if what else ""
+        raise ValueError(
+            f"{name}{what} must be Hurwitz (all eigenvalues in the open left half-plane), "
+            f"got max real eigenvalue {re:.6g}"
+        )
+
+
+def _check_positive_scalar(x, name: str) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real scalar, got {x!r}") from None
+    if not np.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name} must be positive and finite, got {v}")
+    return v
+
+
+def _as_poles(poles, n: int, name: str = "poles") -> np.ndarray:
+    p = np.atleast_1d(np.asarray(poles)).astype(complex)
+    if p.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D array, got shape {p.shape}")
+    if p.size != n:
+        raise ValueError(f"{name} must have {n} entries (the state dimension), got {p.size}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} has NaN or inf entries")
+    # complex poles must come in conjugate pairs for a real gain to exist
+    tol = 1e-10 * max(1.0, float(np.max(np.abs(p))))
+    cplx = p[np.abs(p.imag) > tol]
+    if cplx.size:
+        rest = list(np.conj(cplx))
+        for z in cplx:
+            k = int(np.argmin(np.abs(np.asarray(rest) - z)))
+            if abs(rest[k] - z) > 1e3 * tol:
+                raise ValueError(
+                    f"{name} must be closed under complex conjugation, {z} has no conjugate"
+                )
+            rest.pop(k)
+    return p
+
+
+# --------------------------------------------------------------------------------------------
+# LQR / LQE
+# --------------------------------------------------------------------------------------------
+
+
+def lqr(A, B, Q, R, N=None):
+    r"""Continuous-time linear quadratic regulator (python-control conventions).
+
+    Minimises $\int_0^\infty x^T Q x + u^T R u + 2 x^T N u \, dt$ for $\dot x = A x + B u$ with
+    $u = -K x$. $S$ solves the continuous algebraic Riccati equation
+
+    $$A^T S + S A - (S B + N) R^{-1} (B^T S + N^T) + Q = 0,\qquad K = R^{-1}(B^T S + N^T).$$
+
+    Used for the nominal controller $u_n = -K_x \hat x + K_r r$ (2.11): wing rock §2.4
+    ($\bar Q = \mathrm{diag}(20, 2)$, $R = 5$ gives $K_x = [2, 2.0976]$) and spacecraft §2.5/§4.4.
+
+    Arguments:
+        A: state matrix, (n, n).
+        B: input matrix, (n, m).
+        Q: state weight, (n, n), symmetric positive semidefinite.
+        R: input weight, (m, m), symmetric positive definite (a scalar is accepted for m = 1).
+        N: cross weight, (n, m); zero if omitted.
+
+    Returns:
+        `(K, S, E)`: gain (m, n), Riccati solution (n, n), closed-loop eigenvalues of
+        $A - B K$ (n,), as returned by `control.lqr`.
+
+    Raises:
+        ValueError: bad shapes, NaN/inf entries, Q not symmetric PSD, R not symmetric PD, or no
+            stabilising solution ((A, B) not stabilisable / (Q, A) has unobservable modes on the
+            imaginary axis).
+    """
+    A = _as_matrix(A, "A")
+    n = _check_square(A, "A")
+    B = _as_matrix(B, "B")
+    if B.shape[0] != n:
+        raise ValueError(f"B must have {n} rows (as A), got shape {B.shape}")
+    m = B.shape[1]
+    Q = _as_matrix(Q, "Q")
+    _check_shape(Q, (n, n), "Q", "as A")
+    Q = _check_psd(Q, "Q", strict=False)
+    R = _as_matrix(R, "R")
+    _check_shape(R, (m, m), "R", "m x m, m = number of columns of B")
+    R = _check_psd(R, "R", strict=True)
+    if N is None:
+        N = np.zeros((n, m))
+    else:
+        N = _as_matrix(N, "N")
+        _check_shape(N, (n, m), "N", "as B")
+    try:
+        S = scipy.linalg.solve_continuous_are(A, B, Q, R, s=N)
+    except (np.linalg.LinAlgError, ValueError) as err:
+        raise ValueError(
+            f"lqr: no stabilising Riccati solution for (A, B, Q, R, N): {err}. "
+            "Check that (A, B) is stabilisable."
+        ) from None
+    S = 0.5 * (S + S.T)
+    K = np.linalg.solve(R, B.T @ S + N.T)
+    E = np.linalg.eigvals(A - B @ K)
+    return K, S, E
+
+
+def lqe(A, G, C, QN, RN, NN=None):
+    r"""Continuous-time Kalman filter (linear quadratic estimator), python-control conventions.
+
+    For $\dot x = A x + B u + G w$, $y = C x + v$ with $E[w w^T] = Q_N$, $E[v v^T] = R_N$,
+    $E[w v^T] = N_N$, the steady-state error covariance $P$ solves
+
+    $$A P + P A^T - (P C^T + G N_N) R_N^{-1} (C P + N_N^T G^T) + G Q_N G^T = 0,$$
+
+    and the observer gain is $L = (P C^T + G N_N) R_N^{-1}$, so that $A - L C$ is Hurwitz. Used
+    for the spacecraft observer of §2.5 ($\Gamma = [0_3; I_3]$, $Q_w = I_3$, $R_v = 10^{-3} I_3$).
+    (python-control's `lqe` does not implement $N_N$; without it the two agree.)
+
+    Arguments:
+        A: state matrix, (n, n).
+        G: process-noise input matrix, (n, k).
+        C: output matrix, (p, n).
+        QN: process-noise covariance, (k, k), symmetric positive semidefinite.
+        RN: measurement-noise covariance, (p, p), symmetric positive definite.
+        NN: cross covariance, (k, p); zero if omitted.
+
+    Returns:
+        `(L, P, E)`: observer gain (n, p), error covariance (n, n), eigenvalues of $A - L C$.
+
+    Raises:
+        ValueError: bad shapes or entries, or no stabilising solution ((C, A) not detectable).
+    """
+    A = _as_matrix(A, "A")
+    n = _check_square(A, "A")
+    G = _as_matrix(G, "G")
+    if G.shape[0] != n:
+        raise ValueError(f"G must have {n} rows (as A), got shape {G.shape}")
+    k = G.shape[1]
+    C = _as_matrix(C, "C")
+    if C.shape[1] != n:
+        raise ValueError(f"C must have {n} columns (as A), got shape {C.shape}")
+    p = C.shape[0]
+    QN = _as_matrix(QN, "QN")
+    _check_shape(QN, (k, k), "QN", "k x k, k = number of columns of G")
+    QN = _check_psd(QN, "QN", strict=False)
+    RN = _as_matrix(RN, "RN")
+    _check_shape(RN, (p, p), "RN", "p x p, p = number of rows of C")
+    RN = _check_psd(RN, "RN", strict=True)
+    if NN is None:
+        NN = np.zeros((k, p))
+    else:
+        NN = _as_matrix(NN, "NN")
+        _check_shape(NN, (k, p), "NN", "k x p")
+    try:
+        P = scipy.linalg.solve_continuous_are(A.T, C.T, G @ QN @ G.T, RN, s=G @ NN)
+    except (np.linalg.LinAlgError, ValueError) as err:
+        raise ValueError(
+            f"lqe: no stabilising Riccati solution: {err}. Check that (C, A) is detectable."
+        ) from None
+    P = 0.5 * (P + P.T)
+    L = np.linalg.solve(RN, C @ P + NN.T @ G.T).T
+    E = np.linalg.eigvals(A - L @ C)
+    return L, P, E
+
+
+# --------------------------------------------------------------------------------------------
+# pole placement
+# --------------------------------------------------------------------------------------------
+
+
+def _acker(A: np.ndarray, b: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """Ackermann's formula $K = e_n^T \\mathcal{C}^{-1} \\phi(A)$ for a single input."""
+    n = A.shape[0]
+    ctrb = np.empty((n, n))
+    col = b[:, 0]
+    for i in range(n):
+        ctrb[:, i] = col
+        col = A @ col
+    coeffs = np.real(np.poly(poles))  # monic characteristic polynomial, highest power first
+    phi = np.zeros((n, n))
+    for c in coeffs:  # Horner: phi = (...((A + c1 I) A + c2 I) ...)
+        phi = phi @ A + c * np.eye(n)
+    cond = np.linalg.cond(ctrb)
+    if not np.isfinite(cond) or cond > 1e14:
+        raise ValueError(
+            f"(A, B) is not controllable (controllability matrix condition number {cond:.3g}); "
+            "the poles cannot be placed"
+        )
+    en = np.zeros(n)
+    en[-1] = 1.0
+    return np.linalg.solve(ctrb.T, en)[None, :] @ phi
+
+
+def place(A, B, poles):
+    r"""State-feedback gain $K$ with $\mathrm{eig}(A - B K) = $ `poles` (python-control `place`).
+
+    Multi-input systems use SciPy's `place_poles` (Tits–Yang method, which also maximises the
+    robustness of the closed-loop eigenvectors; a pole may be repeated at most rank(B) times).
+    Single-input systems have a unique gain; when the requested poles contain repeats (which
+    `place_poles` rejects for rank(B) = 1) it is computed by Ackermann's formula instead.
+    Ackermann's formula goes through the controllability matrix and loses accuracy for large n
+    or poorly controllable pairs; an ill-conditioned controllability matrix raises.
+
+    Arguments:
+        A: state matrix, (n, n).
+        B: input matrix, (n, m).
+        poles: desired closed-loop eigenvalues, (n,), closed under complex conjugation.
+
+    Returns:
+        K: gain, (m, n).
+
+    Raises:
+        ValueError: bad shapes or entries, poles not closed under conjugation, (A, B) not
+            controllable, or a pole repeated more than rank(B) times.
+    """
+    A = _as_matrix(A, "A")
+    n = _check_square(A, "A")
+    B = _as_matrix(B, "B")
+    if B.shape[0] != n:
+        raise ValueError(f"B must have {n} rows (as A), got shape {B.shape}")
+    p = _as_poles(poles, n)
+    p = np.where(np.abs(p.imag) <= 1e-10 * max(1.0, float(np.max(np.abs(p)))), p.real, p)
+    repeated = len(np.unique(np.round(p, 10))) < n
+    if B.shape[1] == 1 and repeated:
+        return _acker(A, B, p)
+    try:
+        res = scipy.signal.place_poles(A, B, p, method="YT")
+    except ValueError as err:
+        raise ValueError(f"place: cannot place poles {p}: {err}") from None
+    return np.asarray(res.gain_matrix, dtype=np.float64)
+
+
+def observer_gain(A, C, poles):
+    r"""Observer gain $L$ with $\mathrm{eig}(A - L C) = $ `poles`.
+
+    By duality, $L = $ `place(A.T, C.T, poles).T`.
+    Observer (2.12): $\dot{\hat x} = A \hat x + B u_n + L (y - C \hat x)$.
+
+    Arguments:
+        A: state matrix, (n, n).
+        C: output matrix, (p, n).
+        poles: desired observer eigenvalues, (n,).
+
+    Returns:
+        L: observer gain, (n, p).
+    """
+    A = _as_matrix(A, "A")
+    n = _check_square(A, "A")
+    C = _as_matrix(C, "C")
+    if C.shape[1] != n:
+        raise ValueError(f"C must have {n} columns (as A), got shape {C.shape}")
+    try:
+        return place(A.T, C.T, poles).T
+    except ValueError as err:
+        msg = str(err).replace("(A, B) is not controllable", "(C, A) is not observable")
+        raise ValueError(msg) from None
+
+
+def observer_gain_kappa(A, B, C, Kx, kappa):
+    r"""Observer gain with poles $\kappa$ times the poles of $A_m = A - B K_x$ (thesis §2.4).
+
+    §2.4: "the poles of the observer are κ times faster than the closed loop model". For the
+    wing rock ($A = [[0, 1], [0, 0]]$, $B = [0; 1]$, $C = [1, 0]$, $K_x = [2, 2.0976]$) the
+    closed-loop polynomial is $s^2 + 2.0976 s + 2$, so $\kappa$ gives
+    $L = [2.0976\,\kappa, 2\kappa^2]$: $\kappa = 8 \to [16.78, 128]$, $\kappa = 10 \to
+    [20.976, 200]$ (the thesis prints the latter under κ = 8).
+
+    Arguments:
+        A: state matrix, (n, n).
+        B: input matrix, (n, m).
+        C: output matrix, (p, n).
+        Kx: state-feedback gain, (m, n), with $A - B K_x$ Hurwitz.
+        kappa: speed-up factor, > 0.
+
+    Returns:
+        L: observer gain, (n, p), with $\mathrm{eig}(A - L C) = \kappa\,\mathrm{eig}(A - B K_x)$.
+    """
+    A = _as_matrix(A, "A")
+    n = _check_square(A, "A")
+    B = _as_matrix(B, "B")
+    if B.shape[0] != n:
+        raise ValueError(f"B must have {n} rows (as A), got shape {B.shape}")
+    Kx = _as_matrix(Kx, "Kx")
+    _check_shape(Kx, (B.shape[1], n), "Kx", "m x n")
+    kappa = _check_positive_scalar(kappa, "kappa")
+    Am = A - B @ Kx
+    _check_hurwitz(Am, "A - B Kx", "the reference model A_m")
+    return observer_gain(A, C, kappa * np.linalg.eigvals(Am))
+
+
+# --------------------------------------------------------------------------------------------
+# Lyapunov
+# --------------------------------------------------------------------------------------------
+
+
+def lyap(A, Q):
+    r"""Solve the continuous Lyapunov equation $A X + X A^T + Q = 0$ (python-control's `lyap`).
+
+    Sign and transpose convention as `control.lyap(A, Q)`: the transpose is on the *right*.
+    The thesis writes its Lyapunov equations as $A^T P + P A + Q_0 = 0$ (e.g. (2.29),
+    $A_e^T P_0 + P_0 A_e + Q_0 = 0$); that is `lyap(A.T, Q0)`.
+
+    Arguments:
+        A: (n, n); no eigenvalue pair may satisfy $\lambda_i + \lambda_j = 0$ (e.g. A Hurwitz).
+        Q: (n, n), symmetric.
+
+    Returns:
+        X: (n, n) symmetric solution.
+
+    Raises:
+        ValueError: bad shapes or entries, Q not symmetric, or the equation singular.
+    """
+    A = _as_matrix(A, "A")
+    n = _check_square(A, "A")
+    Q = _as_matrix(Q, "Q")
+    _check_shape(Q, (n, n), "Q", "as A")
+    Q = _check_symmetric(Q, "Q")
+    lam = np.linalg.eigvals(A)
+    gap = float(np.min(np.abs(lam[:, None] + lam[None, :])))
+    if gap <= 1e-12 * max(1.0, float(np.max(np.abs(lam)))):
+        raise ValueError(
+            "lyap: A has eigenvalues with λi + λj = 0 (min |λi + λj| = "
+            f"{gap:.3g}), so A X + X Aᵀ + Q = 0 has no unique solution"
+        )
+    X = scipy.linalg.solve_continuous_lyapunov(A, -Q)
+    return 0.5 * (X + X.T)

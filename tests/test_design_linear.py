@@ -1,0 +1,249 @@
+"""jaxmrac.design linear tools against python-control, SciPy and closed forms (thesis §2.4–2.5)."""
+
+import control
+import numpy as np
+import pytest
+
+from jaxmrac.design import lqe, lqr, lyap, observer_gain, observer_gain_kappa, place
+
+SEEDS = [0, 1, 2, 3]
+
+
+def _rel(a, b):
+    return np.linalg.norm(np.asarray(a) - np.asarray(b)) / np.linalg.norm(np.asarray(b))
+
+
+def _random_system(seed, n=5, m=2, p=2):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    B = rng.standard_normal((n, m))
+    C = rng.standard_normal((p, n))
+    X = rng.standard_normal((n, n))
+    Q = X @ X.T / n + 0.1 * np.eye(n)
+    Y = rng.standard_normal((m, m))
+    R = Y @ Y.T + np.eye(m)
+    return A, B, C, Q, R
+
+
+def _sorted(e):
+    e = np.asarray(e)
+    return e[np.lexsort((np.round(e.imag, 8), np.round(e.real, 8)))]
+
+
+# --------------------------------------------------------------------------------------------
+# lqr
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_lqr_matches_python_control(seed):
+    A, B, _, Q, R = _random_system(seed)
+    K, S, E = lqr(A, B, Q, R)
+    Kc, Sc, Ec = control.lqr(A, B, Q, R)
+    assert K.shape == (2, 5) and S.shape == (5, 5) and E.shape == (5,)
+    assert _rel(K, Kc) < 1e-8
+    assert _rel(S, Sc) < 1e-8
+    np.testing.assert_allclose(_sorted(E), _sorted(Ec), rtol=1e-8, atol=1e-10)
+    assert np.all(E.real < 0)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:2])
+def test_lqr_cross_term_matches_python_control(seed):
+    A, B, _, Q, R = _random_system(seed)
+    N = 0.1 * np.random.default_rng(seed + 100).standard_normal(B.shape)
+    K, S, _ = lqr(A, B, Q, R, N)
+    Kc, Sc, _ = control.lqr(A, B, Q, R, N)
+    assert _rel(K, Kc) < 1e-8 and _rel(S, Sc) < 1e-8
+
+
+def test_lqr_scalar_closed_form():
+    # x' = a x + b u: S = r (a + sqrt(a^2 + b^2 q / r)) / b^2, K = b S / r
+    a, b, q, r = 0.7, 2.0, 3.0, 0.5
+    K, S, E = lqr(a, b, q, r)
+    S_ref = r * (a + np.sqrt(a**2 + b**2 * q / r)) / b**2
+    assert S[0, 0] == pytest.approx(S_ref, rel=1e-12)
+    assert K[0, 0] == pytest.approx(b * S_ref / r, rel=1e-12)
+    assert E[0] == pytest.approx(-np.sqrt(a**2 + b**2 * q / r), rel=1e-12)
+
+
+def test_lqr_wing_rock_closed_form():
+    # Double integrator, Q = diag(q1, q2), R = r: K = [sqrt(q1/r), sqrt(q2/r + 2 sqrt(q1/r))]
+    K, _, _ = lqr([[0, 1], [0, 0]], [[0], [1]], np.diag([20.0, 2.0]), 5.0)
+    k1 = np.sqrt(20.0 / 5.0)
+    np.testing.assert_allclose(K, [[k1, np.sqrt(2.0 / 5.0 + 2 * k1)]], rtol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# lqe
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_lqe_matches_python_control(seed):
+    A, _, C, _, _ = _random_system(seed)
+    # small-integer G and QN keep G QN Gᵀ symmetric to the last bit (python-control checks
+    # symmetry to eps)
+    G = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.0, 0.0], [2.0, 1.0]])
+    QN = np.diag([3.0, 1.0])
+    RN = np.diag([0.5, 2.0])
+    L, P, E = lqe(A, G, C, QN, RN)
+    Lc, Pc, Ec = control.lqe(A, G, C, QN, RN)
+    assert L.shape == (5, 2)
+    assert _rel(L, Lc) < 1e-8
+    assert _rel(P, Pc) < 1e-8
+    np.testing.assert_allclose(_sorted(E), _sorted(Ec), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(_sorted(E), _sorted(np.linalg.eigvals(A - L @ C)), rtol=1e-10)
+
+
+def test_lqe_cross_covariance_riccati_residual():
+    # python-control does not implement NN; check the defining equation directly
+    A, G, C, _, _ = _random_system(7)
+    QN, RN = np.eye(2), np.eye(2)
+    NN = 0.2 * np.ones((2, 2))
+    L, P, E = lqe(A, G, C, QN, RN, NN)
+    K = P @ C.T + G @ NN
+    res = A @ P + P @ A.T - K @ np.linalg.solve(RN, K.T) + G @ QN @ G.T
+    assert np.linalg.norm(res) < 1e-9 * np.linalg.norm(P)
+    np.testing.assert_allclose(L, K @ np.linalg.inv(RN), rtol=1e-12)
+    assert np.all(E.real < 0)
+
+
+def test_lqe_per_axis_closed_form():
+    # z1' = z2 / 2, z2' = w, y = z1 + v (spacecraft §4.4 per axis): L = [sqrt(sqrt(q/r)), sqrt(q/r)]
+    q, r = 1.0, 1e-3
+    L, _, _ = lqe([[0, 0.5], [0, 0]], [[0], [1]], [[1, 0]], q, r)
+    np.testing.assert_allclose(L.ravel(), [(q / r) ** 0.25, np.sqrt(q / r)], rtol=1e-10)
+
+
+# --------------------------------------------------------------------------------------------
+# place / observer gains
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_place_multi_input_eigenvalues(seed):
+    A, B, _, _, _ = _random_system(seed)
+    poles = np.array([-1.0, -2.0, -3.0 + 1.0j, -3.0 - 1.0j, -5.0])
+    K = place(A, B, poles)
+    assert K.shape == (2, 5)
+    np.testing.assert_allclose(_sorted(np.linalg.eigvals(A - B @ K)), _sorted(poles), atol=1e-8)
+    # the multi-input gain is not unique; python-control uses the same Tits–Yang method
+    assert _rel(K, control.place(A, B, poles)) < 1e-8
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_place_single_input_unique_gain_matches_acker(seed):
+    A, B, _, _, _ = _random_system(seed)
+    b = B[:, :1]
+    poles = [-1.0, -2.0, -3.0, -4.0, -5.0]
+    assert _rel(place(A, b, poles), control.acker(A, b, poles)) < 1e-8
+
+
+def test_place_repeated_poles_single_input():
+    # Ackermann route: SciPy's place_poles rejects repeated poles for rank(B) = 1
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    K = place(A, B, [-3.0, -3.0])
+    np.testing.assert_allclose(K, [[9.0, 6.0]], rtol=1e-12)  # s^2 + 6 s + 9
+
+
+@pytest.mark.parametrize("seed", SEEDS[:2])
+def test_observer_gain_duality(seed):
+    A, _, C, _, _ = _random_system(seed)
+    poles = [-2.0, -3.0, -4.0, -5.0 + 2j, -5.0 - 2j]
+    L = observer_gain(A, C, poles)
+    assert L.shape == (5, 2)
+    np.testing.assert_allclose(_sorted(np.linalg.eigvals(A - L @ C)), _sorted(poles), atol=1e-8)
+    assert _rel(L, control.place(A.T, C.T, poles).T) < 1e-8
+
+
+@pytest.mark.parametrize("kappa", [2.0, 8.0, 10.0])
+def test_observer_gain_kappa_wing_rock_closed_form(kappa):
+    # A - L C = [[-l1, 1], [-l2, 0]] has polynomial s^2 + l1 s + l2; A_m has s^2 + k2 s + k1, so
+    # poles scaled by kappa give l1 = kappa k2, l2 = kappa^2 k1.
+    A, B, C = np.array([[0, 1.0], [0, 0]]), np.array([[0.0], [1.0]]), np.array([[1.0, 0]])
+    Kx = np.array([[2.0, 2.0976]])
+    L = observer_gain_kappa(A, B, C, Kx, kappa)
+    np.testing.assert_allclose(L.ravel(), [2.0976 * kappa, 2.0 * kappa**2], rtol=1e-10)
+
+
+def test_observer_gain_kappa_mimo_eigenvalues():
+    A, B, C, Q, R = _random_system(3)
+    Kx, _, E = lqr(A, B, Q, R)
+    L = observer_gain_kappa(A, B, C, Kx, 4.0)
+    np.testing.assert_allclose(
+        _sorted(np.linalg.eigvals(A - L @ C)), _sorted(4.0 * E), rtol=1e-7, atol=1e-8
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# lyap
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_lyap_matches_python_control(seed):
+    A, _, _, Q, _ = _random_system(seed)
+    A = A - (np.max(np.linalg.eigvals(A).real) + 0.5) * np.eye(5)
+    X = lyap(A, Q)
+    assert _rel(X, control.lyap(A, Q)) < 1e-8
+    assert np.linalg.norm(A @ X + X @ A.T + Q) < 1e-10 * np.linalg.norm(X)
+    # the thesis' form A^T P + P A + Q = 0 is lyap(A.T, Q)
+    P = lyap(A.T, Q)
+    assert np.linalg.norm(A.T @ P + P @ A + Q) < 1e-10 * np.linalg.norm(P)
+
+
+def test_lyap_scalar_closed_form():
+    assert lyap(-2.0, 3.0)[0, 0] == pytest.approx(0.75, rel=1e-14)  # -4 x + 3 = 0
+
+
+# --------------------------------------------------------------------------------------------
+# bad input
+# --------------------------------------------------------------------------------------------
+
+A2 = np.array([[0.0, 1.0], [0.0, 0.0]])
+B2 = np.array([[0.0], [1.0]])
+C2 = np.array([[1.0, 0.0]])
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: lqr(np.ones((2, 3)), B2, np.eye(2), 1.0), r"A must be square, got shape \(2, 3\)"),
+        (lambda: lqr(A2, np.ones((3, 1)), np.eye(2), 1.0), r"B must have 2 rows"),
+        (lambda: lqr(A2, B2, np.eye(3), 1.0), r"Q must have shape \(2, 2\)"),
+        (lambda: lqr(A2, B2, np.eye(2), np.eye(2)), r"R must have shape \(1, 1\)"),
+        (lambda: lqr(A2, B2, [[1.0, 1.0], [0.0, 1.0]], 1.0), r"Q must be symmetric"),
+        (lambda: lqr(A2, B2, -np.eye(2), 1.0), r"Q must be symmetric positive semidefinite"),
+        (lambda: lqr(A2, B2, np.eye(2), 0.0), r"R must be symmetric positive definite"),
+        (lambda: lqr(A2, B2, np.eye(2), -1.0), r"R must be symmetric positive definite"),
+        (lambda: lqr([[np.nan, 1], [0, 0]], B2, np.eye(2), 1.0), r"A has NaN or inf"),
+        (lambda: lqr(A2, [[0.0], [np.inf]], np.eye(2), 1.0), r"B has NaN or inf"),
+        (lambda: lqr(A2, B2, np.eye(2), 1.0, N=np.ones((2, 2))), r"N must have shape \(2, 1\)"),
+        (lambda: lqr(A2, [0.0, 1.0], np.eye(2), 1.0), r"B must be a 2-D array"),
+        (lambda: lqr(A2 + 0j, B2, np.eye(2), 1.0), r"A must be real"),
+        (lambda: lqr(A2, np.zeros((2, 1)), np.eye(2), 1.0), r"lqr: no stabilising"),
+        (lambda: lqe(A2, B2, np.ones((1, 3)), 1.0, 1.0), r"C must have 2 columns"),
+        (lambda: lqe(A2, B2, C2, np.eye(2), 1.0), r"QN must have shape \(1, 1\)"),
+        (lambda: lqe(A2, B2, C2, 1.0, 0.0), r"RN must be symmetric positive definite"),
+        (lambda: lqe(A2, B2, C2, -1.0, 1.0), r"QN must be symmetric positive semidefinite"),
+        (lambda: lqe(A2, B2, C2, 1.0, 1.0, NN=np.ones((2, 2))), r"NN must have shape \(1, 1\)"),
+        (lambda: lqe(A2, B2, [[0.0, 0.0]], 1.0, 1.0), r"lqe: no stabilising"),
+        (lambda: place(A2, B2, [-1.0]), r"poles must have 2 entries"),
+        (lambda: place(A2, B2, [-1.0 + 1j, -2.0]), r"closed under complex conjugation"),
+        (lambda: place(A2, B2, [np.nan, -1.0]), r"poles has NaN or inf"),
+        (lambda: place(A2, [[1.0], [0.0]], [-1.0, -1.0]), r"not controllable"),
+        (lambda: observer_gain(A2, [[0.0, 1.0]], [-1.0, -1.0]), r"\(C, A\) is not observable"),
+        (lambda: observer_gain(A2, np.ones((1, 3)), [-1.0, -2.0]), r"C must have 2 columns"),
+        (lambda: observer_gain_kappa(A2, B2, C2, [[2.0, 2.0]], 0.0), r"kappa must be positive"),
+        (lambda: observer_gain_kappa(A2, B2, C2, [[2.0, 2.0]], np.nan), r"kappa must be positive"),
+        (lambda: observer_gain_kappa(A2, B2, C2, [[2.0, 2.0, 1.0]], 2.0), r"Kx must have shape"),
+        (lambda: observer_gain_kappa(A2, B2, C2, [[-2.0, 2.0]], 2.0), r"A - B Kx .* Hurwitz"),
+        (lambda: lyap(A2, np.eye(3)), r"Q must have shape \(2, 2\)"),
+        (lambda: lyap(-np.eye(2), [[1.0, 2.0], [0.0, 1.0]]), r"Q must be symmetric"),
+        (lambda: lyap(A2, np.eye(2)), r"λi \+ λj = 0"),
+    ],
+)
+def test_bad_input_messages(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
