@@ -30,7 +30,11 @@ class Observer(eqx.Module):
     Discrete rule (the controller runs at the sample period $\Delta t$):
       - ``"euler"`` (default): forward Euler of (2.12), $\hat x_{k+1} = \hat x_k + \Delta t\,
         \dot{\hat x}_k$, as a discrete implementation of the thesis' ODE;
-      - ``"zoh"``: the exact discretisation of (2.12) with $u_n$ and $y$ held over the sample.
+      - ``"zoh"``: the exact discretisation of (2.12) with $u_n$ and the innovation
+        $\nu_k = y_k - C\hat x_k$ held over the sample (the correction is computed from the
+        sample and held, as a sampled-data observer does):
+        $\hat x_{k+1} = e^{A\Delta t}\hat x_k + \Gamma_B u_{n,k} + \Gamma_L \nu_k$. With
+        $u_{ad} = 0$, $g = 0$ and $\hat x_k = x_k$ it reproduces the plant's sample exactly.
     """
 
     A: Float[Array, "n_x n_x"]
@@ -49,12 +53,13 @@ class Observer(eqx.Module):
     def discretise(self, dt):
         """Matrices $(\\Phi, \\Gamma_u, \\Gamma_y)$ with $\\hat x_{k+1} = \\Phi\\hat x_k +
         \\Gamma_u u_{n,k} + \\Gamma_y y_k$ for the chosen rule."""
-        F = self.A - self.L @ self.C
         n, m = self.B.shape
         if self.rule == "euler":
+            F = self.A - self.L @ self.C
             return jnp.eye(n, dtype=F.dtype) + dt * F, dt * self.B, dt * self.L
         G = jnp.concatenate([self.B, self.L], axis=1)
-        return _zoh(F, G, dt, m)
+        Phi, Gb, Gl = _zoh(self.A, G, dt, m)
+        return Phi - Gl @ self.C, Gb, Gl
 
 
 def _zoh(F, G, dt, m):

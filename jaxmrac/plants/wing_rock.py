@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -42,7 +41,7 @@ class WingRock(AbstractPlant):
         xd_gain: 1 to couple the unmodeled states into $\\dot\\phi$, 0 to decouple them.
     """
 
-    b: Float[Array, "6"]
+    b: Float[Array, 6]
     d0: Float[Array, ""]
     F: Float[Array, "2 2"]
     G: Float[Array, "2 2"]

@@ -30,6 +30,7 @@ from ..control.laws import AdaptiveElement, Channel
 from ..control.nominal import NominalController, Observer
 from ..plants.wing_rock import B_COEFFS, F_MATRIX, G_MATRIX, WingRock
 from ..sim.reference import Step
+from ..sim.sensors import BandLimitedWhiteNoise
 from ..sim.system import ClosedLoop
 
 BASES = ("delay-line", "observer-states", "state-mrac")
@@ -81,6 +82,7 @@ def wing_rock(
     observer_rule: str = "euler",
     n_substeps: int = 1,
     integrator="rk4",
+    noise_psd: float | None = None,
     divergence_bound: float = 1e4,
     allow_mu_above_mu_bar: bool = False,
 ) -> ClosedLoop:
@@ -100,6 +102,7 @@ def wing_rock(
             0.005 for the observer-state baseline as printed), μ, output map.
         Q0: $Q_0$ of (2.24) used for the μ̄ check (default $I_2$).
         potentials: activation potentials (default [0.82]*4 + [5, 5] for the delay line).
+        noise_psd: PSD of band-limited white noise on the roll measurement (None: no noise).
         allow_mu_above_mu_bar: by default μ ≥ μ̄(κ, M, Q0) is an error (Theorem 2.3.1 needs
             μ < μ̄); set True to simulate anyway.
     """
@@ -172,6 +175,7 @@ def wing_rock(
         xhat0=jnp.zeros(2),
         dt=dt,
         adaptive=element,
+        noise=None if noise_psd is None else BandLimitedWhiteNoise(jnp.array([noise_psd])),
         n_substeps=n_substeps,
         integrator=integrator,
         divergence_bound=divergence_bound,

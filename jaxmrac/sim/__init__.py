@@ -8,6 +8,7 @@ from .simulate import Metrics as Metrics
 from .simulate import SimulationResult as SimulationResult
 from .simulate import simulate as simulate
 from .system import ClosedLoop as ClosedLoop
+from .system import astype as astype
 
 __all__ = [
     "ClosedLoop",
@@ -18,4 +19,5 @@ __all__ = [
     "SimulationResult",
     "Metrics",
     "rk4_step",
+    "astype",
 ]

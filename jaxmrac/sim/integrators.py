@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import diffrax
 import jax
+import jax.numpy as jnp
 
 
 def rk4_step(f, t, s, u, dt, n_substeps: int):
@@ -36,10 +37,10 @@ def diffrax_step(solver, f, t, s, u, dt, n_substeps: int):
         solver,
         t0=t,
         t1=t + dt,
-        dt0=dt / n_substeps,
+        dt0=None,
         y0=s,
         args=u,
-        stepsize_controller=diffrax.ConstantStepSize(),
+        stepsize_controller=diffrax.StepTo(t + dt * jnp.linspace(0.0, 1.0, n_substeps + 1)),
         saveat=diffrax.SaveAt(t1=True),
         max_steps=n_substeps,
     )

@@ -143,3 +143,19 @@ class ClosedLoop(eqx.Module):
                 raise ValueError(
                     f"adaptive.error_map must have shape ({m}, {n_x}), got {np.shape(a.error_map)}"
                 )
+
+
+def astype(system: ClosedLoop, dtype) -> ClosedLoop:
+    """`system` with every floating-point leaf cast to `dtype` (e.g. ``jnp.float32``).
+
+    The library follows the dtypes it is given; this is the way to run a scenario built under
+    float64 in float32 (or back).
+    """
+    import jax
+
+    def cast(x):
+        if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating):
+            return x.astype(dtype)
+        return x
+
+    return jax.tree_util.tree_map(cast, system)

@@ -1,0 +1,295 @@
+"""The transform contract and invariants of `jaxmrac.simulate` (issue: simulation core)."""
+
+from typing import ClassVar
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmrac as jm
+from jaxmrac.control import Activation, AdaptiveElement, Channel, DelayLine
+
+T_SHORT = 2.0  # 400 samples: long enough for the adaptive law to act, short to compile/run
+
+
+@pytest.fixture(scope="module")
+def stable():
+    # μ = 85 stays bounded (see docs/wing_rock.md); short horizons are far from the edge anyway.
+    return jm.scenarios.wing_rock(mu=85.0)
+
+
+def _set(system, where, value):
+    return eqx.tree_at(where, system, jnp.asarray(value, dtype=float))
+
+
+GAMMA = lambda s: s.adaptive.channels[0].gamma
+SIGMA = lambda s: s.adaptive.channels[0].sigma
+MU = lambda s: s.adaptive.mu
+
+
+def test_jit_equals_eager(stable):
+    res = jm.simulate(stable, 0.1)
+    with jax.disable_jit():
+        eager = jm.simulate(stable, 0.1)
+    np.testing.assert_allclose(res.y, eager.y, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(res.W[0], eager.W[0], rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize(
+    "where,values",
+    [
+        (GAMMA, [500.0, 1000.0, 1500.0]),
+        (SIGMA, [0.0, 5e-5, 1e-2]),
+        (MU, [60.0, 70.0, 85.0]),
+        (lambda s: s.plant.d0, [0.6, 1.0, 1.4]),  # control effectiveness Λ of the wing rock
+    ],
+)
+def test_vmap_over_scalar_leaf_equals_loop(stable, where, values):
+    batched = jax.vmap(lambda v: jm.simulate(_set(stable, where, v), T_SHORT).y)(
+        jnp.asarray(values)
+    )
+    for i, v in enumerate(values):
+        single = jm.simulate(_set(stable, where, v), T_SHORT).y
+        np.testing.assert_allclose(batched[i], single, rtol=1e-10, atol=1e-12)
+
+
+def test_vmap_over_b_coefficients_equals_loop(stable):
+    scales = jnp.array([0.8, 1.0, 1.2])
+    bs = stable.plant.b[None, :] * scales[:, None]
+    batched = jax.vmap(
+        lambda b: jm.simulate(eqx.tree_at(lambda s: s.plant.b, stable, b), T_SHORT).y
+    )(bs)
+    for i in range(3):
+        single = jm.simulate(eqx.tree_at(lambda s: s.plant.b, stable, bs[i]), T_SHORT).y
+        np.testing.assert_allclose(batched[i], single, rtol=1e-10, atol=1e-12)
+
+
+def test_vmap_over_noise_keys_equals_loop():
+    noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+    keys = jax.random.split(jax.random.key(7), 3)
+    batched = jax.vmap(lambda k: jm.simulate(noisy, T_SHORT, key=k).y)(keys)
+    for i in range(3):
+        np.testing.assert_allclose(
+            batched[i], jm.simulate(noisy, T_SHORT, key=keys[i]).y, rtol=1e-10, atol=1e-12
+        )
+    # and the runs differ from each other: the keys are used
+    assert float(jnp.max(jnp.abs(batched[0] - batched[1]))) > 1e-4
+
+
+def _cost(system, T=4.0):
+    return jm.simulate(system, T, save=False, save_every=40, checkpoint=True).metrics.ise
+
+
+@pytest.mark.parametrize(
+    "where,v0,h", [(GAMMA, 1000.0, 1.0), (SIGMA, 5e-5, 1e-6), (MU, 85.0, 0.05)]
+)
+def test_grad_matches_central_differences(stable, where, v0, h):
+    f = jax.jit(lambda v: _cost(_set(stable, where, v)))
+    g = float(jax.grad(f)(jnp.asarray(v0)))
+    fd = (float(f(v0 + h)) - float(f(v0 - h))) / (2 * h)
+    assert np.isfinite(g)
+    assert abs(g - fd) <= 1e-5 * abs(fd) + 1e-10, (g, fd)
+
+
+def test_checkpointed_grad_equals_plain_grad(stable):
+    f_ck = lambda v: (
+        jm.simulate(_set(stable, GAMMA, v), 0.5, save=False, save_every=20, checkpoint=True).ise
+    )
+    f_pl = lambda v: jm.simulate(_set(stable, GAMMA, v), 0.5, save=False).ise
+    np.testing.assert_allclose(jax.grad(f_ck)(1000.0), jax.grad(f_pl)(1000.0), rtol=1e-10)
+
+
+def test_float32_agrees_with_float64(stable):
+    r64 = jm.simulate(stable, 10.0)
+    r32 = jm.simulate(jm.sim.astype(stable, jnp.float32), 10.0)
+    assert r32.y.dtype == jnp.float32 and r32.W[0].dtype == jnp.float32
+    # stated tolerance: 1e-4 rad on the roll angle over 10 s (float32 eps ~ 1.2e-7, 2000 steps)
+    np.testing.assert_allclose(r32.y, r64.y, atol=1e-4)
+
+
+def test_zero_uncertainty_gives_zero_output_error_and_weights():
+    # g ≡ 0 and x̂(0) = x(0): the observer reproduces the plant exactly (up to the RK4 error of
+    # the plant, since the 'zoh' observer is the exact discretisation), so ỹ = 0 and Ŵ = 0.
+    s = jm.scenarios.wing_rock(uncertainty=False, unmodeled=False, observer_rule="zoh")
+    res = jm.simulate(s, 10.0)
+    assert float(jnp.max(jnp.abs(res.y_tilde))) < 1e-9
+    assert float(jnp.max(jnp.abs(res.final_W[0]))) < 1e-8
+    # then the loop is the sampled-data linear loop x_{k+1} = Φx_k + Γ(-K_x x_k + K_r r),
+    # computed here independently with scipy's expm
+    import scipy.linalg
+
+    d = jm.scenarios.wing_rock_design(8.0)
+    M = np.zeros((3, 3))
+    M[:2, :2], M[:2, 2:] = d["A"], d["B"]
+    E = scipy.linalg.expm(M * s.dt)
+    Phi, Gam = E[:2, :2], E[:2, 2:]
+    x, ys = np.zeros(2), []
+    for _ in range(res.y.shape[0]):
+        ys.append(x[0])
+        x = Phi @ x + Gam @ (-d["Kx"] @ x + d["Kr"] @ np.radians([60.0]))
+    np.testing.assert_allclose(res.y[:, 0], ys, atol=1e-9)
+
+
+def test_nominal_without_uncertainty_tracks_step():
+    res = jm.simulate(
+        jm.scenarios.wing_rock(uncertainty=False, unmodeled=False, adaptive=False), 20.0
+    )
+    assert abs(float(res.y[-1, 0]) - np.radians(60.0)) < 1e-3
+    assert not bool(res.diverged)
+
+
+def test_delay_taps_are_exact_past_samples():
+    D, n_y_taps, n_u_taps = 3, 4, 2
+    dl = DelayLine(n_y=2, n_u=1, n_y_taps=n_y_taps, n_u_taps=n_u_taps, delay_samples=D)
+    rng = np.random.default_rng(0)
+    ys, us = rng.normal(size=(30, 2)), rng.normal(size=(30, 1))
+    y0, u_init = ys[0], np.zeros(1)
+    buf = dl.init(jnp.asarray(y0), jnp.asarray(u_init))
+    for k in range(30):
+        u_prev = u_init if k == 0 else us[k - 1]
+        buf = dl.push(buf, k, jnp.asarray(ys[k]), jnp.asarray(u_prev))
+        xi = np.asarray(dl.taps(buf, k))
+
+        def y_at(j):  # before t = 0 the line holds y(0)
+            return ys[j] if j >= 0 else y0
+
+        def u_at(j):  # u_{k-1}; before the start it holds u_{-1} = 0
+            return us[j] if j >= 0 else u_init
+
+        want = np.concatenate(
+            [y_at(k - i * D) for i in range(n_y_taps)]
+            + [u_at(k - 1 - i * D) for i in range(n_u_taps)]
+        )
+        np.testing.assert_array_equal(xi, want)
+
+
+class _Linear(jm.plants.AbstractPlant):
+    A: jax.Array
+    B: jax.Array
+    n_state: ClassVar[int] = 2
+    n_x: ClassVar[int] = 2
+    n_y: ClassVar[int] = 1
+    n_u: ClassVar[int] = 1
+
+    def vector_field(self, t, s, u):
+        return self.A @ s + self.B @ u
+
+    def output(self, s):
+        return s[:1]
+
+    def regulated_output(self, s):
+        return s[:1]
+
+    def modeled_state(self, s):
+        return s
+
+
+def test_rk4_is_fourth_order_against_expm():
+    import scipy.linalg
+
+    A = np.array([[0.0, 1.0], [-4.0, -0.4]])
+    B = np.array([[0.0], [1.0]])
+    plant = _Linear(jnp.asarray(A), jnp.asarray(B))
+    s0, u, T = np.array([1.0, 0.0]), np.array([0.5]), 1.0
+    M = np.zeros((3, 3))
+    M[:2, :2], M[:2, 2:] = A, B
+    exact = (scipy.linalg.expm(M * T) @ np.concatenate([s0, u]))[:2]
+    errs, hs = [], []
+    for n in (4, 8, 16, 32):
+        s = jm.sim.rk4_step(plant.vector_field, 0.0, jnp.asarray(s0), jnp.asarray(u), T, n)
+        errs.append(np.max(np.abs(np.asarray(s) - exact)))
+        hs.append(T / n)
+    order = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    assert 3.8 < order < 4.3, order
+
+
+def test_diffrax_solver_agrees_with_rk4():
+    base = jm.scenarios.wing_rock(mu=85.0, n_substeps=2)
+    dfx = jm.scenarios.wing_rock(mu=85.0, n_substeps=2, integrator=diffrax.Tsit5())
+    a, b = jm.simulate(base, 5.0), jm.simulate(dfx, 5.0)
+    np.testing.assert_allclose(a.y, b.y, atol=1e-8)
+
+
+def test_diverging_run_is_flagged_frozen_and_does_not_poison_batch(stable):
+    # b5 (the φ³ coefficient) scaled ×40 drives a run unstable; the others stay finite.
+    scales = jnp.array([1.0, 40.0, 1.0])
+
+    def run(sc, gamma):
+        s = eqx.tree_at(lambda s: s.plant.b, stable, stable.plant.b.at[5].multiply(sc))
+        s = eqx.tree_at(
+            lambda s: s.plant.delta_gain, s, jnp.asarray(8.0 * (sc > 1) + 1.0 * (sc <= 1))
+        )
+        s = _set(s, GAMMA, gamma)
+        return jm.simulate(s, 10.0, save=False, save_every=50, checkpoint=True).metrics
+
+    mets = jax.vmap(run, in_axes=(0, None))(scales, 1000.0)
+    assert list(np.asarray(mets.diverged)) == [False, True, False]
+    assert np.isfinite(float(mets.t_diverged[1])) and np.isinf(float(mets.t_diverged[0]))
+    assert np.all(np.isfinite(np.asarray(mets.ise)))
+    g = jax.grad(lambda gm: jnp.sum(jax.vmap(run, in_axes=(0, None))(scales, gm).ise))(1000.0)
+    assert np.isfinite(float(g))
+
+
+def test_noise_is_deterministic_per_key():
+    noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+    a = jm.simulate(noisy, 1.0, key=jax.random.key(3)).y
+    b = jm.simulate(noisy, 1.0, key=jax.random.key(3)).y
+    np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------------------- bad input
+
+
+def test_delay_not_whole_samples():
+    with pytest.raises(ValueError, match="delay=0.152 must be a positive whole number of samples"):
+        jm.scenarios.wing_rock(delay=0.152)
+
+
+def test_basis_size_mismatch():
+    dl = DelayLine(n_y=1, n_u=1, n_y_taps=4, n_u_taps=2, delay_samples=30)
+    ch = Channel(Activation([0.82] * 5), 1000.0, 0.0)
+    with pytest.raises(
+        ValueError, match="delay-line basis has 5 inputs but the delay line gives 6"
+    ):
+        AdaptiveElement([ch], M=1.0, mu=70.0, delay_line=dl)
+
+
+@pytest.mark.parametrize("name", ["gamma", "sigma"])
+def test_negative_gains(name):
+    kw = {"gamma": 1000.0, "sigma": 0.0, name: -1.0}
+    with pytest.raises(ValueError, match=f"{name} must be a finite number >= 0"):
+        Channel(Activation([0.82]), **kw)
+
+
+def test_mu_above_mu_bar_is_an_error_with_override():
+    with pytest.raises(ValueError, match=r"mu=90.0 must be < mu_bar=87.5"):
+        jm.scenarios.wing_rock(mu=90.0)
+    s = jm.scenarios.wing_rock(mu=90.0, allow_mu_above_mu_bar=True)
+    assert float(s.adaptive.mu) == 90.0
+
+
+def test_wrong_reference_shape(stable):
+    with pytest.raises(ValueError, match=r"reference must return shape \(1,\)"):
+        jm.ClosedLoop(
+            stable.plant,
+            stable.nominal,
+            stable.observer,
+            jm.sim.Step([1.0, 2.0]),
+            stable.Cr,
+            stable.x0,
+            stable.xhat0,
+            stable.dt,
+        )
+
+
+def test_t_final_not_whole_samples(stable):
+    with pytest.raises(ValueError, match="is not a whole number of samples"):
+        jm.simulate(stable, 1.0023)
+
+
+def test_noise_needs_key():
+    with pytest.raises(ValueError, match="pass key=jax.random.key"):
+        jm.simulate(jm.scenarios.wing_rock(noise_psd=1e-6, mu=85.0), 1.0)
