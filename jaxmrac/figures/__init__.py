@@ -16,6 +16,17 @@ from ._report import FigureReport as FigureReport
 # compiling the closed loop.
 FIGURES: dict[int, str] = {
     6: "jaxmrac.figures.fig06:reproduce",
+    7: "jaxmrac.figures.wing_rock_figs:reproduce_fig07_08",
+    8: "jaxmrac.figures.wing_rock_figs:reproduce_fig07_08",
+    9: "jaxmrac.figures.wing_rock_figs:reproduce_fig09_10",
+    10: "jaxmrac.figures.wing_rock_figs:reproduce_fig09_10",
+    11: "jaxmrac.figures.wing_rock_figs:reproduce_fig11_12",
+    12: "jaxmrac.figures.wing_rock_figs:reproduce_fig11_12",
+}
+
+#: extra reproductions that are not thesis figures (name -> "module:function")
+EXTRAS: dict[str, str] = {
+    "wing-rock-stability-map": "jaxmrac.figures.wing_rock_figs:reproduce_stability_map",
 }
 
 
@@ -23,5 +34,10 @@ def get(figure: int):
     """The reproduction function for thesis figure `figure`."""
     if figure not in FIGURES:
         raise ValueError(f"figure={figure} has no reproduction; available: {sorted(FIGURES)}")
-    mod, fn = FIGURES[figure].split(":")
+    return load(FIGURES[figure])
+
+
+def load(target: str):
+    """The function named by a ``"module:function"`` registry entry."""
+    mod, fn = target.split(":")
     return getattr(importlib.import_module(mod), fn)

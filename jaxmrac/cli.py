@@ -1,0 +1,70 @@
+"""Command line: `jaxmrac reproduce --figure N --out DIR` and `jaxmrac reproduce --all --out DIR`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="jaxmrac", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("reproduce", help="reproduce thesis figures into a folder")
+    g = r.add_mutually_exclusive_group(required=True)
+    g.add_argument("--figure", type=int, action="append", help="thesis figure number (repeatable)")
+    g.add_argument("--extra", action="append", help="a non-thesis reproduction, e.g. wing-rock-stability-map")
+    g.add_argument("--all", action="store_true", help="every thesis figure and extra")
+    g.add_argument("--list", action="store_true", help="list what can be reproduced")
+    r.add_argument("--out", default="figures", help="output folder (default: figures/)")
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    # Entry points that reproduce the thesis run in float64 (DESIGN.md §3); the library itself
+    # never flips the precision.
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from . import figures
+
+    if args.list:
+        for n in sorted(figures.FIGURES):
+            print(f"figure {n}: {figures.FIGURES[n]}")
+        for name, target in figures.EXTRAS.items():
+            print(f"extra {name}: {target}")
+        return 0
+    if args.all:
+        targets = [figures.FIGURES[n] for n in sorted(figures.FIGURES)]
+        targets += list(figures.EXTRAS.values())
+    elif args.figure:
+        unknown = [n for n in args.figure if n not in figures.FIGURES]
+        if unknown:  # a clear error before any work
+            print(f"no reproduction for figure {unknown}; available: {sorted(figures.FIGURES)}",
+                  file=sys.stderr)
+            return 2
+        targets = [figures.FIGURES[n] for n in args.figure]
+    else:
+        unknown = [e for e in args.extra if e not in figures.EXTRAS]
+        if unknown:
+            print(f"unknown extra {unknown}; available: {sorted(figures.EXTRAS)}", file=sys.stderr)
+            return 2
+        targets = [figures.EXTRAS[e] for e in args.extra]
+    seen, reports = set(), []
+    from tqdm import tqdm
+
+    todo = [t for t in targets if not (t in seen or seen.add(t))]
+    for target in tqdm(todo, desc="reproducing", unit="fig", disable=len(todo) < 2):
+        t0 = time.perf_counter()
+        report = figures.load(target)(args.out)
+        reports.append(report)
+        tqdm.write("\n".join(report.lines()) + f"\n  ({time.perf_counter() - t0:.1f} s)")
+    n_no = sum(not c.reproduces for r in reports for c in r.claims)
+    n_all = sum(len(r.claims) for r in reports)
+    print(f"\n{n_all - n_no} of {n_all} claims reproduce; figures in {args.out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

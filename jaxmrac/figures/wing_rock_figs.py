@@ -1,0 +1,224 @@
+r"""Thesis Figs. 7–12 (wing rock, §2.4) and the (κ, μ) stability map.
+
+Each reproduction runs the public API (`jaxmrac.scenarios.wing_rock`, `jaxmrac.simulate`),
+saves the figure and returns the numbers behind the thesis' statements:
+
+- Figs. 7–8: nominal control without Δ and x_d tracks the 60° step.
+- Figs. 9–10: with Δ and x_d the nominal control diverges; the thesis says the delay-line
+  adaptive control (κ = 8, μ = 70) stabilises it. As printed, it does not: it drifts and diverges
+  at t ≈ 14.6 s (robust to the potential reading, the observer rule and dt). The stability map
+  shows why: at κ = 8 the loop is bounded only for μ ≳ 75, so μ = 70 sits just past the edge.
+  We therefore also show μ = 85 (< μ̄ = 87.57), which stays bounded.
+- Figs. 11–12: the Kim et al. observer-state baseline (σ = 0.005 as printed) diverges, but with
+  the delay line's σ = 5e-5 it stays bounded as well, and the delay line with σ = 0.005 diverges:
+  the printed comparison differs in σ, and σ is what decides it here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import design, scenarios
+from ..plants.wing_rock import WingRock
+from ..sim.simulate import simulate
+from ._plot import mark_divergence, new_axes, save, until_divergence
+from ._report import Claim, FigureReport
+
+T_FINAL = 30.0
+T_MAP = 120.0
+MU_BOUNDED = 85.0  # the bounded configuration we show beside the printed one
+DEG = 180.0 / math.pi
+
+
+def _run(T=T_FINAL, **kw):
+    res = simulate(scenarios.wing_rock(**kw), T, save_every=4)
+    t = np.asarray(res.t)
+    return dict(
+        t=t,
+        phi=np.asarray(res.y_r[:, 0]) * DEG,
+        y_m=np.asarray(res.y_m[:, 0]) * DEG,
+        r=np.asarray(res.r[:, 0]) * DEG,
+        u=np.asarray(res.u[:, 0]),
+        u_ad=np.asarray(res.u_ad[:, 0]),
+        diverged=bool(res.diverged),
+        t_div=float(res.t_diverged),
+        max_err=float(res.metrics.max_abs_error) * DEG,
+    )
+
+
+def _plot_runs(runs, key, ylabel, title, out_dir, name, *, ref=None, ylim=None):
+    fig, ax = new_axes(title, "time (s)", ylabel)
+    if ref is not None:
+        ax.plot(ref["t"], ref["r"], "k--", lw=1, label="command r")
+        ax.plot(ref["t"], ref["y_m"], color="0.5", lw=1, label="reference model $y_m$ (2.13)")
+    for (label, run), color in zip(runs, ["C0", "C1", "C2", "C3"]):
+        ax.plot(run["t"], until_divergence(run["t"], run[key], run["t_div"]), color=color, label=label)
+        mark_divergence(ax, run["t_div"], label.split(" (")[0], color)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+    ax.legend(fontsize=8, loc="lower right")
+    return save(fig, out_dir, name)
+
+
+def reproduce_fig07_08(out_dir) -> FigureReport:
+    run = _run(uncertainty=False, unmodeled=False, adaptive=False)
+    p7 = _plot_runs(
+        [("nominal", run)], "phi", "bank angle φ (deg)",
+        "Fig. 7: nominal control, no uncertainty, no unmodeled dynamics", out_dir,
+        "fig07_nominal_bank_angle.png", ref=run,
+    )
+    p8 = _plot_runs(
+        [("nominal", run)], "u", "aileron u (rad)", "Fig. 8: nominal control input", out_dir,
+        "fig08_nominal_control.png",
+    )
+    final = float(run["phi"][-1])
+    return FigureReport(
+        "7-8",
+        [p7, p8],
+        [
+            Claim("final bank angle at t = 30 s (deg)", final, "tracks 60", abs(final - 60) < 0.5),
+            Claim("max |φ − y_m| (deg)", run["max_err"], None, run["max_err"] < 0.5,
+                  "sampled-data loop vs the continuous reference model"),
+            Claim("max |u| (rad)", float(np.max(np.abs(run["u"]))), None, True,
+                  "u(0) = K_r r0 = 2·60° = 2.09 rad"),
+        ],
+    )
+
+
+def reproduce_fig09_10(out_dir) -> FigureReport:
+    nominal = _run(adaptive=False)
+    printed = _run()
+    bounded = _run(mu=MU_BOUNDED)
+    runs = [
+        ("nominal", nominal),
+        ("adaptive, printed κ=8, μ=70", printed),
+        (f"adaptive, κ=8, μ={MU_BOUNDED:g}", bounded),
+    ]
+    title = "Fig. 9: bank angle with uncertainty Δ and unmodeled dynamics"
+    p9 = _plot_runs(runs, "phi", "bank angle φ (deg)", title, out_dir,
+                    "fig09_bank_angle_uncertain.png", ref=bounded, ylim=(-60, 150))
+    p10 = _plot_runs(runs, "u", "aileron u (rad)", "Fig. 10: control inputs", out_dir,
+                     "fig10_control_uncertain.png", ylim=(-8, 8))
+    return FigureReport(
+        "9-10",
+        [p9, p10],
+        [
+            Claim("nominal diverges (t_div, s)", nominal["t_div"], "goes unstable",
+                  nominal["diverged"]),
+            Claim("adaptive as printed (κ=8, μ=70) bounded over 30 s", not printed["diverged"],
+                  "stabilises", not printed["diverged"],
+                  f"diverges at t = {printed['t_div']:.2f} s; the stability map puts μ = 70 just "
+                  "below the bounded region (μ ≳ 75 at κ = 8)"),
+            Claim(f"adaptive κ=8, μ={MU_BOUNDED:g} bounded over 30 s", not bounded["diverged"],
+                  "stabilises", not bounded["diverged"],
+                  f"max |φ − y_m| = {bounded['max_err']:.2f} deg, final φ = "
+                  f"{bounded['phi'][-1]:.2f} deg"),
+        ],
+    )
+
+
+def reproduce_fig11_12(out_dir) -> FigureReport:
+    kim = _run(basis="observer-states", mu=MU_BOUNDED)  # σ = 0.005 as printed for Fig. 11
+    kim_same_sigma = _run(basis="observer-states", mu=MU_BOUNDED, sigma=0.05 / 1000)
+    delay = _run(mu=MU_BOUNDED)  # σ = 0.05/γ = 5e-5 as printed for Fig. 9
+    delay_kim_sigma = _run(mu=MU_BOUNDED, sigma=0.005)
+    runs = [
+        (f"Kim et al., observer states (σ=0.005, μ={MU_BOUNDED:g})", kim),
+        (f"delay line (σ=5e-5, μ={MU_BOUNDED:g})", delay),
+        (f"Kim et al., observer states (σ=5e-5, μ={MU_BOUNDED:g})", kim_same_sigma),
+    ]
+    title = "Fig. 11: observer-state basis (Ref [41]) vs tapped delay line"
+    p11 = _plot_runs(runs, "phi", "bank angle φ (deg)", title, out_dir,
+                     "fig11_bank_angle_kim_vs_delay.png", ref=delay, ylim=(-60, 150))
+    p12 = _plot_runs(runs, "u", "aileron u (rad)", "Fig. 12: control inputs", out_dir,
+                     "fig12_control_kim_vs_delay.png", ylim=(-8, 8))
+    return FigureReport(
+        "11-12",
+        [p11, p12],
+        [
+            Claim("Kim baseline with the printed σ = 0.005 diverges (t_div, s)", kim["t_div"],
+                  "goes unstable", kim["diverged"]),
+            Claim("delay line with its printed σ = 5e-5 bounded over 30 s", not delay["diverged"],
+                  "stable", not delay["diverged"]),
+            Claim("Kim baseline with the delay line's σ = 5e-5 diverges", kim_same_sigma["diverged"],
+                  "(implied: the basis makes the difference)", kim_same_sigma["diverged"],
+                  f"it stays bounded (max |φ − y_m| = {kim_same_sigma['max_err']:.1f} deg vs "
+                  f"{delay['max_err']:.1f} deg for the delay line), and the delay line with "
+                  f"σ = 0.005 diverges too (t = {delay_kim_sigma['t_div']:.2f} s): in this "
+                  "reproduction Fig. 11's difference comes from σ, not from the basis"),
+        ],
+    )
+
+
+def stability_map(kappas, mus, T=T_MAP):
+    r"""Divergence time of the delay-line adaptive wing rock over a (κ, μ) grid.
+
+    One vmapped batch over the observer gain $L(\kappa)$ and μ (both array leaves); μ ≥ μ̄
+    points are simulated too (the μ̄ check is overridden) so that the map shows the whole plane.
+
+    Returns:
+        (t_div, mu_bar): divergence times, shape `(len(kappas), len(mus))` (inf = bounded over
+        `T`), and μ̄(κ) for $Q_0 = I_2$, M = 1.
+    """
+    A, B, C = WingRock.nominal_model()
+    Kx = scenarios.wing_rock_design(8.0)["Kx"]
+    Ls = np.stack([design.observer_gain_kappa(A, B, C, Kx, k) for k in kappas])
+    mub = np.array([design.mu_bar(A - L @ C, B, C, np.eye(2)) for L in Ls])
+    base = scenarios.wing_rock(allow_mu_above_mu_bar=True)
+
+    def run(L, mu):
+        s = eqx.tree_at(lambda s: s.observer.L, base, L)
+        s = eqx.tree_at(lambda s: s.adaptive.mu, s, mu)
+        return simulate(s, T, save=False, save_every=100).metrics.t_diverged
+
+    f = jax.jit(jax.vmap(jax.vmap(run, in_axes=(None, 0)), in_axes=(0, None)))
+    return np.asarray(f(jnp.asarray(Ls), jnp.asarray(mus, dtype=float))), mub
+
+
+def reproduce_stability_map(out_dir) -> FigureReport:
+    import matplotlib.colors as mcolors
+
+    kappas = np.arange(2.0, 12.5, 0.5)
+    mus = np.geomspace(5.0, 250.0, 36)
+    t_div, mub = stability_map(kappas, mus)
+    fig, ax = new_axes(f"Wing rock: divergence time over {T_MAP:g} s (white: bounded)", "κ",
+                       "μ", figsize=(7.0, 5.0))
+    shown = np.where(np.isfinite(t_div), t_div, np.nan)
+    cmap = matplotlib_cmap()
+    im = ax.pcolormesh(kappas, mus, shown.T, shading="nearest", cmap=cmap,
+                       norm=mcolors.Normalize(0, T_MAP))
+    fig.colorbar(im, ax=ax, label="divergence time (s)")
+    ax.plot(kappas, mub, "k-", lw=2, label=r"$\bar\mu(\kappa)$ (Lemma 2.2.1, Fig. 6)")
+    ax.plot([8.0], [70.0], "r*", ms=14, label="printed: κ = 8, μ = 70")
+    ax.plot([8.0], [MU_BOUNDED], "g*", ms=12, label=f"κ = 8, μ = {MU_BOUNDED:g}")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8, loc="upper left")
+    path = save(fig, out_dir, "wing_rock_stability_map.png")
+    i8 = int(np.argmin(np.abs(kappas - 8.0)))
+    bounded_mus = mus[np.isinf(t_div[i8])]
+    lo = float(bounded_mus.min()) if bounded_mus.size else float("nan")
+    return FigureReport(
+        "stability map",
+        [path],
+        [
+            Claim("smallest bounded μ on the grid at κ = 8", lo, None, True,
+                  f"μ = 70 < {lo:.1f}: the printed configuration is past the edge"),
+            Claim("fraction of μ < μ̄ grid points that stay bounded",
+                  float(np.mean(np.isinf(t_div)[mus[None, :] < mub[:, None]])), None, True,
+                  "μ < μ̄ is the theorem's sufficient condition for UUB; small μ over-damps "
+                  "the weights (ζζᵀ/2μ) so the loop behaves like the nominal one and diverges"),
+        ],
+    )
+
+
+def matplotlib_cmap():
+    import matplotlib
+
+    cmap = matplotlib.colormaps["magma"].copy()
+    cmap.set_bad("white")
+    return cmap

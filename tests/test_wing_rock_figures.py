@@ -1,0 +1,69 @@
+"""Number-backed claims of thesis Figs. 7–12 (wing rock) and the CLI that reproduces them."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jaxmrac as jm
+from jaxmrac.cli import main
+
+
+def _run(T=30.0, **kw):
+    return jm.simulate(jm.scenarios.wing_rock(**kw), T, save=False, save_every=100)
+
+
+def test_fig9_nominal_with_uncertainty_diverges():
+    res = _run(adaptive=False)
+    assert bool(res.diverged) and float(res.t_diverged) < 10.0
+
+
+def test_fig9_delay_line_bounded_with_mu_85():
+    res = _run(mu=85.0)
+    assert not bool(res.diverged)
+    # bounded, not merely finite: the roll angle error stays below 45° over 30 s
+    assert float(res.metrics.max_abs_error) < math.radians(45.0)
+
+
+def test_fig9_printed_configuration_drifts_to_divergence():
+    # Does not reproduce the thesis' "stabilises": an independent reimplementation (issue 3)
+    # saw the printed κ = 8, μ = 70 drift to divergence within about 10–20 s, and so do we.
+    res = _run()
+    assert bool(res.diverged) and 10.0 < float(res.t_diverged) < 20.0
+
+
+def test_fig11_observer_state_baseline_diverges_with_printed_sigma():
+    assert bool(_run(basis="observer-states", sigma=0.005, mu=85.0).diverged)
+
+
+def test_fig11_difference_is_sigma_not_basis():
+    # Does not reproduce Fig. 11's reading: with equal σ both bases behave alike here.
+    assert not bool(_run(basis="observer-states", sigma=5e-5, mu=85.0).diverged)
+    assert bool(_run(basis="delay-line", sigma=0.005, mu=85.0).diverged)
+
+
+def test_classical_state_mrac_with_full_state_tracks():
+    # the state-feedback σ-MRAC sees the true state x: a sanity baseline that must be bounded
+    res = _run(basis="state-mrac")
+    assert not bool(res.diverged) and float(res.metrics.max_abs_error) < math.radians(5.0)
+
+
+@pytest.mark.slow
+def test_stability_map_edge_at_kappa_8():
+    from jaxmrac.figures.wing_rock_figs import stability_map
+
+    t_div, mub = stability_map(np.array([6.0, 8.0]), np.array([40.0, 70.0, 85.0]), T=60.0)
+    # κ = 8: μ = 40, 70 diverge; μ = 85 (< μ̄ = 87.57) stays bounded
+    assert np.isfinite(t_div[1, 0]) and np.isfinite(t_div[1, 1]) and np.isinf(t_div[1, 2])
+    np.testing.assert_allclose(mub[1], 87.59, rtol=5e-3)  # thesis number
+
+
+def test_cli_reproduces_figure_6(tmp_path, capsys):
+    assert main(["reproduce", "--figure", "6", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "fig06_mu_bar_vs_kappa.png").stat().st_size > 10_000
+    assert "87.5" in capsys.readouterr().out
+
+
+def test_cli_unknown_figure_is_a_clear_error(tmp_path, capsys):
+    assert main(["reproduce", "--figure", "99", "--out", str(tmp_path)]) == 2
+    assert "no reproduction for figure [99]" in capsys.readouterr().err
