@@ -1,0 +1,417 @@
+"""Tests of the differentiable PDRE (2.24)-(2.25) and mu_bar in JAX (`jaxmrac.design._pdre_jax`).
+
+References are independent of the module: SciPy's ordered real Schur form of the Hamiltonian
+(2.30) (Potter's method) for P, and a bisection on "the Hamiltonian has no eigenvalue on the
+imaginary axis" (`numpy.linalg.eigvals`) for mu_bar. Derivatives are checked against central
+finite differences of the forward solve and against each other (forward vs reverse mode).
+All random systems come from `numpy.random.default_rng(seed)` with the seed in the test id.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+
+from jaxmrac.design._pdre_jax import (
+    mu_bar_jax,
+    observer_gain_kappa_jax,
+    pdre_residual,
+    solve_pdre_jax,
+)
+
+# --------------------------------------------------------------------------------------------
+# references and fixtures
+# --------------------------------------------------------------------------------------------
+
+A_WR = np.array([[0.0, 1.0], [0.0, 0.0]])
+B_WR = np.array([[0.0], [1.0]])
+C_WR = np.array([[1.0, 0.0]])
+KX_WR = np.array([[2.0, 2.0976]])
+
+
+def wing_rock_Ae(kappa, dtype=jnp.float64):
+    """A_e = A - L(kappa) C of §2.4 (M = 1, so C_e = C), built in JAX from kappa."""
+    A, B, C, Kx = (jnp.asarray(x, dtype) for x in (A_WR, B_WR, C_WR, KX_WR))
+    return A - observer_gain_kappa_jax(A, B, C, Kx, jnp.asarray(kappa, dtype)) @ C
+
+
+def hamiltonian(Ae, B, Ce, Q0, mu):
+    F = Ae - mu * B @ Ce
+    return np.block([[F, mu * B @ B.T], [-(Q0 + mu * Ce.T @ Ce), -F.T]])
+
+
+def potter_scipy(Ae, B, Ce, Q0, mu):
+    """Stabilising solution by the ordered real Schur form (stable eigenvalues first)."""
+    n = Ae.shape[0]
+    _, U, sdim = scipy.linalg.schur(hamiltonian(Ae, B, Ce, Q0, mu), sort="lhp")
+    assert sdim == n
+    P = np.linalg.solve(U[:n, :n].T, U[n:, :n].T).T
+    return 0.5 * (P + P.T)
+
+
+def mu_bar_bisection(Ae, B, Ce, Q0, iters=100):
+    """Lemma 2.2.1 literally: the largest mu whose Hamiltonian has no imaginary eigenvalue."""
+
+    def feasible(mu):
+        ev = np.linalg.eigvals(hamiltonian(Ae, B, Ce, Q0, mu))
+        return np.min(np.abs(ev.real)) > 1e-8 * np.max(np.abs(ev))
+
+    hi = 1.0
+    while feasible(hi):
+        hi *= 2.0
+    lo = 0.0
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
+    return lo
+
+
+def random_system(seed, n, m):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A -= (np.max(np.linalg.eigvals(A).real) + 0.5) * np.eye(n)
+    B = rng.standard_normal((n, m))
+    Ce = rng.standard_normal((m, n))
+    G = rng.standard_normal((n, n))
+    Q0 = G @ G.T / n + 0.5 * np.eye(n)
+    return A, B, Ce, Q0
+
+
+SYSTEMS = [(0, 2, 1), (1, 3, 1), (2, 4, 2), (3, 5, 2), (4, 6, 1), (5, 6, 3)]
+
+
+def rel(a, b):
+    return float(np.linalg.norm(np.asarray(a) - np.asarray(b)) / np.linalg.norm(np.asarray(b)))
+
+
+# --------------------------------------------------------------------------------------------
+# forward pass
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed,n,m", SYSTEMS)
+@pytest.mark.parametrize("frac", [0.3, 0.99])
+def test_solve_matches_scipy_potter(seed, n, m, frac):
+    Ae, B, Ce, Q0 = random_system(seed, n, m)
+    mu = frac * mu_bar_bisection(Ae, B, Ce, Q0)
+    P, ok = solve_pdre_jax(Ae, B, Ce, Q0, mu, return_info=True)
+    assert bool(ok) and P.shape == (n, n) and P.dtype == jnp.float64
+    assert rel(P, potter_scipy(Ae, B, Ce, Q0, mu)) < 1e-8
+    P = np.asarray(P)
+    assert np.linalg.norm(pdre_residual(P, Ae, B, Ce, Q0, mu)) < 1e-9 * np.linalg.norm(P)
+    assert np.array_equal(P, P.T)
+    assert np.linalg.eigvalsh(P)[0] > 0
+    Ac = Ae - mu * B @ (Ce - B.T @ P)
+    assert np.max(np.linalg.eigvals(Ac).real) < 0
+
+
+def test_solve_large_n_uses_sign_lyapunov():
+    # n = 20 > 16: the polishing and tangent Lyapunov solves take the sign-iteration path.
+    Ae, B, Ce, Q0 = random_system(11, 20, 2)
+    mu = 0.5 * mu_bar_bisection(Ae, B, Ce, Q0, iters=60)
+    P = solve_pdre_jax(Ae, B, Ce, Q0, mu)
+    assert rel(P, potter_scipy(Ae, B, Ce, Q0, mu)) < 1e-8
+    assert np.linalg.norm(pdre_residual(np.asarray(P), Ae, B, Ce, Q0, mu)) < 1e-9 * np.linalg.norm(
+        P
+    )
+    W = np.random.default_rng(12).standard_normal((20, 20))
+    f = lambda mu: jnp.sum(W * solve_pdre_jax(Ae, B, Ce, Q0, mu))
+    h = 1e-5 * mu
+    assert float(jax.grad(f)(mu)) == pytest.approx(float((f(mu + h) - f(mu - h)) / (2 * h)), 1e-6)
+
+
+@pytest.mark.parametrize("seed,n,m", SYSTEMS)
+def test_mu_bar_matches_hamiltonian_bisection(seed, n, m):
+    Ae, B, Ce, Q0 = random_system(seed, n, m)
+    mb, ok = mu_bar_jax(Ae, B, Ce, Q0, return_info=True)
+    assert bool(ok) and mb.shape == () and mb.dtype == jnp.float64
+    assert float(mb) == pytest.approx(mu_bar_bisection(Ae, B, Ce, Q0), rel=1e-8)
+
+
+def test_mu_bar_lightly_damped_modes():
+    # Three modes with damping ratio 1e-3: Phi peaks in bands 0.1 % wide.
+    blocks = [np.array([[0.0, 1.0], [-(w**2), -2e-3 * w]]) for w in (0.7, 3.1, 11.0)]
+    Ae = scipy.linalg.block_diag(*blocks)
+    rng = np.random.default_rng(21)
+    B, Ce = rng.standard_normal((6, 1)), rng.standard_normal((1, 6))
+    mb, ok = mu_bar_jax(Ae, B, Ce, np.eye(6), return_info=True)
+    assert bool(ok)
+    assert float(mb) == pytest.approx(mu_bar_bisection(Ae, B, Ce, np.eye(6)), rel=1e-6)
+
+
+def test_wing_rock_mu_bar_thesis_numbers():
+    # §2.4 / Fig. 6: mu_bar = 87.59 for kappa = 8 (M = 1, Q0 = I2).
+    Q0 = jnp.eye(2)
+    mb8 = float(mu_bar_jax(wing_rock_Ae(8.0), B_WR, C_WR, Q0))
+    mb10 = float(mu_bar_jax(wing_rock_Ae(10.0), B_WR, C_WR, Q0))
+    assert mb8 == pytest.approx(87.59, rel=5e-3)
+    assert mb8 == pytest.approx(
+        mu_bar_bisection(np.asarray(wing_rock_Ae(8.0)), B_WR, C_WR, np.eye(2)), rel=1e-9
+    )
+    assert mb10 == pytest.approx(
+        mu_bar_bisection(np.asarray(wing_rock_Ae(10.0)), B_WR, C_WR, np.eye(2)), rel=1e-9
+    )
+    assert mb8 == pytest.approx(87.5679, rel=1e-5) and mb10 == pytest.approx(136.9538, rel=1e-5)
+
+
+def test_mu_bar_infinite_when_N0_vanishes():
+    # Remark 2.2.5: C_e^T = P0 B makes N = 0 for every mu, so mu_bar = inf (and d mu_bar = 0).
+    Ae, B, _, Q0 = random_system(7, 3, 1)
+    P0 = scipy.linalg.solve_continuous_lyapunov(Ae.T, -Q0)
+    Ce = (P0 @ B).T
+    mb, ok = mu_bar_jax(Ae, B, Ce, Q0, return_info=True)
+    assert bool(ok) and float(mb) == np.inf
+    g = jax.grad(lambda a: mu_bar_jax(a, B, Ce, Q0))(jnp.asarray(Ae))
+    assert np.all(np.asarray(g) == 0.0)
+    P = solve_pdre_jax(Ae, B, Ce, Q0, 1e3)
+    assert rel(P, P0) < 1e-9
+
+
+def test_observer_gain_kappa_jax():
+    for kappa in (8.0, 10.0):
+        L = observer_gain_kappa_jax(A_WR, B_WR, C_WR, KX_WR, kappa)
+        assert L.shape == (2, 1)
+        np.testing.assert_allclose(L[:, 0], [2.0976 * kappa, 2.0 * kappa**2], rtol=1e-13)
+    # a 3-state system: eig(A - L C) = kappa eig(A - B Kx)
+    rng = np.random.default_rng(5)
+    A, B, C = rng.standard_normal((3, 3)), rng.standard_normal((3, 1)), rng.standard_normal((1, 3))
+    Kx = scipy.signal.place_poles(A, B, [-1.0, -2.0, -3.0]).gain_matrix
+    L = np.asarray(observer_gain_kappa_jax(A, B, C, Kx, 4.0))
+    np.testing.assert_allclose(
+        np.sort(np.linalg.eigvals(A - L @ C).real), [-12.0, -8.0, -4.0], rtol=1e-9
+    )
+    with pytest.raises(ValueError, match="single-output"):
+        observer_gain_kappa_jax(A, B, np.eye(3)[:2], Kx, 4.0)
+    with pytest.raises(ValueError, match="kappa must be a finite number > 0"):
+        observer_gain_kappa_jax(A, B, C, Kx, -1.0)
+
+
+# --------------------------------------------------------------------------------------------
+# transforms
+# --------------------------------------------------------------------------------------------
+
+
+def test_jit_equals_eager():
+    Ae, B, Ce, Q0 = random_system(2, 4, 2)
+    mu = 0.5 * float(mu_bar_jax(Ae, B, Ce, Q0))
+    P_eager = solve_pdre_jax(Ae, B, Ce, Q0, mu)
+    P_jit = jax.jit(solve_pdre_jax)(Ae, B, Ce, Q0, mu)
+    np.testing.assert_allclose(P_jit, P_eager, rtol=1e-12, atol=0)
+    mb_eager = mu_bar_jax(Ae, B, Ce, Q0)
+    mb_jit = jax.jit(mu_bar_jax)(Ae, B, Ce, Q0)
+    assert float(mb_jit) == pytest.approx(float(mb_eager), rel=1e-12)
+
+
+def test_vmap_over_mu_equals_loop():
+    Ae, B, Q0 = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2)
+    mus = jnp.array([1.0, 20.0, 50.0, 70.0, 85.0, 90.0])  # the last one is beyond mu_bar
+    P_v, ok_v = jax.vmap(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True))(mus)
+    assert P_v.shape == (6, 2, 2) and ok_v.shape == (6,)
+    for i, mu in enumerate(mus):
+        P, ok = solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True)
+        assert bool(ok_v[i]) == bool(ok)
+        np.testing.assert_allclose(P_v[i], P, rtol=1e-12, atol=0)
+    assert np.array_equal(np.asarray(ok_v), [True] * 5 + [False])
+
+
+def test_vmap_mu_bar_over_kappa_equals_loop():
+    kappas = jnp.array([2.0, 5.0, 8.0, 12.0])
+    f = lambda k: mu_bar_jax(wing_rock_Ae(k), B_WR, C_WR, jnp.eye(2))
+    batched = jax.vmap(f)(kappas)
+    np.testing.assert_allclose(batched, [float(f(k)) for k in kappas], rtol=1e-12)
+    assert np.all(np.diff(np.asarray(batched)) > 0)  # Fig. 6: mu_bar grows with kappa
+
+
+# --------------------------------------------------------------------------------------------
+# derivatives (central differences of the forward solve; step and tolerance stated per test)
+# --------------------------------------------------------------------------------------------
+
+
+def test_dP_dmu_matches_central_differences():
+    Ae, B, Q0, mu = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2), 70.0
+    f = lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu)
+    h = 1e-4 * mu  # truncation ~h^2 P''' ~ 1e-9, round-off ~eps |P| / h ~ 1e-13
+    fd = (f(mu + h) - f(mu - h)) / (2 * h)
+    np.testing.assert_allclose(jax.jacfwd(f)(mu), fd, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(jax.jacrev(f)(mu), fd, rtol=1e-7, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed,n,m", SYSTEMS[:4])
+def test_dP_dL_matches_central_differences(seed, n, m):
+    # P as a function of the observer gain through A_e = A - L C (C: n_y x n, here n_y = m).
+    Ae, B, Ce, Q0 = random_system(seed, n, m)
+    rng = np.random.default_rng(100 + seed)
+    C = rng.standard_normal((m, n))
+    L0 = 0.1 * rng.standard_normal((n, m))
+    A = Ae + L0 @ C
+    mu = 0.5 * mu_bar_bisection(Ae, B, Ce, Q0)
+    f = lambda L: solve_pdre_jax(A - L @ C, B, Ce, Q0, mu)
+    J = jax.jacfwd(f)(jnp.asarray(L0))  # (n, n, n, m)
+    h = 1e-6
+    for i in range(n):
+        for j in range(m):
+            E = np.zeros((n, m))
+            E[i, j] = h
+            fd = (f(L0 + E) - f(L0 - E)) / (2 * h)
+            np.testing.assert_allclose(J[:, :, i, j], fd, rtol=1e-6, atol=1e-7 * np.abs(fd).max())
+
+
+@pytest.mark.parametrize("seed,n,m", SYSTEMS[1:4])
+def test_reverse_mode_matches_forward_mode_all_inputs(seed, n, m):
+    # <grad s, d> (reverse) == jvp(s)(d) (forward) == central difference, for
+    # s = sum(W * P) and random directions d in (Ae, B, Ce, Q0 (symmetric), mu).
+    Ae, B, Ce, Q0 = random_system(seed, n, m)
+    mu = 0.5 * mu_bar_bisection(Ae, B, Ce, Q0)
+    rng = np.random.default_rng(200 + seed)
+    W = rng.standard_normal((n, n))
+    x = tuple(jnp.asarray(v) for v in (Ae, B, Ce, Q0, mu))
+    d = [rng.standard_normal(np.shape(v)) for v in x]
+    d[3] = d[3] + d[3].T
+    d = tuple(jnp.asarray(v) for v in d)
+    s = lambda *x: jnp.sum(W * solve_pdre_jax(*x))
+    grads = jax.grad(s, argnums=(0, 1, 2, 3, 4))(*x)
+    rev = sum(float(jnp.sum(g * t)) for g, t in zip(grads, d))
+    _, fwd = jax.jvp(s, x, d)
+    h = 1e-6
+    fd = (s(*(a + h * t for a, t in zip(x, d))) - s(*(a - h * t for a, t in zip(x, d)))) / (2 * h)
+    assert float(fwd) == pytest.approx(rev, rel=1e-10)
+    assert float(fwd) == pytest.approx(float(fd), rel=1e-6)
+
+
+def test_second_derivative_in_mu():
+    Ae, B, Q0 = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2)
+    f = lambda mu: jnp.trace(solve_pdre_jax(Ae, B, C_WR, Q0, mu))
+    h = 1e-3 * 70.0
+    fd = (f(70.0 + h) - 2 * f(70.0) + f(70.0 - h)) / h**2
+    assert float(jax.hessian(f)(70.0)) == pytest.approx(float(fd), rel=1e-4)
+
+
+def test_dmubar_dkappa_matches_central_differences():
+    f = lambda k: mu_bar_jax(wing_rock_Ae(k), B_WR, C_WR, jnp.eye(2))
+    g_rev, g_fwd = float(jax.grad(f)(8.0)), float(jax.jacfwd(f)(8.0))
+    h = 1e-4 * 8.0  # mu_bar is accurate to ~1e-14 relative: FD round-off ~1e-10
+    fd = float((f(8.0 + h) - f(8.0 - h)) / (2 * h))
+    assert g_rev == pytest.approx(fd, rel=1e-7)
+    assert g_fwd == pytest.approx(g_rev, rel=1e-12)
+    assert g_rev == pytest.approx(21.9492, rel=1e-5)
+    # independent route: central differences of the SciPy bisection (h = 1e-2: its ~1e-12
+    # relative resolution then costs ~1e-8 in the quotient; truncation ~1e-7)
+    ref = lambda k: mu_bar_bisection(np.asarray(wing_rock_Ae(k)), B_WR, C_WR, np.eye(2))
+    h = 1e-2
+    assert g_rev == pytest.approx((ref(8.0 + h) - ref(8.0 - h)) / (2 * h), rel=1e-6)
+
+
+@pytest.mark.parametrize("seed,n,m", [(2, 4, 2), (5, 6, 3), (3, 5, 2)])
+def test_dmubar_all_inputs_matches_central_differences(seed, n, m):
+    # Several inputs: the envelope derivative uses the eigenvector of lambda_max Phi(w*).
+    Ae, B, Ce, Q0 = random_system(seed, n, m)
+    rng = np.random.default_rng(300 + seed)
+    x = tuple(jnp.asarray(v) for v in (Ae, B, Ce, Q0))
+    d = [rng.standard_normal(np.shape(v)) for v in x]
+    d[3] = d[3] + d[3].T
+    d = tuple(jnp.asarray(v) for v in d)
+    f = lambda *x: mu_bar_jax(*x)
+    mb, fwd = jax.jvp(f, x, d)
+    grads = jax.grad(f, argnums=(0, 1, 2, 3))(*x)
+    rev = sum(float(jnp.sum(g * t)) for g, t in zip(grads, d))
+    h = 1e-5
+    fd = (f(*(a + h * t for a, t in zip(x, d))) - f(*(a - h * t for a, t in zip(x, d)))) / (2 * h)
+    assert float(fwd) == pytest.approx(rev, rel=1e-10)
+    assert float(fwd) == pytest.approx(float(fd), rel=1e-6, abs=1e-9 * float(mb))
+
+
+# --------------------------------------------------------------------------------------------
+# float32
+# --------------------------------------------------------------------------------------------
+
+
+def test_float32_agrees_with_float64():
+    # Stated tolerance: 1e-4 relative for P (mu = 70, 80 % of mu_bar), 1e-5 for mu_bar,
+    # 1e-3 for the derivatives.
+    Ae32, Ae64 = wing_rock_Ae(8.0, jnp.float32), wing_rock_Ae(8.0)
+    B32, C32, Q32 = (jnp.asarray(x, jnp.float32) for x in (B_WR, C_WR, np.eye(2)))
+    P32, ok = solve_pdre_jax(Ae32, B32, C32, Q32, jnp.float32(70.0), return_info=True)
+    P64 = solve_pdre_jax(Ae64, B_WR, C_WR, np.eye(2), 70.0)
+    assert bool(ok) and P32.dtype == jnp.float32
+    assert rel(P32, P64) < 1e-4
+    mb32 = mu_bar_jax(Ae32, B32, C32, Q32)
+    assert mb32.dtype == jnp.float32
+    assert float(mb32) == pytest.approx(87.567914, rel=1e-5)
+    f32 = lambda k: mu_bar_jax(wing_rock_Ae(k, jnp.float32), B32, C32, Q32)
+    g32 = jax.grad(f32)(jnp.float32(8.0))
+    assert g32.dtype == jnp.float32 and float(g32) == pytest.approx(21.9492, rel=1e-3)
+    d32 = jax.grad(lambda mu: jnp.trace(solve_pdre_jax(Ae32, B32, C32, Q32, mu)))(jnp.float32(70.0))
+    d64 = jax.grad(lambda mu: jnp.trace(solve_pdre_jax(Ae64, B_WR, C_WR, np.eye(2), mu)))(70.0)
+    assert d32.dtype == jnp.float32 and float(d32) == pytest.approx(float(d64), rel=1e-3)
+
+
+# --------------------------------------------------------------------------------------------
+# failure paths
+# --------------------------------------------------------------------------------------------
+
+
+def test_failure_flag_beyond_mu_bar():
+    Ae, B, Q0 = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2)
+    mb = float(mu_bar_jax(Ae, B, C_WR, Q0))
+    for mu in (1.001 * mb, 2.0 * mb, 1e3 * mb):
+        P, ok = solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True)
+        assert not bool(ok) and np.all(np.isnan(np.asarray(P)))
+        P, ok = jax.jit(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True))(mu)
+        assert not bool(ok) and np.all(np.isnan(np.asarray(P)))
+    P, ok = solve_pdre_jax(Ae, B, C_WR, Q0, 0.999 * mb, return_info=True)
+    assert bool(ok)
+    msg = "no positive-definite stabilising solution"
+    with pytest.raises(Exception, match=msg):
+        solve_pdre_jax(Ae, B, C_WR, Q0, 1.01 * mb)
+    with pytest.raises(Exception, match=msg):
+        jax.jit(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu))(1.01 * mb)
+    with pytest.raises(Exception, match=msg):  # one failing element of a batch
+        jax.vmap(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu))(jnp.array([10.0, 1.01 * mb]))
+
+
+def test_failed_elements_do_not_poison_a_masked_gradient():
+    Ae, B, Q0 = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2)
+
+    def loss(mus):
+        P, ok = jax.vmap(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True))(mus)
+        P = jnp.where(ok[:, None, None], P, 0.0)
+        return jnp.sum(jnp.where(ok, jnp.trace(P @ P, axis1=1, axis2=2), 0.0))
+
+    mus = jnp.array([50.0, 100.0])
+    for g in (jax.grad(loss)(mus), jax.jacfwd(loss)(mus)):
+        assert np.all(np.isfinite(np.asarray(g))) and float(g[1]) == 0.0 and float(g[0]) > 0
+
+
+def test_non_hurwitz_Ae_is_flagged_under_jit_and_rejected_eagerly():
+    Ae = np.array([[0.5, 1.0], [0.0, -1.0]])
+    f = jax.jit(lambda Ae: solve_pdre_jax(Ae, B_WR, C_WR, jnp.eye(2), 1.0, return_info=True))
+    P, ok = f(Ae)
+    assert not bool(ok) and np.all(np.isnan(np.asarray(P)))
+    mb, ok = jax.jit(lambda Ae: mu_bar_jax(Ae, B_WR, C_WR, jnp.eye(2), return_info=True))(Ae)
+    assert not bool(ok) and np.isnan(float(mb))
+    with pytest.raises(ValueError, match="Ae must be Hurwitz"):
+        solve_pdre_jax(Ae, B_WR, C_WR, np.eye(2), 1.0)
+    with pytest.raises(ValueError, match="Ae must be Hurwitz"):
+        mu_bar_jax(Ae, B_WR, C_WR, np.eye(2))
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"Ae": np.ones((2, 3))}, "Ae must be square"),
+        ({"B": np.ones((3, 1))}, "B must have 2 rows"),
+        ({"Ce": np.ones((1, 3))}, r"Ce must be \(m, n\) = \(1, 2\)"),
+        ({"Q0": np.eye(3)}, r"Q0 must be \(2, 2\)"),
+        ({"Q0": np.array([[1.0, 0.5], [0.0, 1.0]])}, "Q0 must be symmetric"),
+        ({"Q0": -np.eye(2)}, "Q0 must be positive definite"),
+        ({"Ae": np.array([[np.nan, 1.0], [-1.0, -1.0]])}, "Ae has NaN or inf"),
+        ({"mu": 0.0}, "mu must be a finite number > 0"),
+        ({"mu": np.ones(2)}, "mu must be a scalar"),
+    ],
+)
+def test_bad_input_raises_before_computing(kwargs, match):
+    args = {"Ae": np.asarray(wing_rock_Ae(8.0)), "B": B_WR, "Ce": C_WR, "Q0": np.eye(2), "mu": 1.0}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        solve_pdre_jax(**args)
