@@ -13,7 +13,9 @@ def _parser():
     r = sub.add_parser("reproduce", help="reproduce thesis figures into a folder")
     g = r.add_mutually_exclusive_group(required=True)
     g.add_argument("--figure", type=int, action="append", help="thesis figure number (repeatable)")
-    g.add_argument("--extra", action="append", help="a non-thesis reproduction, e.g. wing-rock-stability-map")
+    g.add_argument(
+        "--extra", action="append", help="a non-thesis reproduction, e.g. wing-rock-stability-map"
+    )
     g.add_argument("--all", action="store_true", help="every thesis figure and extra")
     g.add_argument("--list", action="store_true", help="list what can be reproduced")
     r.add_argument("--out", default="figures", help="output folder (default: figures/)")
@@ -41,8 +43,10 @@ def main(argv=None) -> int:
     elif args.figure:
         unknown = [n for n in args.figure if n not in figures.FIGURES]
         if unknown:  # a clear error before any work
-            print(f"no reproduction for figure {unknown}; available: {sorted(figures.FIGURES)}",
-                  file=sys.stderr)
+            print(
+                f"no reproduction for figure {unknown}; available: {sorted(figures.FIGURES)}",
+                file=sys.stderr,
+            )
             return 2
         targets = [figures.FIGURES[n] for n in args.figure]
     else:

@@ -57,7 +57,9 @@ def _plot_runs(runs, key, ylabel, title, out_dir, name, *, ref=None, ylim=None):
         ax.plot(ref["t"], ref["r"], "k--", lw=1, label="command r")
         ax.plot(ref["t"], ref["y_m"], color="0.5", lw=1, label="reference model $y_m$ (2.13)")
     for (label, run), color in zip(runs, ["C0", "C1", "C2", "C3"]):
-        ax.plot(run["t"], until_divergence(run["t"], run[key], run["t_div"]), color=color, label=label)
+        ax.plot(
+            run["t"], until_divergence(run["t"], run[key], run["t_div"]), color=color, label=label
+        )
         mark_divergence(ax, run["t_div"], label.split(" (")[0], color)
     if ylim is not None:
         ax.set_ylim(*ylim)
@@ -68,12 +70,20 @@ def _plot_runs(runs, key, ylabel, title, out_dir, name, *, ref=None, ylim=None):
 def reproduce_fig07_08(out_dir) -> FigureReport:
     run = _run(uncertainty=False, unmodeled=False, adaptive=False)
     p7 = _plot_runs(
-        [("nominal", run)], "phi", "bank angle φ (deg)",
-        "Fig. 7: nominal control, no uncertainty, no unmodeled dynamics", out_dir,
-        "fig07_nominal_bank_angle.png", ref=run,
+        [("nominal", run)],
+        "phi",
+        "bank angle φ (deg)",
+        "Fig. 7: nominal control, no uncertainty, no unmodeled dynamics",
+        out_dir,
+        "fig07_nominal_bank_angle.png",
+        ref=run,
     )
     p8 = _plot_runs(
-        [("nominal", run)], "u", "aileron u (rad)", "Fig. 8: nominal control input", out_dir,
+        [("nominal", run)],
+        "u",
+        "aileron u (rad)",
+        "Fig. 8: nominal control input",
+        out_dir,
         "fig08_nominal_control.png",
     )
     final = float(run["phi"][-1])
@@ -82,10 +92,20 @@ def reproduce_fig07_08(out_dir) -> FigureReport:
         [p7, p8],
         [
             Claim("final bank angle at t = 30 s (deg)", final, "tracks 60", abs(final - 60) < 0.5),
-            Claim("max |φ − y_m| (deg)", run["max_err"], None, run["max_err"] < 0.5,
-                  "sampled-data loop vs the continuous reference model"),
-            Claim("max |u| (rad)", float(np.max(np.abs(run["u"]))), None, True,
-                  "u(0) = K_r r0 = 2·60° = 2.09 rad"),
+            Claim(
+                "max |φ − y_m| (deg)",
+                run["max_err"],
+                None,
+                run["max_err"] < 0.5,
+                "sampled-data loop vs the continuous reference model",
+            ),
+            Claim(
+                "max |u| (rad)",
+                float(np.max(np.abs(run["u"]))),
+                None,
+                True,
+                "u(0) = K_r r0 = 2·60° = 2.09 rad",
+            ),
         ],
     )
 
@@ -100,24 +120,51 @@ def reproduce_fig09_10(out_dir) -> FigureReport:
         (f"adaptive, κ=8, μ={MU_BOUNDED:g}", bounded),
     ]
     title = "Fig. 9: bank angle with uncertainty Δ and unmodeled dynamics"
-    p9 = _plot_runs(runs, "phi", "bank angle φ (deg)", title, out_dir,
-                    "fig09_bank_angle_uncertain.png", ref=bounded, ylim=(-60, 150))
-    p10 = _plot_runs(runs, "u", "aileron u (rad)", "Fig. 10: control inputs", out_dir,
-                     "fig10_control_uncertain.png", ylim=(-8, 8))
+    p9 = _plot_runs(
+        runs,
+        "phi",
+        "bank angle φ (deg)",
+        title,
+        out_dir,
+        "fig09_bank_angle_uncertain.png",
+        ref=bounded,
+        ylim=(-60, 150),
+    )
+    p10 = _plot_runs(
+        runs,
+        "u",
+        "aileron u (rad)",
+        "Fig. 10: control inputs",
+        out_dir,
+        "fig10_control_uncertain.png",
+        ylim=(-8, 8),
+    )
     return FigureReport(
         "9-10",
         [p9, p10],
         [
-            Claim("nominal diverges (t_div, s)", nominal["t_div"], "goes unstable",
-                  nominal["diverged"]),
-            Claim("adaptive as printed (κ=8, μ=70) bounded over 30 s", not printed["diverged"],
-                  "stabilises", not printed["diverged"],
-                  f"diverges at t = {printed['t_div']:.2f} s; the stability map puts μ = 70 just "
-                  "below the bounded region (μ ≳ 75 at κ = 8)"),
-            Claim(f"adaptive κ=8, μ={MU_BOUNDED:g} bounded over 30 s", not bounded["diverged"],
-                  "stabilises", not bounded["diverged"],
-                  f"max |φ − y_m| = {bounded['max_err']:.2f} deg, final φ = "
-                  f"{bounded['phi'][-1]:.2f} deg"),
+            Claim(
+                "nominal diverges (t_div, s)",
+                nominal["t_div"],
+                "goes unstable",
+                nominal["diverged"],
+            ),
+            Claim(
+                "adaptive as printed (κ=8, μ=70) bounded over 30 s",
+                not printed["diverged"],
+                "stabilises",
+                not printed["diverged"],
+                f"diverges at t = {printed['t_div']:.2f} s; the stability map puts μ = 70 just "
+                "below the bounded region (μ ≳ 75 at κ = 8)",
+            ),
+            Claim(
+                f"adaptive κ=8, μ={MU_BOUNDED:g} bounded over 30 s",
+                not bounded["diverged"],
+                "stabilises",
+                not bounded["diverged"],
+                f"max |φ − y_m| = {bounded['max_err']:.2f} deg, final φ = "
+                f"{bounded['phi'][-1]:.2f} deg",
+            ),
         ],
     )
 
@@ -133,24 +180,51 @@ def reproduce_fig11_12(out_dir) -> FigureReport:
         (f"Kim et al., observer states (σ=5e-5, μ={MU_BOUNDED:g})", kim_same_sigma),
     ]
     title = "Fig. 11: observer-state basis (Ref [41]) vs tapped delay line"
-    p11 = _plot_runs(runs, "phi", "bank angle φ (deg)", title, out_dir,
-                     "fig11_bank_angle_kim_vs_delay.png", ref=delay, ylim=(-60, 150))
-    p12 = _plot_runs(runs, "u", "aileron u (rad)", "Fig. 12: control inputs", out_dir,
-                     "fig12_control_kim_vs_delay.png", ylim=(-8, 8))
+    p11 = _plot_runs(
+        runs,
+        "phi",
+        "bank angle φ (deg)",
+        title,
+        out_dir,
+        "fig11_bank_angle_kim_vs_delay.png",
+        ref=delay,
+        ylim=(-60, 150),
+    )
+    p12 = _plot_runs(
+        runs,
+        "u",
+        "aileron u (rad)",
+        "Fig. 12: control inputs",
+        out_dir,
+        "fig12_control_kim_vs_delay.png",
+        ylim=(-8, 8),
+    )
     return FigureReport(
         "11-12",
         [p11, p12],
         [
-            Claim("Kim baseline with the printed σ = 0.005 diverges (t_div, s)", kim["t_div"],
-                  "goes unstable", kim["diverged"]),
-            Claim("delay line with its printed σ = 5e-5 bounded over 30 s", not delay["diverged"],
-                  "stable", not delay["diverged"]),
-            Claim("Kim baseline with the delay line's σ = 5e-5 diverges", kim_same_sigma["diverged"],
-                  "(implied: the basis makes the difference)", kim_same_sigma["diverged"],
-                  f"it stays bounded (max |φ − y_m| = {kim_same_sigma['max_err']:.1f} deg vs "
-                  f"{delay['max_err']:.1f} deg for the delay line), and the delay line with "
-                  f"σ = 0.005 diverges too (t = {delay_kim_sigma['t_div']:.2f} s): in this "
-                  "reproduction Fig. 11's difference comes from σ, not from the basis"),
+            Claim(
+                "Kim baseline with the printed σ = 0.005 diverges (t_div, s)",
+                kim["t_div"],
+                "goes unstable",
+                kim["diverged"],
+            ),
+            Claim(
+                "delay line with its printed σ = 5e-5 bounded over 30 s",
+                not delay["diverged"],
+                "stable",
+                not delay["diverged"],
+            ),
+            Claim(
+                "Kim baseline with the delay line's σ = 5e-5 diverges",
+                kim_same_sigma["diverged"],
+                "(implied: the basis makes the difference)",
+                kim_same_sigma["diverged"],
+                f"it stays bounded (max |φ − y_m| = {kim_same_sigma['max_err']:.1f} deg vs "
+                f"{delay['max_err']:.1f} deg for the delay line), and the delay line with "
+                f"σ = 0.005 diverges too (t = {delay_kim_sigma['t_div']:.2f} s): in this "
+                "reproduction Fig. 11's difference comes from σ, not from the basis",
+            ),
         ],
     )
 
@@ -186,12 +260,17 @@ def reproduce_stability_map(out_dir) -> FigureReport:
     kappas = np.arange(2.0, 12.5, 0.5)
     mus = np.geomspace(5.0, 250.0, 36)
     t_div, mub = stability_map(kappas, mus)
-    fig, ax = new_axes(f"Wing rock: divergence time over {T_MAP:g} s (white: bounded)", "κ",
-                       "μ", figsize=(7.0, 5.0))
+    fig, ax = new_axes(
+        f"Wing rock: divergence time over {T_MAP:g} s (white: bounded)",
+        "κ",
+        "μ",
+        figsize=(7.0, 5.0),
+    )
     shown = np.where(np.isfinite(t_div), t_div, np.nan)
     cmap = matplotlib_cmap()
-    im = ax.pcolormesh(kappas, mus, shown.T, shading="nearest", cmap=cmap,
-                       norm=mcolors.Normalize(0, T_MAP))
+    im = ax.pcolormesh(
+        kappas, mus, shown.T, shading="nearest", cmap=cmap, norm=mcolors.Normalize(0, T_MAP)
+    )
     fig.colorbar(im, ax=ax, label="divergence time (s)")
     ax.plot(kappas, mub, "k-", lw=2, label=r"$\bar\mu(\kappa)$ (Lemma 2.2.1, Fig. 6)")
     ax.plot([8.0], [70.0], "r*", ms=14, label="printed: κ = 8, μ = 70")
@@ -206,12 +285,21 @@ def reproduce_stability_map(out_dir) -> FigureReport:
         "stability map",
         [path],
         [
-            Claim("smallest bounded μ on the grid at κ = 8", lo, None, True,
-                  f"μ = 70 < {lo:.1f}: the printed configuration is past the edge"),
-            Claim("fraction of μ < μ̄ grid points that stay bounded",
-                  float(np.mean(np.isinf(t_div)[mus[None, :] < mub[:, None]])), None, True,
-                  "μ < μ̄ is the theorem's sufficient condition for UUB; small μ over-damps "
-                  "the weights (ζζᵀ/2μ) so the loop behaves like the nominal one and diverges"),
+            Claim(
+                "smallest bounded μ on the grid at κ = 8",
+                lo,
+                None,
+                True,
+                f"μ = 70 < {lo:.1f}: the printed configuration is past the edge",
+            ),
+            Claim(
+                "fraction of μ < μ̄ grid points that stay bounded",
+                float(np.mean(np.isinf(t_div)[mus[None, :] < mub[:, None]])),
+                None,
+                True,
+                "μ < μ̄ is the theorem's sufficient condition for UUB; small μ over-damps "
+                "the weights (ζζᵀ/2μ) so the loop behaves like the nominal one and diverges",
+            ),
         ],
     )
 

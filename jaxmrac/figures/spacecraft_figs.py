@@ -1,0 +1,491 @@
+r"""Thesis Figs. 13–25 (flexible spacecraft: §2.5, §3.5, §4.4, §4.6).
+
+Each reproduction runs the public API (`jaxmrac.scenarios.spacecraft`, `jaxmrac.simulate`),
+saves the figures and returns the numbers behind the thesis' statements. Errors are in the
+quaternion vector part $q$ (dimensionless; the command is $r = [-0.5, -0.2, 0.8]$).
+
+- Figs. 13–16 (Ch. 2, 200 s): nominal on the rigid nonlinear model loses the command and
+  tumbles (from t ≈ 50 s); the delay-line law tracks the reference model, rigid and flexible;
+  the Kim et al. observer-state law loses the command once the flexible modes grow
+  (t ≈ 120 s). All four reproduce.
+- Figs. 17–18 (Ch. 3, noise, 100 s, 4 seeds): the unfiltered law puts the noise into $u_{ad}$
+  and $\hat W$; the τ = 0.5 filter cuts the high-pass (> 1 Hz) RMS of $u_{ad}$ and $\hat W$ by
+  ≈ 5× and ≈ 8×. Reproduces; tracking under noise is worse than without noise (numbers).
+- Figs. 19–23 (Ch. 4, 100 s): with the exact model inversion (4.50)–(4.51) the *nominal*
+  loop on the nonlinear flexible model does **not** diverge (Fig. 20 does not reproduce), the
+  γ_W2 = γ_d = 0 law is **not** visibly hurt by Λ = diag(1.2, 0.6, 1.2) (Fig. 22's claim does not
+  reproduce) and γ_d = 10, γ_W2 = 5 does not bring the response closer to Fig. 19 (Fig. 23's
+  claim does not reproduce). With the inversion linearised at $\bar Q_e = I$ the nominal does
+  tumble, but then the adaptive designs of Figs. 21–23 tumble too. M₀, μ̄ and c of (4.32) differ
+  from the printed values.
+- Figs. 24–25 (Ch. 4, noise, 100 s, 4 seeds): the τ = 0.3 filter cuts the high-pass RMS of
+  $u_{ad}$ and $\hat W$ (reproduces).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import matplotlib
+import numpy as np
+import scipy.signal
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from .. import design
+from ..scenarios.spacecraft import LAMBDA_FIG22, spacecraft, spacecraft_design
+from ..sim.simulate import simulate
+from ._plot import save
+from ._report import Claim, FigureReport
+
+T_CH2 = 200.0
+T_NOISE = 100.0
+T_CH4 = 100.0
+N_SEEDS = 4
+HP_CUTOFF_HZ = 1.0  # "high-pass part": above the loop (< 0.1 Hz) and mode (< 0.3 Hz) bands
+TUMBLE = 0.5  # |y - y_m| above this: the command is lost (|q| <= 1 bounds the state itself)
+AXES = ("q1", "q2", "q3")
+
+
+# ------------------------------------------------------------------------------------------
+# running and measuring
+# ------------------------------------------------------------------------------------------
+
+
+def _run(system, T, key=None, save_every=10):
+    res = simulate(system, T, key=key, save_every=save_every)
+    return _unpack(res)
+
+
+def _unpack(res, i=None):
+    pick = (lambda x: np.asarray(x)) if i is None else (lambda x: np.asarray(x[i]))
+    x = pick(res.x)
+    return dict(
+        t=pick(res.t),
+        y=pick(res.y_r),
+        y_meas=pick(res.y),
+        y_m=pick(res.y_m),
+        r=pick(res.r),
+        u=pick(res.u),
+        u_ad=pick(res.u_ad),
+        omega=x[:, 4:7],
+        eta=x[:, 7:10],
+        W=[pick(w).reshape(len(pick(res.t)), -1) for w in res.W],
+        diverged=bool(pick(res.metrics.diverged)),
+        t_div=float(pick(res.metrics.t_diverged)),
+        rate_rms=float(pick(res.metrics.control_rate_rms)),
+    )
+
+
+def _seeds(system, T):
+    """`N_SEEDS` noisy runs (keys 0 … N_SEEDS-1), full-rate histories, one vmapped call."""
+    keys = jax.vmap(jax.random.key)(np.arange(N_SEEDS))
+    res = eqx.filter_jit(jax.vmap(lambda k: simulate(system, T, key=k)))(keys)
+    return [_unpack(res, i) for i in range(N_SEEDS)]
+
+
+def _err(run, ref=None, t0=0.0):
+    """max over t >= t0 of |y - ref|_inf (ref: the run's reference model by default)."""
+    ref = run["y_m"] if ref is None else ref
+    sel = run["t"] >= t0
+    return float(np.max(np.abs(run["y"][sel] - ref[sel])))
+
+
+def _rms_err(run, ref=None, t0=0.0):
+    ref = run["y_m"] if ref is None else ref
+    sel = run["t"] >= t0
+    return float(np.sqrt(np.mean((run["y"][sel] - ref[sel]) ** 2)))
+
+
+def _first_exceed(run, level, ref=None):
+    ref = run["y_m"] if ref is None else ref
+    e = np.max(np.abs(run["y"] - ref), axis=1)
+    idx = np.nonzero(e > level)[0]
+    return float(run["t"][idx[0]]) if idx.size else float("inf")
+
+
+def _highpass_rms(x, dt):
+    """RMS of the part of `x` above `HP_CUTOFF_HZ` (4th-order Butterworth, zero phase)."""
+    b, a = scipy.signal.butter(4, HP_CUTOFF_HZ, "high", fs=1.0 / dt)
+    return float(np.sqrt(np.mean(scipy.signal.filtfilt(b, a, x, axis=0) ** 2)))
+
+
+def _noise_stats(runs, dt):
+    """Seed-mean of the high-pass RMS of u_ad, of all weights, of u, and the control-rate RMS."""
+    uad = [_highpass_rms(r["u_ad"], dt) for r in runs]
+    u = [_highpass_rms(r["u"], dt) for r in runs]
+    W = [_highpass_rms(np.concatenate(r["W"], axis=1), dt) if r["W"] else 0.0 for r in runs]
+    rate = [r["rate_rms"] for r in runs]
+    return dict(
+        uad=np.mean(uad), W=np.mean(W), u=np.mean(u), rate=np.mean(rate), uad_all=uad, W_all=W
+    )
+
+
+# ------------------------------------------------------------------------------------------
+# plotting
+# ------------------------------------------------------------------------------------------
+
+
+def _plot_response(run, title, out_dir, name, *, ref=None, ref_label="reference model"):
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.0), layout="constrained")
+    ref_y = run["y_m"] if ref is None else ref
+    for i, c in enumerate(("C0", "C1", "C2")):
+        ax1.plot(run["t"], run["y"][:, i], color=c, label=AXES[i])
+        ax1.plot(run["t"], ref_y[:, i], color=c, ls="--", lw=1, label=f"{ref_label} {AXES[i]}")
+    ax1.set_ylabel("attitude q")
+    ax1.set_title(title)
+    ax1.legend(fontsize=7, ncol=2, loc="lower right")
+    ax1.grid(True, alpha=0.3)
+    ax2.plot(run["t"], run["u"], lw=1)
+    ax2.set_ylabel("control u")
+    ax2.set_xlabel("time (s)")
+    ax2.grid(True, alpha=0.3)
+    return save(fig, out_dir, name)
+
+
+def _plot_noise(run, title, out_dir, name):
+    fig, axs = plt.subplots(4, 1, sharex=True, figsize=(8.0, 8.0), layout="constrained")
+    for i, c in enumerate(("C0", "C1", "C2")):
+        axs[0].plot(run["t"], run["y"][:, i], color=c, label=AXES[i])
+        axs[0].plot(run["t"], run["y_m"][:, i], color=c, ls="--", lw=1)
+    axs[0].set_ylabel("q (— plant, -- ref.)")
+    axs[0].set_title(title)
+    axs[0].legend(fontsize=7, loc="lower right")
+    axs[1].plot(run["t"], run["u"], lw=0.5)
+    axs[1].set_ylabel("control u")
+    axs[2].plot(run["t"], run["u_ad"], lw=0.5)
+    axs[2].set_ylabel("$u_{ad}$")
+    axs[3].plot(run["t"], np.concatenate(run["W"], axis=1), lw=0.3)
+    axs[3].set_ylabel("weights $\\hat W$")
+    axs[3].set_xlabel("time (s)")
+    for ax in axs:
+        ax.grid(True, alpha=0.3)
+    return save(fig, out_dir, name)
+
+
+# ------------------------------------------------------------------------------------------
+# Figs. 13–16
+# ------------------------------------------------------------------------------------------
+
+
+def reproduce_fig13_16(out_dir) -> FigureReport:
+    """Figs. 13–16: Ch. 2 nominal / delay-line / Kim et al. on the rigid and flexible model."""
+    T = T_CH2
+    f13 = _run(spacecraft(2, rigid=True, adaptive=False), T)
+    f13_lin = _run(spacecraft(2, rigid=True, linear=True, adaptive=False), T)
+    f14 = _run(spacecraft(2, rigid=True), T)
+    f15 = _run(spacecraft(2, basis="observer-states"), T)
+    f16 = _run(spacecraft(2), T)
+    paths = [
+        _plot_response(f13, "Fig. 13: rigid spacecraft, nominal control", out_dir, "fig13.png"),
+        _plot_response(
+            f14, "Fig. 14: rigid spacecraft, delay-line adaptive control", out_dir, "fig14.png"
+        ),
+        _plot_response(
+            f15, "Fig. 15: flexible spacecraft, Kim et al. [41] adaptive control", out_dir,
+            "fig15.png",
+        ),
+        _plot_response(
+            f16, "Fig. 16: flexible spacecraft, delay-line adaptive control", out_dir,
+            "fig16.png",
+        ),
+    ]  # fmt: skip
+    d = spacecraft_design(2)
+    mb = design.mu_bar(d["Ae"], d["B"], d["C"], np.eye(6))
+    e13 = _err(f13, t0=T / 2)
+    e15 = _err(f15, t0=T / 2)
+    claims = [
+        Claim("mu_bar for M = I3 (Lemma 2.2.1)", mb, 14160, abs(mb - 14160) / 14160 < 1e-3),
+        Claim(
+            "Kr giving zero steady-state error",
+            float(d["Kr"][0, 0]),
+            "-(C_r A_m B)^-1",
+            True,
+            "Kr = -(C A_m^-1 B)^-1 = 31.62 I3; the printed -(C_r A_m B)^-1 is -2J (a negative "
+            "gain), read as a typo",
+        ),
+        Claim(
+            "Fig. 13 nominal, rigid: max |q - q_m| over t in [100, 200] s",
+            e13,
+            "goes unstable",
+            e13 > TUMBLE,
+            f"the command is lost at t = {_first_exceed(f13, 0.2):.1f} s (|q - q_m| > 0.2) and "
+            f"the body tumbles (max |omega| = {np.abs(f13['omega']).max():.1f} rad/s); |q| <= 1 "
+            f"keeps the state bounded, so the divergence flag is not the test",
+        ),
+        Claim(
+            "Fig. 13 cause: the same nominal on the linearised rigid model, max |q - q_m| (t > 50 s)",
+            _err(f13_lin, t0=50.0),
+            "instability due to the nonlinearity (q x omega)",
+            _err(f13_lin, t0=50.0) < 1e-2,
+        ),
+        Claim(
+            "Fig. 14 delay-line, rigid: max |q - q_m| over t >= 50 s (transient max)",
+            _err(f14, t0=50.0),
+            "adequate tracking",
+            _err(f14, t0=50.0) < 0.02,
+            f"transient max {_err(f14):.3f}; at t = 200 s {np.abs(f14['y'][-1] - f14['y_m'][-1]).max():.1e}",
+        ),
+        Claim(
+            "Fig. 15 Kim et al., flexible: max |q - q_m| over t in [100, 200] s",
+            e15,
+            "unable to track, ultimately unstable",
+            e15 > TUMBLE,
+            f"|q - q_m| > 0.2 from t = {_first_exceed(f15, 0.2):.1f} s; max |eta| = "
+            f"{np.abs(f15['eta']).max():.1f} (flexible modes grow)",
+        ),
+        Claim(
+            "Fig. 16 delay-line, flexible: max |q - q_m| over t >= 50 s",
+            _err(f16, t0=50.0),
+            "adequate tracking without destabilising the modes",
+            _err(f16, t0=50.0) < 0.02 and np.abs(f16["eta"]).max() < 1.0,
+            f"transient max {_err(f16):.3f}; max |eta| = {np.abs(f16['eta']).max():.3f}",
+        ),
+    ]
+    return FigureReport("13-16", paths, claims)
+
+
+# ------------------------------------------------------------------------------------------
+# Figs. 17–18
+# ------------------------------------------------------------------------------------------
+
+
+def reproduce_fig17_18(out_dir) -> FigureReport:
+    """Figs. 17–18: Ch. 3, attitude noise PSD 2e-4; law (2.23) vs filtered law (3.1), τ = 0.5."""
+    T = T_NOISE
+    unf = _seeds(spacecraft(3, filtered=False), T)
+    fil = _seeds(spacecraft(3, filtered=True, tau=0.5), T)
+    clean = _run(spacecraft(2), T)
+    dt = 0.005
+    su, sf = _noise_stats(unf, dt), _noise_stats(fil, dt)
+    paths = [
+        _plot_noise(unf[0], "Fig. 17: noise, weight update (2.23)", out_dir, "fig17.png"),
+        _plot_noise(fil[0], "Fig. 18: noise, filtered update (3.1), tau = 0.5", out_dir,
+                    "fig18.png"),
+    ]  # fmt: skip
+    e_unf = [_err(r, t0=50.0) for r in unf]
+    e_fil = [_err(r, t0=50.0) for r in fil]
+    rms_unf = [_rms_err(r, t0=50.0) for r in unf]
+    rms_fil = [_rms_err(r, t0=50.0) for r in fil]
+    claims = [
+        Claim(
+            "Fig. 17: high-pass RMS of u_ad, unfiltered law (seed mean)",
+            su["uad"],
+            "control signal extremely noisy",
+            su["uad"] > 10 * _highpass_rms(clean["u_ad"], 10 * dt),
+            f"noise-free run: {_highpass_rms(clean['u_ad'], 10 * dt):.2e}; seeds "
+            f"{np.round(su['uad_all'], 2).tolist()}",
+        ),
+        Claim(
+            "Fig. 18/17: high-pass RMS of u_ad, filtered / unfiltered",
+            sf["uad"] / su["uad"],
+            "effect of noise in the control greatly reduced",
+            sf["uad"] / su["uad"] < 0.5,
+            f"{sf['uad']:.3g} / {su['uad']:.3g}; cut-off {HP_CUTOFF_HZ} Hz",
+        ),
+        Claim(
+            "Fig. 18/17: high-pass RMS of W, filtered / unfiltered",
+            sf["W"] / su["W"],
+            "particularly evident in the weights",
+            sf["W"] / su["W"] < 0.5,
+            f"{sf['W']:.3g} / {su['W']:.3g}",
+        ),
+        Claim(
+            "Fig. 18/17: high-pass RMS of the control u, filtered / unfiltered",
+            sf["u"] / su["u"],
+            "effect of sensor noise in the control greatly reduced",
+            sf["u"] / su["u"] < 0.5,
+            f"{sf['u']:.3g} / {su['u']:.3g}; RMS control rate {sf['rate']:.3g} / "
+            f"{su['rate']:.3g} per s",
+        ),
+        Claim(
+            "Fig. 18: RMS |q - q_m| over t >= 50 s, filtered (unfiltered; noise-free)",
+            float(np.mean(rms_fil)),
+            "performance similar to Chapter 2",
+            bool(np.mean(rms_fil) < np.mean(rms_unf)),
+            f"unfiltered {np.mean(rms_unf):.4f}, noise-free {_rms_err(clean, t0=50.0):.1e}; "
+            f"max over t >= 50 s: filtered {np.mean(e_fil):.3f}, unfiltered {np.mean(e_unf):.3f}. "
+            "Both track with a noise-induced error well above the noise-free run's",
+        ),
+    ]
+    return FigureReport("17-18", paths, claims)
+
+
+# ------------------------------------------------------------------------------------------
+# Figs. 19–23
+# ------------------------------------------------------------------------------------------
+
+
+def theorem_431_c(mu=3.0, lam_max=1.5, Q0=None):
+    r"""$c$ of (4.32) for the Ch. 4 design, $\Lambda = \bar\lambda I$: returns
+    `(c_minus, c_printed)` with $c_- = \lambda_{min}(Q_0) - \mu\|N(\Lambda - I)N^T\|$ (the
+    sign (4.31) needs) and the printed $\lambda_{min}(Q_0) + \mu\|N(I - \Lambda)N^T\|$."""
+    d = spacecraft_design(4)
+    Q0 = np.eye(6) if Q0 is None else Q0
+    M0 = design.optimal_output_map(d["C"], d["B"], d["Ae"], Q0)
+    P = design.solve_pdre(d["Ae"], d["B"], M0 @ d["C"], Q0, mu)
+    N = (M0 @ d["C"]).T - P @ d["B"]
+    D = (lam_max - 1.0) * np.eye(3)
+    lmin = float(np.min(np.linalg.eigvalsh(Q0)))
+    nrm = float(np.linalg.norm(N @ D @ N.T, 2))
+    return lmin - mu * nrm, lmin + mu * nrm
+
+
+def reproduce_fig19_23(out_dir) -> FigureReport:
+    """Figs. 19–23: Ch. 4 nominal and adaptive (γ_W2 = γ_d = 0 vs 5/10) with Λ."""
+    T = T_CH4
+    lam = LAMBDA_FIG22
+    f19 = _run(spacecraft(4, linear=True, rigid=True, adaptive=False), T)
+    y19 = f19["y"]
+    f20 = _run(spacecraft(4, adaptive=False), T)
+    nom_lam = _run(spacecraft(4, adaptive=False, Lambda=lam), T)
+    f21 = _run(spacecraft(4, gamma_W2=0.0, gamma_d=0.0), T)
+    f22 = _run(spacecraft(4, gamma_W2=0.0, gamma_d=0.0, Lambda=lam), T)
+    f23 = _run(spacecraft(4, Lambda=lam), T)
+    f23_div2 = _run(spacecraft(4, Lambda=lam, mu_divisor=2.0), T)
+    f23_euler = _run(spacecraft(4, Lambda=lam, weight_rule="euler"), T)
+    lin = dict(inversion="linearised")
+    l20 = _run(spacecraft(4, adaptive=False, **lin), T)
+    l21 = _run(spacecraft(4, gamma_W2=0.0, gamma_d=0.0, **lin), T)
+    l22 = _run(spacecraft(4, gamma_W2=0.0, gamma_d=0.0, Lambda=lam, **lin), T)
+    l23 = _run(spacecraft(4, Lambda=lam, **lin), T)
+    ref = dict(ref=y19, ref_label="Fig. 19")
+    paths = [
+        _plot_response(f19, "Fig. 19: linear rigid model, nominal control", out_dir, "fig19.png"),
+        _plot_response(f20, "Fig. 20: nonlinear flexible model, nominal control", out_dir,
+                       "fig20.png", **ref),
+        _plot_response(f21, "Fig. 21: adaptive, gamma_d = gamma_W2 = 0, Lambda = I", out_dir,
+                       "fig21.png", **ref),
+        _plot_response(f22, "Fig. 22: adaptive, gamma_d = gamma_W2 = 0, Lambda = diag(1.2, 0.6, 1.2)",
+                       out_dir, "fig22.png", **ref),
+        _plot_response(f23, "Fig. 23: adaptive, gamma_d = 10, gamma_W2 = 5, Lambda = diag(1.2, 0.6, 1.2)",
+                       out_dir, "fig23.png", **ref),
+        _plot_response(l20, "Fig. 20 with the inversion linearised (Qbar = I)", out_dir,
+                       "fig20_linearised_inversion.png", **ref),
+    ]  # fmt: skip
+    dev = {k: _err(v, ref=y19) for k, v in dict(f20=f20, f21=f21, f22=f22, f23=f23).items()}
+    rms = {k: _rms_err(v, ref=y19) for k, v in dict(f21=f21, f22=f22, f23=f23).items()}
+    d = spacecraft_design(4)
+    M0 = design.optimal_output_map(d["C"], d["B"], d["Ae"], np.eye(6))
+    mb = design.mu_bar(d["Ae"], d["B"], M0 @ d["C"], np.eye(6))
+    c_minus, c_printed = theorem_431_c(3.0, 1.5)
+    uad23 = float(np.abs(f23["u_ad"]).max())
+    lin_dev = {
+        k: _err(v, ref=y19, t0=T / 2) for k, v in dict(l20=l20, l21=l21, l22=l22, l23=l23).items()
+    }
+    claims = [
+        Claim("M0 of (2.29)", float(M0[0, 0]), "-0.9659 I3", abs(M0[0, 0] + 0.9659) < 1e-3,
+              f"computed {np.round(np.diag(M0), 5).tolist()} (off-diagonal < 1e-9)"),
+        Claim("mu_bar for M = M0", mb, 5.42, abs(mb - 5.42) < 0.01,
+              "with M = -0.9659 I3 instead, mu_bar = 5.30"),
+        Claim("c of (4.32), mu = 3, lambda_max = 1.5", c_minus, 0.6991,
+              abs(c_minus - 0.6991) < 1e-3,
+              f"c = lambda_min(Q0) - mu ||N (Lambda - I) N^T||; the printed '+' sign gives "
+              f"{c_printed:.4f}; either way c > 0 (Theorem 4.3.1 holds)"),
+        Claim("Fig. 19 linear rigid nominal: max |q - q_m|", _err(f19), "adequate tracking",
+              _err(f19) < 5e-3,
+              "differs from the exact reference model only by the Euler observer rule"),
+        Claim("Fig. 20 nominal, nonlinear flexible: max |q - q_19|", dev["f20"], "goes unstable",
+              dev["f20"] > TUMBLE,
+              f"with the exact inversion u = J Qbar^-1 u1 the nominal tracks (|q - q_19| = "
+              f"{_err(f20, ref=y19, t0=50.0):.1e} after 50 s). With the inversion linearised "
+              f"(Qbar = I) it tumbles: max |q - q_19| over [50, 100] s = {lin_dev['l20']:.2f}"),
+        Claim("Fig. 21 adaptive (gamma_W2 = gamma_d = 0), Lambda = I: max |q - q_19|",
+              dev["f21"], "adaptive to nonlinearity, robust to the flexible modes",
+              dev["f21"] < 0.1,
+              f"RMS {rms['f21']:.4f}; but the nominal alone already gives {dev['f20']:.4f}: "
+              f"the adaptive part is small (max |u_ad| = {np.abs(f21['u_ad']).max():.3f})"),
+        Claim("Fig. 22 adaptive (gamma_W2 = gamma_d = 0), Lambda = diag(1.2, 0.6, 1.2): "
+              "max |q - q_19|", dev["f22"], "not robust to input uncertainty",
+              dev["f22"] > 2 * dev["f21"],
+              f"RMS {rms['f22']:.4f} (Fig. 21: {rms['f21']:.4f}); it still converges "
+              f"(|q - q_19| = {_err(f22, ref=y19, t0=50.0):.1e} after 50 s); nominal alone "
+              f"with the same Lambda: {_err(nom_lam, ref=y19):.4f}"),
+        Claim("Fig. 23 (gamma_d = 10, gamma_W2 = 5): max |q - q_19|, relative to Fig. 22",
+              dev["f23"] / dev["f22"], "nearly the same as Fig. 19 (recovers nominal)",
+              dev["f23"] < dev["f22"],
+              f"max |q - q_19| = {dev['f23']:.4f} vs {dev['f22']:.4f} (RMS {rms['f23']:.4f} vs "
+              f"{rms['f22']:.4f}); close to Fig. 19 but no closer than without the new terms. "
+              f"max |u_ad| = {uad23:.3f}. With mu_divisor = 2: {_err(f23_div2, ref=y19):.4f}"),
+        Claim("Fig. 23 with forward-Euler weights (core rule): diverges at t (s)",
+              f23_euler["t_div"], None, True,
+              "dt gamma_d u_r3^2 / mu = 0.005 * 10 * 25.3^2 / 3.2 = 10 > 2: Euler is unstable "
+              "for (4.20) at dt = 0.005, hence the default weight_rule='zoh'"),
+        Claim("linearised inversion: max |q - q_19| over [50, 100] s, Figs. 21 / 22 / 23",
+              f"{lin_dev['l21']:.2f} / {lin_dev['l22']:.2f} / {lin_dev['l23']:.2f}",
+              None, True, "under the reading that makes Fig. 20 unstable, no adaptive design "
+              "recovers either"),
+    ]  # fmt: skip
+    return FigureReport("19-23", paths, claims)
+
+
+# ------------------------------------------------------------------------------------------
+# Figs. 24–25
+# ------------------------------------------------------------------------------------------
+
+
+def reproduce_fig24_25(out_dir) -> FigureReport:
+    """Figs. 24–25: Ch. 4 with noise; (4.18)–(4.20) vs filtered (4.59)–(4.62), τ = 0.3."""
+    T = T_NOISE
+    lam = LAMBDA_FIG22
+    unf = _seeds(spacecraft(4, Lambda=lam, noise=True), T)
+    fil = _seeds(spacecraft(4, Lambda=lam, noise=True, filtered=True, tau=0.3), T)
+    fil_same = _seeds(
+        spacecraft(4, Lambda=lam, noise=True, filtered=True, tau=0.3, mu_divisor=1.0), T
+    )
+    nom = _seeds(spacecraft(4, Lambda=lam, noise=True, adaptive=False), T)
+    y19 = _run(spacecraft(4, linear=True, rigid=True, adaptive=False), T, save_every=1)["y"]
+    dt = 0.005
+    su, sf, ss = _noise_stats(unf, dt), _noise_stats(fil, dt), _noise_stats(fil_same, dt)
+    sn = _noise_stats(nom, dt)
+    paths = [
+        _plot_noise(unf[0], "Fig. 24: noise, laws (4.18)-(4.20)", out_dir, "fig24.png"),
+        _plot_noise(fil[0], "Fig. 25: noise, filtered laws (4.59)-(4.62), tau = 0.3", out_dir,
+                    "fig25.png"),
+    ]  # fmt: skip
+    dev = lambda runs: float(np.mean([_rms_err(r, ref=y19, t0=20.0) for r in runs]))
+    claims = [
+        Claim(
+            "Fig. 25/24: high-pass RMS of u_ad, filtered / unfiltered",
+            sf["uad"] / su["uad"],
+            "effect of sensor noise on the control significantly reduced",
+            sf["uad"] / su["uad"] < 0.5,
+            f"{sf['uad']:.3g} / {su['uad']:.3g} (printed divisors: 1,1,1 vs 2,2,1); with the "
+            f"same divisor 1 in both: {ss['uad'] / su['uad']:.3f}",
+        ),
+        Claim(
+            "Fig. 25/24: high-pass RMS of W, filtered / unfiltered",
+            sf["W"] / su["W"],
+            "noise in the weights much smaller",
+            sf["W"] / su["W"] < 0.5,
+            f"{sf['W']:.3g} / {su['W']:.3g}; same divisor: {ss['W'] / su['W']:.3f}",
+        ),
+        Claim(
+            "Fig. 25/24: high-pass RMS of the control u, filtered / unfiltered",
+            sf["u"] / su["u"],
+            "effect of sensor noise on the control signal significantly reduced",
+            sf["u"] / su["u"] < 0.5,
+            f"{sf['u']:.4g} / {su['u']:.4g}; nominal alone {sn['u']:.4g}: the noise in u comes "
+            f"through the nominal loop (K_x x_hat, L = Kalman gain), which the filter does not "
+            f"touch; u_ad's share is small. RMS control rate {sf['rate']:.4g} / {su['rate']:.4g}"
+            f" per s (nominal {sn['rate']:.4g})",
+        ),
+        Claim(
+            "Fig. 24: RMS |q - q_19| over t >= 20 s, unfiltered (filtered; nominal alone)",
+            dev(unf),
+            "adequate tracking",
+            dev(unf) < 0.1,
+            f"filtered {dev(fil):.4f}; nominal alone {dev(nom):.4f}",
+        ),
+    ]
+    return FigureReport("24-25", paths, claims)
+
+
+#: thesis figure -> reproduction function (for `jaxmrac.figures.FIGURES`)
+FIGURE_FUNCTIONS = {
+    **{n: "reproduce_fig13_16" for n in (13, 14, 15, 16)},
+    **{n: "reproduce_fig17_18" for n in (17, 18)},
+    **{n: "reproduce_fig19_23" for n in (19, 20, 21, 22, 23)},
+    **{n: "reproduce_fig24_25" for n in (24, 25)},
+}
