@@ -22,6 +22,19 @@ FIGURES: dict[int, str] = {
     10: "jaxmrac.figures.wing_rock_figs:reproduce_fig09_10",
     11: "jaxmrac.figures.wing_rock_figs:reproduce_fig11_12",
     12: "jaxmrac.figures.wing_rock_figs:reproduce_fig11_12",
+    13: "jaxmrac.figures.spacecraft_figs:reproduce_fig13_16",
+    14: "jaxmrac.figures.spacecraft_figs:reproduce_fig13_16",
+    15: "jaxmrac.figures.spacecraft_figs:reproduce_fig13_16",
+    16: "jaxmrac.figures.spacecraft_figs:reproduce_fig13_16",
+    17: "jaxmrac.figures.spacecraft_figs:reproduce_fig17_18",
+    18: "jaxmrac.figures.spacecraft_figs:reproduce_fig17_18",
+    19: "jaxmrac.figures.spacecraft_figs:reproduce_fig19_23",
+    20: "jaxmrac.figures.spacecraft_figs:reproduce_fig19_23",
+    21: "jaxmrac.figures.spacecraft_figs:reproduce_fig19_23",
+    22: "jaxmrac.figures.spacecraft_figs:reproduce_fig19_23",
+    23: "jaxmrac.figures.spacecraft_figs:reproduce_fig19_23",
+    24: "jaxmrac.figures.spacecraft_figs:reproduce_fig24_25",
+    25: "jaxmrac.figures.spacecraft_figs:reproduce_fig24_25",
 }
 
 #: extra reproductions that are not thesis figures (name -> "module:function")

@@ -127,7 +127,9 @@ def _noise_stats(runs, dt):
 # ------------------------------------------------------------------------------------------
 
 
-def _plot_response(run, title, out_dir, name, *, ref=None, ref_label="reference model"):
+def _plot_response(
+    run, title, out_dir, name, *, ref=None, ref_label="reference model", u_label="torque u"
+):
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.0), layout="constrained")
     ref_y = run["y_m"] if ref is None else ref
     for i, c in enumerate(("C0", "C1", "C2")):
@@ -138,7 +140,7 @@ def _plot_response(run, title, out_dir, name, *, ref=None, ref_label="reference 
     ax1.legend(fontsize=7, ncol=2, loc="lower right")
     ax1.grid(True, alpha=0.3)
     ax2.plot(run["t"], run["u"], lw=1)
-    ax2.set_ylabel("control u")
+    ax2.set_ylabel(u_label)
     ax2.set_xlabel("time (s)")
     ax2.grid(True, alpha=0.3)
     return save(fig, out_dir, name)
@@ -350,9 +352,10 @@ def reproduce_fig19_23(out_dir) -> FigureReport:
     l21 = _run(spacecraft(4, gamma_W2=0.0, gamma_d=0.0, **lin), T)
     l22 = _run(spacecraft(4, gamma_W2=0.0, gamma_d=0.0, Lambda=lam, **lin), T)
     l23 = _run(spacecraft(4, Lambda=lam, **lin), T)
-    ref = dict(ref=y19, ref_label="Fig. 19")
+    ref = dict(ref=y19, ref_label="Fig. 19", u_label="pseudo-control $u_1$")
     paths = [
-        _plot_response(f19, "Fig. 19: linear rigid model, nominal control", out_dir, "fig19.png"),
+        _plot_response(f19, "Fig. 19: linear rigid model, nominal control", out_dir, "fig19.png",
+                       u_label="pseudo-control $u_1$"),
         _plot_response(f20, "Fig. 20: nonlinear flexible model, nominal control", out_dir,
                        "fig20.png", **ref),
         _plot_response(f21, "Fig. 21: adaptive, gamma_d = gamma_W2 = 0, Lambda = I", out_dir,
