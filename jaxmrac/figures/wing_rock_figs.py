@@ -114,6 +114,9 @@ def reproduce_fig09_10(out_dir) -> FigureReport:
     nominal = _run(adaptive=False)
     printed = _run()
     bounded = _run(mu=MU_BOUNDED)
+    mus = np.linspace(70.0, 90.0, 41)
+    t_div, mub = stability_map(np.array([8.0]), mus)
+    edge = float(mus[np.isinf(t_div[0])].min()) if np.isinf(t_div[0]).any() else float("nan")
     runs = [
         ("nominal", nominal),
         ("adaptive, printed κ=8, μ=70", printed),
@@ -154,8 +157,8 @@ def reproduce_fig09_10(out_dir) -> FigureReport:
                 not printed["diverged"],
                 "stabilises",
                 not printed["diverged"],
-                f"diverges at t = {printed['t_div']:.2f} s; the stability map puts μ = 70 just "
-                "below the bounded region (μ ≳ 75 at κ = 8)",
+                f"diverges at t = {printed['t_div']:.2f} s; at κ = 8 the loop stays bounded over "
+                f"{T_MAP:g} s only for μ ≥ {edge:.1f} (μ̄ = {mub[0]:.2f}): μ = 70 is past the edge",
             ),
             Claim(
                 f"adaptive κ=8, μ={MU_BOUNDED:g} bounded over 30 s",
