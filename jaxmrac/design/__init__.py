@@ -16,6 +16,8 @@ from ._pdre import mu_bar as mu_bar
 from ._pdre import optimal_output_map as optimal_output_map
 from ._pdre import solve_pdre as solve_pdre
 from ._pdre_jax import mu_bar_jax as mu_bar_jax
+from ._pdre_jax import observer_gain_kappa_jax as observer_gain_kappa_jax
+from ._pdre_jax import pdre_residual as pdre_residual
 from ._pdre_jax import solve_pdre_jax as solve_pdre_jax
 
 __all__ = [
@@ -32,4 +34,6 @@ __all__ = [
     "theorem_431_c",
     "solve_pdre_jax",
     "mu_bar_jax",
+    "observer_gain_kappa_jax",
+    "pdre_residual",
 ]

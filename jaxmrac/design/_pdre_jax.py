@@ -14,8 +14,8 @@ The solution used by the thesis (Lemma 2.2.1, $P = \mathrm{Ric}(H)$) is the stab
 closed loop $A_c = A_e - \mu B N^T$ is Hurwitz and $P = X_2 X_1^{-1}$ where
 $[X_1; X_2]$ spans the stable invariant subspace of $H$ (Potter's method).
 
-This module computes it with JAX only — no `eig`, no Schur form — so it runs under `jit`,
-`vmap`, `grad`, in float32 and float64, on CPU and accelerators:
+This module computes it with JAX only — no `eig`, no Schur form in the solve — so it runs
+under `jit`, `vmap`, `grad`, in float32 and float64, on CPU and accelerators:
 
 * **forward** (`solve_pdre_jax`): the matrix sign function of $H$ by the scaled Newton
   iteration $Z \leftarrow \tfrac12(cZ + (cZ)^{-1})$, $c = |\det Z|^{-1/2n}$ (Roberts 1971,
@@ -38,17 +38,20 @@ $$\Phi(\omega) = \mathcal H(j\omega)^* Q_0\, \mathcal H(j\omega) - G(j\omega) - 
 input-to-state energy). With $A_e$ Hurwitz and $Q_0 \succ 0$:
 
 1. the stabilising solution exists iff $\Pi_\mu(j\omega) \succ 0$ for all $\omega$
-   (Willems 1971; $X_1$ is then invertible because $\mu B B^T \succeq 0$ and $(F, B)$ is
-   stabilisable, Zhou–Doyle–Glover Thm 13.7); $\Pi_\mu(j\infty) = I/\mu \succ 0$, so failure
-   always means an eigenvalue of $\Pi_\mu$ crossing zero at a finite $\omega$, i.e. a (double)
-   eigenvalue $\pm j\omega^\star$ of $H$;
+   (Willems 1971). $\det(sI - H)$ vanishes on the imaginary axis exactly where
+   $\det\Pi_\mu$ does, and without imaginary-axis eigenvalues $X_1$ is invertible because
+   $\mu B B^T \succeq 0$ is sign-definite and $(F, B)$ stabilisable (the dom(Ric) conditions
+   of the thesis' ref. [16], Doyle–Glover–Khargonekar–Francis 1989). As
+   $\Pi_\mu(j\infty) = I/\mu \succ 0$, failure always means an eigenvalue of $\Pi_\mu$
+   crossing zero at a finite $\omega$, i.e. a (double) eigenvalue $\pm j\omega^\star$ of $H$;
 2. no symmetric solution at all exists once $\Pi_\mu(j\omega)$ is indefinite for some $\omega$
    (every solution gives the spectral factorisation $\Pi_\mu = W^* W / \mu$);
 3. every real symmetric solution is positive definite:
-   $P = \int_0^\infty e^{A_e^T t}(Q_0 + \mu N N^T)e^{A_e t}\,dt \succ 0$. **P cannot lose
-   definiteness before the Hamiltonian fails**; the failure mode at $\bar\mu$ is always the
-   imaginary-axis eigenvalue (loss of definiteness only occurs when $A_e$ is not Hurwitz,
-   which is flagged).
+   $P = \int_0^\infty e^{A_e^T t}(Q_0 + \mu N N^T)e^{A_e t}\,dt \succ 0$; moreover the
+   stabilising one grows with $\mu$, $dP/d\mu = \int_0^\infty e^{A_c^T t} N N^T e^{A_c t}\,dt
+   \succeq 0$, so $P(\mu) \succeq P_0$ of (2.26). **P cannot lose definiteness before the
+   Hamiltonian fails**; the failure mode at $\bar\mu$ is always the imaginary-axis
+   eigenvalue (loss of definiteness only occurs when $A_e$ is not Hurwitz, which is flagged).
 
 Hence, since $\Pi_\mu$ decreases monotonically in $\mu$,
 
@@ -82,7 +85,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jaxtyping import Array, ArrayLike, Bool, Float
+from jaxtyping import Array, ArrayLike, Float
 
 __all__ = ["solve_pdre_jax", "mu_bar_jax", "observer_gain_kappa_jax", "pdre_residual"]
 
@@ -125,26 +128,29 @@ def _is_concrete(x) -> bool:
 def _validate(Ae, B, Ce, Q0, mu=None):
     """Shape checks (always, before tracing) and value checks (only for concrete inputs)."""
     arrs = {"Ae": Ae, "B": B, "Ce": Ce, "Q0": Q0}
+    shapes = {}
     for name, a in arrs.items():
-        if jnp.ndim(a) != 2:
-            raise ValueError(f"{name} must be a 2-D array, got shape {jnp.shape(a)}")
-        if jnp.iscomplexobj(a):
-            raise ValueError(f"{name} must be real, got dtype {jnp.result_type(a)}")
-    n = Ae.shape[0]
-    if Ae.shape != (n, n):
-        raise ValueError(f"Ae must be square, got shape {Ae.shape}")
-    if B.shape[0] != n:
-        raise ValueError(f"B must have {n} rows (as Ae), got shape {B.shape}")
-    m = B.shape[1]
-    if Ce.shape != (m, n):
+        if np.ndim(a) != 2:
+            raise ValueError(f"{name} must be a 2-D array, got shape {np.shape(a)}")
+        if np.iscomplexobj(a):
+            dtype = a.dtype if hasattr(a, "dtype") else np.asarray(a).dtype
+            raise ValueError(f"{name} must be real, got dtype {dtype}")
+        shapes[name] = tuple(np.shape(a))
+    n = shapes["Ae"][0]
+    if shapes["Ae"] != (n, n):
+        raise ValueError(f"Ae must be square, got shape {shapes['Ae']}")
+    if shapes["B"][0] != n:
+        raise ValueError(f"B must have {n} rows (as Ae), got shape {shapes['B']}")
+    m = shapes["B"][1]
+    if shapes["Ce"] != (m, n):
         raise ValueError(
-            f"Ce must be (m, n) = ({m}, {n}) (one row per input of B), got shape {Ce.shape}"
+            f"Ce must be (m, n) = ({m}, {n}) (one row per input of B), got shape {shapes['Ce']}"
         )
-    if Q0.shape != (n, n):
-        raise ValueError(f"Q0 must be ({n}, {n}) (as Ae), got shape {Q0.shape}")
-    if mu is not None and jnp.ndim(mu) != 0:
+    if shapes["Q0"] != (n, n):
+        raise ValueError(f"Q0 must be ({n}, {n}) (as Ae), got shape {shapes['Q0']}")
+    if mu is not None and np.ndim(mu) != 0:
         raise ValueError(
-            f"mu must be a scalar, got shape {jnp.shape(mu)}; use jax.vmap for a batch of mu"
+            f"mu must be a scalar, got shape {np.shape(mu)}; use jax.vmap for a batch of mu"
         )
     # Value checks need numbers; under jit/vmap the inputs are tracers and failures are
     # reported through the `ok` flag instead.
@@ -172,9 +178,31 @@ def _validate(Ae, B, Ce, Q0, mu=None):
             raise ValueError(f"mu must be a finite number > 0, got {mu_}")
 
 
+_EXECUTABLES: dict = {}
+
+
+def _call_forward(fn_jit, args, static):
+    """Run a jitted, non-differentiable forward pass.
+
+    With concrete arguments (eager use, and the primal half of an eager `grad`/`jvp`) the
+    ahead-of-time executable for this signature is reused, so every derivative mode shares
+    the one compilation of the plain call (calling the jitted function from inside JAX's
+    linearisation would compile it again). With tracers (inside a user's `jit`/`vmap`) it is
+    an ordinary call and inlines.
+    """
+    if not all(_is_concrete(a) for a in args):
+        return fn_jit(*args, *static)
+    key = (fn_jit, static) + tuple((jax.typeof(a), getattr(a, "sharding", None)) for a in args)
+    exe = _EXECUTABLES.get(key)
+    if exe is None:
+        exe = _EXECUTABLES[key] = fn_jit.lower(*args, *static).compile()
+    return exe(*args)
+
+
 def _promote(*xs):
-    dtype = jnp.result_type(*xs, jnp.float32)
-    if not jnp.issubdtype(dtype, jnp.inexact):
+    """Arrays of the common floating dtype (integers promote to JAX's default float)."""
+    dtype = jnp.result_type(*xs)
+    if not jnp.issubdtype(dtype, jnp.floating):
         dtype = jnp.result_type(float)
     return tuple(jnp.asarray(x, dtype) for x in xs), dtype
 
@@ -182,6 +210,13 @@ def _promote(*xs):
 # --------------------------------------------------------------------------------------------
 # matrix sign function and Lyapunov solvers
 # --------------------------------------------------------------------------------------------
+
+
+def _inv_logabsdet(Z):
+    """Inverse and log|det| from one LU factorisation."""
+    lu, piv = jax.scipy.linalg.lu_factor(Z)
+    Zi = jax.scipy.linalg.lu_solve((lu, piv), jnp.eye(Z.shape[-1], dtype=Z.dtype))
+    return Zi, jnp.sum(jnp.log(jnp.abs(jnp.diagonal(lu))))
 
 
 def _matrix_sign(Z, max_iter: int):
@@ -203,8 +238,7 @@ def _matrix_sign(Z, max_iter: int):
 
     def body(c):
         k, Z, rel, _ = c
-        Zi = jnp.linalg.inv(Z)
-        _, logdet = jnp.linalg.slogdet(Z)
+        Zi, logdet = _inv_logabsdet(Z)
         # Scaling speeds up the initial phase; switched off near convergence, where it would
         # only perturb the quadratic convergence.
         g = jnp.where(rel > 1e-2, jnp.exp(-logdet / N), 1.0).astype(Z.dtype)
@@ -235,11 +269,10 @@ def _lyap_sign(A, W0, max_iter: int = _SIGN_MAX_ITER):
 
     def body(c):
         k, Ak, Wk, rel, _ = c
-        Ai = jnp.linalg.inv(Ak)
-        _, logdet = jnp.linalg.slogdet(Ak)
+        Ai, logdet = _inv_logabsdet(Ak)
         g = jnp.where(rel > 1e-2, jnp.exp(-logdet / n), 1.0).astype(A.dtype)
         An = 0.5 * (g * Ak + Ai / g)
-        Wn = 0.5 * (g * Wk + (Ai.T @ Wk @ Ai) / g)
+        Wn = 0.5 * (g * Wk + (Ai.T @ Wk @ Ai) / g)  # W may be a batch (..., n, n)
         reln = _norm1(An - Ak) / _norm1(An)
         bad = jnp.logical_not(jnp.isfinite(reln))
         return k + 1, An, jnp.where(bad, jnp.nan, Wn), jnp.where(bad, 0.0, reln), rel
@@ -251,7 +284,8 @@ def _lyap_sign(A, W0, max_iter: int = _SIGN_MAX_ITER):
 
 def _make_lyap_solver(A):
     r"""A function `solve(b, transpose)` returning $X$ with $A^T X + X A = b$
-    (`transpose=False`) or $A X + X A^T = b$ (`transpose=True`)."""
+    (`transpose=False`) or $A X + X A^T = b$ (`transpose=True`); `b` may carry leading batch
+    axes (several right-hand sides, one factorisation)."""
     n = A.shape[0]
     if n <= _KRON_MAX:
         eye = jnp.eye(n, dtype=A.dtype)
@@ -260,8 +294,9 @@ def _make_lyap_solver(A):
         lu = jax.scipy.linalg.lu_factor(K)
 
         def solve(b, transpose):
-            x = jax.scipy.linalg.lu_solve(lu, b.reshape(-1), trans=1 if transpose else 0)
-            return x.reshape(n, n)
+            rhs = b.reshape(-1, n * n).T
+            x = jax.scipy.linalg.lu_solve(lu, rhs, trans=1 if transpose else 0)
+            return x.T.reshape(b.shape)
 
     else:
 
@@ -336,65 +371,88 @@ def _relative_residual(P, Ae, B, Ce, Q0, mu):
     return _fro(pdre_residual(P, Ae, B, Ce, Q0, mu)) / scale
 
 
-def _pdre_forward(Ae, B, Ce, Q0, mu, max_iter: int):
-    """Potter/Roberts forward solve. Returns (P, ok); P is NaN where not ok."""
+def _potter_sign(Ae, B, Ce, Q0, mu, max_iter: int):
+    """P from the stable invariant subspace of the Hamiltonian (2.30), via sign(H)."""
     n = Ae.shape[0]
-    dtype = Ae.dtype
-    eye = jnp.eye(n, dtype=dtype)
-    Q0s = _sym(Q0)
+    eye = jnp.eye(n, dtype=Ae.dtype)
     F = Ae - mu * B @ Ce
-    H = jnp.block([[F, mu * B @ B.T], [-(Q0s + mu * Ce.T @ Ce), -F.T]])
+    H = jnp.block([[F, mu * B @ B.T], [-(_sym(Q0) + mu * Ce.T @ Ce), -F.T]])
     S = _matrix_sign(H, max_iter)
     # (S + I) [I; P] = 0 on the stable subspace: least squares for P (2n x n, full rank).
     M = jnp.concatenate([S[:n, n:], S[n:, n:] + eye], axis=0)
     rhs = -jnp.concatenate([S[:n, :n] + eye, S[n:, :n]], axis=0)
     Qm, Rm = jnp.linalg.qr(M)
-    P = _sym(jax.scipy.linalg.solve_triangular(Rm, Qm.T @ rhs, lower=False))
+    return _sym(jax.scipy.linalg.solve_triangular(Rm, Qm.T @ rhs, lower=False))
 
-    # One Newton-Kleinman step on (2.24): A_c^T dP + dP A_c + R(P) = 0, kept if it helps.
-    P, res = _newton_step(P, Ae, B, Ce, Q0, mu)
-    ok = _accept(P, res, Ae, B, Ce, mu)
+
+def _pdre_forward(Ae, B, Ce, Q0, mu, max_iter: int):
+    """Potter/Roberts forward solve. Returns (P, ok); P is NaN where not ok."""
+    P = _potter_sign(Ae, B, Ce, Q0, mu, max_iter)
+    P, ok = _polish_and_accept(P, Ae, B, Ce, Q0, mu)
     return jnp.where(ok, P, jnp.nan), ok
 
 
-def _newton_step(P, Ae, B, Ce, Q0, mu):
+def _is_pd(X):
+    return jnp.all(jnp.isfinite(jnp.linalg.cholesky(X)))
+
+
+def _polish_and_accept(P, Ae, B, Ce, Q0, mu):
+    r"""One Newton–Kleinman step on (2.24), $A_c^T\,\Delta + \Delta A_c + \mathcal R(P) = 0$
+    (kept if it lowers the residual), and the acceptance test of P as *the* solution of
+    Lemma 2.2.1: relative residual at most $10^3\epsilon$, $P \succ 0$, and $A_c$ Hurwitz
+    (Lyapunov's test: $A_c^T X + X A_c + I = 0$ has a solution $X \succ 0$; solved with the
+    same operator as the Newton step).
+
+    The tolerance is tight on purpose. A genuine solution reaches a relative residual of
+    about $\epsilon$ after the Newton step (measured: $\le 10^{-16}$ in float64 up to
+    $(1 - 10^{-6})\bar\mu$, $\le 5\cdot 10^{-8}$ in float32), whereas beyond $\bar\mu$ a
+    narrow violation of $\Pi_\mu \succ 0$ (a weakly coupled, lightly damped mode) can leave
+    near-solutions with residuals of $10^{-12}$–$10^{-10}$ that Newton cannot improve.
+    """
     eye = jnp.eye(Ae.shape[0], dtype=Ae.dtype)
+    tol = 1e3 * _eps(Ae.dtype)
+    finite = jnp.all(jnp.isfinite(P))
+    P = jnp.where(finite, P, eye)
     Ac = _closed_loop(P, Ae, B, Ce, mu)
-    Ac = jnp.where(jnp.all(jnp.isfinite(Ac)), Ac, -eye)
-    P1 = _sym(P + _make_lyap_solver(Ac)(-pdre_residual(P, Ae, B, Ce, Q0, mu), False))
+    R0 = pdre_residual(P, Ae, B, Ce, Q0, mu)
+    D, X = _make_lyap_solver(Ac)(jnp.stack([-R0, -eye]), False)
+    P1 = _sym(P + D)
     r0 = _relative_residual(P, Ae, B, Ce, Q0, mu)
     r1 = _relative_residual(P1, Ae, B, Ce, Q0, mu)
     better = jnp.isfinite(r1) & (r1 < r0)
-    return jnp.where(better, P1, P), jnp.where(better, r1, r0)
+    P, res = jnp.where(better, P1, P), jnp.where(better, r1, r0)
 
-
-def _accept(P, res, Ae, B, Ce, mu):
-    r"""Accept P as *the* solution of Lemma 2.2.1: relative residual of (2.24) at most
-    $10\sqrt\epsilon$, $P \succ 0$, and $A_c = A_e - \mu B N^T$ Hurwitz (Lyapunov test:
-    $A_c^T X + X A_c + I = 0$ has a solution $X \succ 0$)."""
-    eye = jnp.eye(Ae.shape[0], dtype=Ae.dtype)
-    tol = 10.0 * _eps(Ae.dtype) ** 0.5
-    finite = jnp.all(jnp.isfinite(P)) & jnp.isfinite(res)
-    P_safe = jnp.where(finite, P, eye)
-    pd = jnp.linalg.eigvalsh(P_safe)[0] > 0
-    Ac = _closed_loop(P_safe, Ae, B, Ce, mu)
-    X = _make_lyap_solver(Ac)(-eye, False)
     X_ok = jnp.all(jnp.isfinite(X))
     X = _sym(jnp.where(X_ok, X, -eye))
     lyap_res = _fro(Ac.T @ X + X @ Ac + eye) / (1.0 + 2.0 * _fro(Ac) * _fro(X))
-    hurwitz = X_ok & (jnp.linalg.eigvalsh(X)[0] > 0) & (lyap_res <= tol)
-    return finite & (res <= tol) & pd & hurwitz
+    hurwitz = X_ok & _is_pd(X) & (lyap_res <= tol)
+    ok = finite & jnp.isfinite(res) & (res <= tol) & _is_pd(P) & hurwitz
+    return P, ok
+
+
+# The non-differentiable forward passes are jitted on their own: eager calls then compile once
+# per shape/dtype (and are reused by every derivative mode, whose tangent parts are small),
+# while inside a user's jit everything inlines.
+_pdre_forward_jit = jax.jit(_pdre_forward, static_argnums=(5,))
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(5,))
 def _pdre(Ae, B, Ce, Q0, mu, max_iter):
-    return _pdre_forward(Ae, B, Ce, Q0, mu, max_iter)
+    return _call_forward(_pdre_forward_jit, (Ae, B, Ce, Q0, mu), (max_iter,))
 
 
 @_pdre.defjvp
 def _pdre_jvp(max_iter, primals, tangents):
     # Calling the custom_jvp function itself (not _pdre_forward) keeps higher orders right.
     P, ok = _pdre(*primals, max_iter)
+    dP = _pdre_tangent(P, ok, primals, tangents)
+    return (P, ok), (dP, np.zeros(jnp.shape(ok), dtype=jax.dtypes.float0))
+
+
+@jax.jit
+def _pdre_tangent(P, ok, primals, tangents):
+    r"""$dP$ from $A_c^T dP + dP A_c + \partial_\theta \mathcal R\, d\theta = 0$ (jitted so that
+    an eager derivative compiles one small program instead of dispatching op by op)."""
     Ae, B, Ce, Q0, mu = primals
     n = Ae.shape[0]
     # Failed solves get zero tangents computed from finite stand-ins, so that a masked loss
@@ -403,13 +461,7 @@ def _pdre_jvp(max_iter, primals, tangents):
     Ac = jnp.where(ok, _closed_loop(P_safe, Ae, B, Ce, mu), -jnp.eye(n, dtype=P.dtype))
     _, E = jax.jvp(lambda *th: pdre_residual(P_safe, *th), primals, tangents)
     dP = _sym(_lyap_implicit(Ac, E))
-    dP = jnp.where(ok, dP, jnp.zeros_like(dP))
-    return (P, ok), (dP, np.zeros(jnp.shape(ok), dtype=jax.dtypes.float0))
-
-
-# Jitted entry points: eager calls then compile once per shape/dtype instead of dispatching the
-# iterations op by op; inside a user's jit they inline.
-_pdre_jit = jax.jit(_pdre, static_argnums=(5,))
+    return jnp.where(ok, dP, jnp.zeros_like(dP))
 
 
 def solve_pdre_jax(
@@ -436,10 +488,10 @@ def solve_pdre_jax(
     `jax.jvp`/`jacfwd`/`grad`/`vjp` give $dP/d\mu$, $dP/dA_e$, … (hence $dP/dL$ through
     $A_e = A - L C$). Works under `jit` and `vmap` (batch by `vmap`, not by extra axes).
 
-    Success means: the relative residual of (2.24) (its norm over the sum of its terms' norms)
-    is at most $10\sqrt{\epsilon}$, $P \succ 0$ and $A_c$ is Hurwitz (a Lyapunov test). No
-    symmetric solution exists beyond $\bar\mu$ (see the module docstring), so there the
-    residual cannot be small.
+    Success means: after the Newton step the relative residual of (2.24) (its norm over the
+    sum of its terms' norms) is at most $10^3\epsilon$, $P \succ 0$ and $A_c$ is Hurwitz (a
+    Lyapunov test). No symmetric solution exists beyond $\bar\mu$ (see the module
+    docstring), so there the residual cannot be small.
     Inside `jit` nothing can be raised before running, so:
 
     * `return_info=False`: a failure raises at run time through `equinox.error_if` (under
@@ -472,7 +524,7 @@ def solve_pdre_jax(
     """
     _validate(Ae, B, Ce, Q0, mu)
     (Ae, B, Ce, Q0, mu), _ = _promote(Ae, B, Ce, Q0, mu)
-    P, ok = _pdre_jit(Ae, B, Ce, Q0, mu, int(max_iter))
+    P, ok = _pdre(Ae, B, Ce, Q0, mu, int(max_iter))
     if return_info:
         return P, ok
     return eqx.error_if(
@@ -490,7 +542,8 @@ def solve_pdre_jax(
 
 
 def _phi_blocks(omega, Ae, B, Ce, Q0s):
-    r"""Real and imaginary parts $X + jY$ of $\Phi(\omega)$, computed in real arithmetic."""
+    r"""Real and imaginary parts $X + jY$ of $\Phi(\omega)$, computed in real arithmetic, and
+    the size of its terms (its scale before cancellation)."""
     n = Ae.shape[0]
     eye = jnp.eye(n, dtype=Ae.dtype)
     # (j w I - Ae)(Hr + j Hi) = B  <=>  [[-Ae, -w I], [w I, -Ae]] [Hr; Hi] = [B; 0]
@@ -498,28 +551,20 @@ def _phi_blocks(omega, Ae, B, Ce, Q0s):
     sol = jnp.linalg.solve(M, jnp.concatenate([B, jnp.zeros_like(B)], axis=0))
     Hr, Hi = sol[:n], sol[n:]
     Gr, Gi = Ce @ Hr, Ce @ Hi
-    X = Hr.T @ Q0s @ Hr + Hi.T @ Q0s @ Hi - Gr - Gr.T
-    Y = Hr.T @ Q0s @ Hi - Hi.T @ Q0s @ Hr - Gi + Gi.T
-    return X, Y
+    HQH_r = Hr.T @ Q0s @ Hr + Hi.T @ Q0s @ Hi
+    HQH_i = Hr.T @ Q0s @ Hi - Hi.T @ Q0s @ Hr
+    X = HQH_r - Gr - Gr.T
+    Y = HQH_i - Gi + Gi.T
+    size = _fro(HQH_r) + _fro(HQH_i) + 2.0 * (_fro(Gr) + _fro(Gi))
+    return X, Y, size
 
 
 def _phi_embed(omega, Ae, B, Ce, Q0s):
     """Real symmetric embedding [[X, -Y], [Y, X]] of the Hermitian Phi (eigenvalues doubled)."""
-    X, Y = _phi_blocks(omega, Ae, B, Ce, Q0s)
+    X, Y, _ = _phi_blocks(omega, Ae, B, Ce, Q0s)
     if X.shape[0] == 1:
         return X
     return jnp.block([[X, -Y], [Y, X]])
-
-
-def _term_size(omega, Ae, B, Ce, Q0s):
-    """Size of the terms of Phi(omega) (its scale before cancellation)."""
-    n = Ae.shape[0]
-    eye = jnp.eye(n, dtype=Ae.dtype)
-    M = jnp.block([[-Ae, -omega * eye], [omega * eye, -Ae]])
-    sol = jnp.linalg.solve(M, jnp.concatenate([B, jnp.zeros_like(B)], axis=0))
-    return _fro(sol.T @ jnp.kron(jnp.eye(2, dtype=Ae.dtype), Q0s) @ sol) + 2.0 * _fro(
-        jnp.kron(jnp.eye(2, dtype=Ae.dtype), Ce) @ sol
-    )
 
 
 def _lam_max(omega, Ae, B, Ce, Q0s):
@@ -529,12 +574,30 @@ def _lam_max(omega, Ae, B, Ce, Q0s):
     return jnp.linalg.eigvalsh(E)[-1]
 
 
+def _top_eig_and_slope(omega, Ae, B, Ce, Q0s):
+    """lambda_max of (the embedding of) Phi(omega), a unit eigenvector v, and the slope
+    d lambda_max / d omega = v^T (d Phi / d omega) v (Hellmann-Feynman, simple eigenvalue)."""
+    E, dE = jax.jvp(lambda w: _phi_embed(w, Ae, B, Ce, Q0s), (omega,), (jnp.ones_like(omega),))
+    if E.shape[0] == 1:
+        return E[0, 0], jnp.ones((1,), E.dtype), dE[0, 0]
+    lam, V = jnp.linalg.eigh(E)
+    v = V[:, -1]
+    return lam[-1], v, v @ dE @ v
+
+
+def _lam_max_and_size(omega, Ae, B, Ce, Q0s):
+    X, Y, size = _phi_blocks(omega, Ae, B, Ce, Q0s)
+    if X.shape[0] == 1:
+        return X[0, 0], size
+    return jnp.linalg.eigvalsh(jnp.block([[X, -Y], [Y, X]]))[-1], size
+
+
 def _golden_max(f, a, b, iters: int):
     """Golden-section search for a maximum of f on [a, b]; returns (x, f(x))."""
     r = (5.0**0.5 - 1.0) / 2.0
     c = b - r * (b - a)
     d = a + r * (b - a)
-    fc, fd = f(c), f(d)
+    fc, fd = jax.vmap(f)(jnp.stack([c, d]))  # one traced copy of f for both points
 
     def body(_, s):
         a, b, c, d, fc, fd = s
@@ -554,7 +617,7 @@ def _golden_max(f, a, b, iters: int):
 
 
 def _mu_bar_forward(Ae, B, Ce, Q0, n_grid: int, pole_seeds: bool, max_iter: int):
-    """Returns (mu_bar, ok, omega_star, v, phi_star)."""
+    """Returns (mu_bar, ok, omega_star, v) (v: top eigenvector of the embedded Phi)."""
     dtype = Ae.dtype
     eps = _eps(dtype)
     Q0s = _sym(Q0)
@@ -573,7 +636,7 @@ def _mu_bar_forward(Ae, B, Ce, Q0, n_grid: int, pole_seeds: bool, max_iter: int)
         ev = jnp.linalg.eigvals(Ae)
         pts += [jnp.abs(ev.imag).astype(dtype), jnp.abs(ev).astype(dtype)]
     w = jnp.sort(jnp.concatenate(pts))
-    f = jax.vmap(lam)(w)
+    f, sizes = jax.vmap(ft.partial(_lam_max_and_size, Ae=Ae, B=B, Ce=Ce, Q0s=Q0s))(w)
     f = jnp.where(jnp.isfinite(f), f, -jnp.inf)
 
     # Refine the best few local maxima of the sampled curve by golden section on the bracket
@@ -593,15 +656,30 @@ def _mu_bar_forward(Ae, B, Ce, Q0, n_grid: int, pole_seeds: bool, max_iter: int)
     j = jnp.argmax(fx)
     w_star, phi_star = wx[j], fx[j]
 
-    E = _phi_embed(w_star, Ae, B, Ce, Q0s)
-    if E.shape[0] == 1:
-        v = jnp.ones((1,), dtype)
-    else:
-        v = jnp.linalg.eigh(E)[1][:, -1]
+    # Golden section locates the maximiser only to ~sqrt(eps) (f is flat there), which would
+    # limit d mu_bar to ~1e-8. One secant step on the stationarity condition
+    # d lambda_max / d omega = v^T (dPhi/d omega) v = 0 (Hellmann-Feynman), through two points
+    # straddling the golden-section estimate, recovers full precision; it is kept only if it
+    # stays within that interval and does not lower lambda_max.
+    top = jax.vmap(ft.partial(_top_eig_and_slope, Ae=Ae, B=B, Ce=Ce, Q0s=Q0s))
+    delta = eps ** (1.0 / 3.0) * jnp.maximum(jnp.abs(w_star), w_lo)
+    lam3, v3, g3 = top(jnp.stack([w_star - delta, w_star + delta, w_star]))
+    (wl, wr), (gl, gr) = (w_star - delta, w_star + delta), (g3[0], g3[1])
+    w_sec = wl - gl * (wr - wl) / (gr - gl)
+    lam_sec, v_sec, _ = top(w_sec[None])
+    lam_sec, v_sec = lam_sec[0], v_sec[0]
+    take = (
+        (jnp.abs(w_sec - w_star) <= delta)
+        & jnp.isfinite(lam_sec)
+        & (lam_sec >= phi_star - 1e3 * eps * jnp.abs(phi_star))
+    )
+    w_star = jnp.where(take, jnp.abs(w_sec), w_star)
+    phi_star = jnp.where(take, jnp.maximum(lam_sec, phi_star), phi_star)
+    v = jnp.where(take, v_sec, v3[2])
 
     # Phi carries a rounding error of order eps times the size of its terms; a peak below
     # 100 eps times that size is indistinguishable from sup Phi <= 0, i.e. mu_bar = inf.
-    scale = jnp.max(jax.vmap(ft.partial(_term_size, Ae=Ae, B=B, Ce=Ce, Q0s=Q0s))(w))
+    scale = jnp.max(jnp.where(jnp.isfinite(sizes), sizes, 0.0))
     finite_peak = phi_star > 100.0 * eps * scale
     mubar = jnp.where(finite_peak, 1.0 / jnp.where(finite_peak, phi_star, 1.0), jnp.inf)
 
@@ -614,18 +692,33 @@ def _mu_bar_forward(Ae, B, Ce, Q0, n_grid: int, pole_seeds: bool, max_iter: int)
     _, ok_c = _pdre_forward(Ae, B, Ce, Q0, mu_c, max_iter)
     ok = ok_c & jnp.isfinite(phi_star) & jnp.all(jnp.isfinite(Ae))
     mubar = jnp.where(ok, mubar, jnp.nan)
-    return mubar, ok, w_star, v, phi_star
+    return mubar, ok, w_star, v
+
+
+_mu_bar_forward_jit = jax.jit(_mu_bar_forward, static_argnums=(4, 5, 6))
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(4, 5, 6))
 def _mu_bar(Ae, B, Ce, Q0, n_grid, pole_seeds, max_iter):
-    mubar, ok, *_ = _mu_bar_forward(Ae, B, Ce, Q0, n_grid, pole_seeds, max_iter)
+    mubar, ok, *_ = _call_forward(
+        _mu_bar_forward_jit, (Ae, B, Ce, Q0), (n_grid, pole_seeds, max_iter)
+    )
     return mubar, ok
 
 
 @_mu_bar.defjvp
 def _mu_bar_jvp(n_grid, pole_seeds, max_iter, primals, tangents):
-    mubar, ok, w_star, v, phi_star = _mu_bar_forward(*primals, n_grid, pole_seeds, max_iter)
+    mubar, ok, w_star, v = _call_forward(
+        _mu_bar_forward_jit, primals, (n_grid, pole_seeds, max_iter)
+    )
+
+    dmu = _mu_bar_tangent(mubar, ok, w_star, v, primals, tangents)
+    return (mubar, ok), (dmu, np.zeros(jnp.shape(ok), dtype=jax.dtypes.float0))
+
+
+@jax.jit
+def _mu_bar_tangent(mubar, ok, w_star, v, primals, tangents):
+    r"""$d\bar\mu = -\bar\mu^2\, v^T d\Phi(\omega^\star) v$ (envelope theorem)."""
 
     def quad(Ae, B, Ce, Q0):
         # v^T Phi(w*) v with w*, v frozen: by the envelope theorem its first derivative is
@@ -635,11 +728,7 @@ def _mu_bar_jvp(n_grid, pole_seeds, max_iter, primals, tangents):
     _, dphi = jax.jvp(quad, primals, tangents)
     live = ok & jnp.isfinite(mubar)
     mb = jnp.where(live, mubar, 0.0)
-    dmu = jnp.where(live, -(mb**2) * dphi, 0.0)
-    return (mubar, ok), (dmu, np.zeros(jnp.shape(ok), dtype=jax.dtypes.float0))
-
-
-_mu_bar_jit = jax.jit(_mu_bar, static_argnums=(4, 5, 6))
+    return jnp.where(live, -(mb**2) * dphi, 0.0)
 
 
 def mu_bar_jax(
@@ -666,12 +755,17 @@ def mu_bar_jax(
     Forward: $\lambda_{\max}\Phi$ on a log grid of `n_grid` frequencies spanning the spectrum
     of $A_e$ (bounded by $1/\|A_e^{-1}\|_F$ and $\|A_e\|_F$, three decades of margin) plus
     $\omega = 0$ and, with `pole_seeds`, the modal frequencies $|\mathrm{Im}\,\lambda_i|$,
-    $|\lambda_i|$ of $A_e$; the four best local maxima are refined by golden section. The
+    $|\lambda_i|$ of $A_e$; the four best local maxima are refined by golden section, and the
+    winner by one secant step on $d\lambda_{\max}/d\omega = 0$ (so that $\omega^\star$, and
+    with it $d\bar\mu$, is accurate to round-off rather than $\sqrt\epsilon$). The
     result is then *certified* by a PDRE solve at $(1 - c)\bar\mu$, $c = 100\sqrt\epsilon$: the
     sampled peak can only under-estimate the supremum, so the true value lies in
-    $[(1 - c)\bar\mu, \bar\mu]$ when `ok`. Derivative (custom JVP, forward and reverse
-    mode): $d\bar\mu = -\bar\mu^2 v^*\,d\Phi(\omega^\star)\,v$ (envelope theorem), so
-    $d\bar\mu/d\kappa$ works through $A_e = A - L(\kappa) C$ (see
+    $[(1 - c)\bar\mu, \bar\mu]$ when `ok`. (With $s$ the size of $\Phi$'s terms, a peak below
+    $100\epsilon s$ is indistinguishable from 0 and gives $\bar\mu = \infty$; beyond
+    $1/(\sqrt\epsilon s)$ the PDRE is too ill-conditioned to solve, and the certificate is
+    made at $\mu = 1/(\sqrt\epsilon s)$ instead.) Derivative (custom JVP, forward and
+    reverse mode): $d\bar\mu = -\bar\mu^2 v^*\,d\Phi(\omega^\star)\,v$ (envelope theorem),
+    so $d\bar\mu/d\kappa$ works through $A_e = A - L(\kappa) C$ (see
     `observer_gain_kappa_jax`).
 
     Failure (`ok` False: the certificate failed — a peak the search missed, $A_e$ not Hurwitz,
@@ -692,23 +786,30 @@ def mu_bar_jax(
     Returns:
         mu_bar: scalar ($\infty$ if unbounded); with `return_info=True`, `(mu_bar, ok)`.
 
-    Limitations: the derivative is first-order only and assumes a unique maximising frequency
-    with a simple $\lambda_{\max}$ (where two peaks tie, $\bar\mu$ has a kink and the
-    derivative of the one found is returned). Where $\bar\mu = \infty$ its derivative is 0.
+    Limitations: the derivative assumes a unique maximising frequency with a simple
+    $\lambda_{\max}$ (where two peaks tie, $\bar\mu$ has a kink and the derivative of the
+    one found is returned); where $\bar\mu = \infty$ it is 0. Second derivatives come from
+    differentiating the refinement step: right for single-input systems (m = 1; checked
+    against finite differences), NaN for m > 1 (the real embedding doubles every eigenvalue).
+    The certificate cannot see a missed peak whose violation of $\Pi_\mu \succ 0$ is too
+    narrow to move the PDRE residual above $10^3\epsilon$ (a very weakly coupled, very
+    lightly damped mode): keep `pole_seeds` on where `eigvals` is available. Under `vmap`
+    every element runs the whole search (and the certificate's sign iteration runs until
+    the slowest element converges).
     """
     _validate(Ae, B, Ce, Q0)
     (Ae, B, Ce, Q0), _ = _promote(Ae, B, Ce, Q0)
     if pole_seeds is None:
         pole_seeds = jax.default_backend() != "tpu"
-    mubar, ok = _mu_bar_jit(Ae, B, Ce, Q0, int(n_grid), bool(pole_seeds), int(max_iter))
+    mubar, ok = _mu_bar(Ae, B, Ce, Q0, int(n_grid), bool(pole_seeds), int(max_iter))
     if return_info:
         return mubar, ok
     return eqx.error_if(
         mubar,
         jnp.logical_not(ok),
         "mu_bar_jax: the frequency search for mu_bar could not be certified (Ae not Hurwitz, "
-        "non-finite input, or a peak of Phi was missed: raise n_grid); use return_info=True "
-        "to get a flag instead",
+        "non-finite input, or a peak of Phi was missed: use pole_seeds=True or raise n_grid); "
+        "use return_info=True to get a flag instead",
     )
 
 
@@ -763,27 +864,33 @@ def observer_gain_kappa_jax(
     (otherwise $\mathcal O$ is singular and L is not finite).
     """
     for name, x in {"A": A, "B": B, "C": C, "Kx": Kx}.items():
-        if jnp.ndim(x) != 2:
-            raise ValueError(f"{name} must be a 2-D array, got shape {jnp.shape(x)}")
-    n = jnp.shape(A)[0]
-    if jnp.shape(A) != (n, n):
-        raise ValueError(f"A must be square, got shape {jnp.shape(A)}")
-    if jnp.shape(C)[0] != 1:
+        if np.ndim(x) != 2:
+            raise ValueError(f"{name} must be a 2-D array, got shape {np.shape(x)}")
+    n = np.shape(A)[0]
+    if np.shape(A) != (n, n):
+        raise ValueError(f"A must be square, got shape {np.shape(A)}")
+    if np.shape(C)[0] != 1:
         raise ValueError(
             f"observer_gain_kappa_jax is single-output only: C must be (1, n), got shape "
-            f"{jnp.shape(C)}; use jaxmrac.design.observer_gain_kappa for several outputs"
+            f"{np.shape(C)}; use jaxmrac.design.observer_gain_kappa for several outputs"
         )
-    if jnp.shape(C) != (1, n):
-        raise ValueError(f"C must be (1, {n}), got shape {jnp.shape(C)}")
-    if jnp.shape(B)[0] != n or jnp.shape(Kx) != (jnp.shape(B)[1], n):
+    if np.shape(C) != (1, n):
+        raise ValueError(f"C must be (1, {n}), got shape {np.shape(C)}")
+    if np.shape(B)[0] != n or np.shape(Kx) != (np.shape(B)[1], n):
         raise ValueError(
-            f"B must be (n, m) and Kx (m, n) with n = {n}, got {jnp.shape(B)} and {jnp.shape(Kx)}"
+            f"B must be (n, m) and Kx (m, n) with n = {n}, got {np.shape(B)} and {np.shape(Kx)}"
         )
-    if jnp.ndim(kappa) != 0:
-        raise ValueError(f"kappa must be a scalar, got shape {jnp.shape(kappa)}; use jax.vmap")
+    if np.ndim(kappa) != 0:
+        raise ValueError(f"kappa must be a scalar, got shape {np.shape(kappa)}; use jax.vmap")
     if _is_concrete(kappa) and not (np.isfinite(np.asarray(kappa)) and np.asarray(kappa) > 0):
         raise ValueError(f"kappa must be a finite number > 0, got {np.asarray(kappa)}")
     (A, B, C, Kx, kappa), _ = _promote(A, B, C, Kx, kappa)
+    return _ackermann_kappa(A, B, C, Kx, kappa)
+
+
+@jax.jit
+def _ackermann_kappa(A, B, C, Kx, kappa):
+    n = A.shape[0]
     a = _charpoly(A - B @ Kx)
     alpha = a * kappa ** jnp.arange(n + 1, dtype=A.dtype)
     pA = jnp.zeros_like(A)
