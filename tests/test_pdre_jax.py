@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.signal
 
 from jaxmrac.design._pdre_jax import (
     mu_bar_jax,
@@ -50,7 +51,7 @@ def potter_scipy(Ae, B, Ce, Q0, mu):
     return 0.5 * (P + P.T)
 
 
-def mu_bar_bisection(Ae, B, Ce, Q0, iters=100):
+def mu_bar_bisection(Ae, B, Ce, Q0, iters=64):
     """Lemma 2.2.1 literally: the largest mu whose Hamiltonian has no imaginary eigenvalue."""
 
     def feasible(mu):
@@ -78,7 +79,21 @@ def random_system(seed, n, m):
     return A, B, Ce, Q0
 
 
-SYSTEMS = [(0, 2, 1), (1, 3, 1), (2, 4, 2), (3, 5, 2), (4, 6, 1), (5, 6, 3)]
+# Two shapes only, since each new shape or dtype costs a compilation: single-input (2, 1)
+# systems (the wing rock's shape) and multi-input (5, 2) systems, three seeds each.
+SYSTEMS = [(0, 2, 1), (1, 5, 2), (2, 2, 1), (3, 5, 2), (4, 2, 1), (5, 5, 2)]
+
+
+# Compiled once and shared by the transform tests and the failure-path tests.
+BATCHED_SOLVE = jax.jit(
+    jax.vmap(
+        lambda Ae, mu: solve_pdre_jax(Ae, B_WR, C_WR, jnp.eye(2), mu, return_info=True),
+        in_axes=(None, 0),
+    )
+)
+BATCHED_MU_BAR = jax.jit(
+    jax.vmap(lambda Ae: mu_bar_jax(Ae, B_WR, C_WR, jnp.eye(2), return_info=True))
+)
 
 
 def rel(a, b):
@@ -106,19 +121,36 @@ def test_solve_matches_scipy_potter(seed, n, m, frac):
     assert np.max(np.linalg.eigvals(Ac).real) < 0
 
 
+def test_P_grows_with_mu_and_never_loses_definiteness():
+    # Module docstring, point 3: dP/dmu >= 0, so P(mu) >= P0 > 0 all the way up to mu_bar.
+    Ae, B, Q0 = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2)
+    mb = float(mu_bar_jax(Ae, B, C_WR, Q0))
+    P0 = scipy.linalg.solve_continuous_lyapunov(np.asarray(Ae).T, -np.eye(2))
+    mus = mb * jnp.array([0.1, 0.5, 0.9, 0.99, 0.999, 1.0 - 1e-6])
+    P, ok = BATCHED_SOLVE(Ae, mus)
+    assert bool(jnp.all(ok))
+    for i in range(len(mus)):
+        assert np.linalg.eigvalsh(np.asarray(P[i]) - P0)[0] > -1e-9
+        if i:
+            assert np.linalg.eigvalsh(np.asarray(P[i] - P[i - 1]))[0] > -1e-9
+    _, dP = jax.jvp(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu), (0.9 * mb,), (1.0,))
+    assert np.linalg.eigvalsh(np.asarray(dP))[0] >= 0
+
+
 def test_solve_large_n_uses_sign_lyapunov():
-    # n = 20 > 16: the polishing and tangent Lyapunov solves take the sign-iteration path.
+    # n = 20 > 16: the polishing, Hurwitz-test and tangent Lyapunov solves take the
+    # sign-iteration path instead of the Kronecker LU.
     Ae, B, Ce, Q0 = random_system(11, 20, 2)
-    mu = 0.5 * mu_bar_bisection(Ae, B, Ce, Q0, iters=60)
+    mu = 0.5 * mu_bar_bisection(Ae, B, Ce, Q0, iters=30)
     P = solve_pdre_jax(Ae, B, Ce, Q0, mu)
     assert rel(P, potter_scipy(Ae, B, Ce, Q0, mu)) < 1e-8
-    assert np.linalg.norm(pdre_residual(np.asarray(P), Ae, B, Ce, Q0, mu)) < 1e-9 * np.linalg.norm(
-        P
-    )
+    res = np.linalg.norm(pdre_residual(np.asarray(P), Ae, B, Ce, Q0, mu))
+    assert res < 1e-9 * np.linalg.norm(P)
     W = np.random.default_rng(12).standard_normal((20, 20))
     f = lambda mu: jnp.sum(W * solve_pdre_jax(Ae, B, Ce, Q0, mu))
     h = 1e-5 * mu
-    assert float(jax.grad(f)(mu)) == pytest.approx(float((f(mu + h) - f(mu - h)) / (2 * h)), 1e-6)
+    g = jax.grad(f)(mu)  # reverse mode: the transposed sign-iteration Lyapunov solve
+    assert float(g) == pytest.approx(float((f(mu + h) - f(mu - h)) / (2 * h)), rel=1e-6)
 
 
 @pytest.mark.parametrize("seed,n,m", SYSTEMS)
@@ -130,14 +162,35 @@ def test_mu_bar_matches_hamiltonian_bisection(seed, n, m):
 
 
 def test_mu_bar_lightly_damped_modes():
-    # Three modes with damping ratio 1e-3: Phi peaks in bands 0.1 % wide.
-    blocks = [np.array([[0.0, 1.0], [-(w**2), -2e-3 * w]]) for w in (0.7, 3.1, 11.0)]
-    Ae = scipy.linalg.block_diag(*blocks)
+    # Two modes with damping ratio 1e-3 (Phi peaks in bands 0.1 % wide) and a real pole.
+    blocks = [np.array([[0.0, 1.0], [-(w**2), -2e-3 * w]]) for w in (0.7, 11.0)]
+    Ae = scipy.linalg.block_diag(*blocks, [[-3.0]])
     rng = np.random.default_rng(21)
-    B, Ce = rng.standard_normal((6, 1)), rng.standard_normal((1, 6))
-    mb, ok = mu_bar_jax(Ae, B, Ce, np.eye(6), return_info=True)
+    B, Ce = rng.standard_normal((5, 2)), rng.standard_normal((2, 5))
+    mb, ok = mu_bar_jax(Ae, B, Ce, np.eye(5), return_info=True)
     assert bool(ok)
-    assert float(mb) == pytest.approx(mu_bar_bisection(Ae, B, Ce, np.eye(6)), rel=1e-6)
+    assert float(mb) == pytest.approx(mu_bar_bisection(Ae, B, Ce, np.eye(5)), rel=1e-6)
+
+
+def test_mu_bar_certificate_catches_a_missed_peak():
+    # A weakly coupled mode (zeta = 1e-4 at 3 rad/s) added to the wing rock: its peak of Phi
+    # is the highest but only ~1e-3 rad/s wide, so a plain log grid steps over it. The PDRE
+    # certificate then fails (flag, NaN); seeding the grid with the modal frequencies finds it.
+    e, w0 = 4e-4, 3.0
+    Ae = scipy.linalg.block_diag(
+        np.asarray(wing_rock_Ae(8.0)), [[0.0, 1.0], [-(w0**2), -2e-4 * w0]], [[-3.0]]
+    )
+    B, Ce = np.zeros((5, 2)), np.zeros((2, 5))
+    B[1, 0], B[3, 1], B[4, 1] = 1.0, e, 1.0
+    Ce[0, 0], Ce[1, 2], Ce[1, 4] = 1.0, e, 0.1
+    mb, ok = mu_bar_jax(Ae, B, Ce, np.eye(5), return_info=True, pole_seeds=False)
+    assert not bool(ok) and np.isnan(float(mb))
+    with pytest.raises(Exception, match="could not be certified"):
+        mu_bar_jax(Ae, B, Ce, np.eye(5), pole_seeds=False)
+    mb, ok = mu_bar_jax(Ae, B, Ce, np.eye(5), return_info=True)
+    assert bool(ok)
+    assert float(mb) == pytest.approx(mu_bar_bisection(Ae, B, Ce, np.eye(5)), rel=1e-6)
+    assert float(mb) < 0.1 * 87.5  # the mode, not the wing rock, sets mu_bar
 
 
 def test_wing_rock_mu_bar_thesis_numbers():
@@ -157,13 +210,13 @@ def test_wing_rock_mu_bar_thesis_numbers():
 
 def test_mu_bar_infinite_when_N0_vanishes():
     # Remark 2.2.5: C_e^T = P0 B makes N = 0 for every mu, so mu_bar = inf (and d mu_bar = 0).
-    Ae, B, _, Q0 = random_system(7, 3, 1)
+    Ae, B, _, Q0 = random_system(7, 5, 2)
     P0 = scipy.linalg.solve_continuous_lyapunov(Ae.T, -Q0)
     Ce = (P0 @ B).T
     mb, ok = mu_bar_jax(Ae, B, Ce, Q0, return_info=True)
     assert bool(ok) and float(mb) == np.inf
-    g = jax.grad(lambda a: mu_bar_jax(a, B, Ce, Q0))(jnp.asarray(Ae))
-    assert np.all(np.asarray(g) == 0.0)
+    _, d = jax.jvp(lambda a: mu_bar_jax(a, B, Ce, Q0), (jnp.asarray(Ae),), (jnp.ones((5, 5)),))
+    assert float(d) == 0.0
     P = solve_pdre_jax(Ae, B, Ce, Q0, 1e3)
     assert rel(P, P0) < 1e-9
 
@@ -192,21 +245,10 @@ def test_observer_gain_kappa_jax():
 # --------------------------------------------------------------------------------------------
 
 
-def test_jit_equals_eager():
-    Ae, B, Ce, Q0 = random_system(2, 4, 2)
-    mu = 0.5 * float(mu_bar_jax(Ae, B, Ce, Q0))
-    P_eager = solve_pdre_jax(Ae, B, Ce, Q0, mu)
-    P_jit = jax.jit(solve_pdre_jax)(Ae, B, Ce, Q0, mu)
-    np.testing.assert_allclose(P_jit, P_eager, rtol=1e-12, atol=0)
-    mb_eager = mu_bar_jax(Ae, B, Ce, Q0)
-    mb_jit = jax.jit(mu_bar_jax)(Ae, B, Ce, Q0)
-    assert float(mb_jit) == pytest.approx(float(mb_eager), rel=1e-12)
-
-
-def test_vmap_over_mu_equals_loop():
+def test_jit_vmap_over_mu_equals_eager_loop():
     Ae, B, Q0 = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2)
     mus = jnp.array([1.0, 20.0, 50.0, 70.0, 85.0, 90.0])  # the last one is beyond mu_bar
-    P_v, ok_v = jax.vmap(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True))(mus)
+    P_v, ok_v = BATCHED_SOLVE(Ae, mus)
     assert P_v.shape == (6, 2, 2) and ok_v.shape == (6,)
     for i, mu in enumerate(mus):
         P, ok = solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True)
@@ -215,11 +257,13 @@ def test_vmap_over_mu_equals_loop():
     assert np.array_equal(np.asarray(ok_v), [True] * 5 + [False])
 
 
-def test_vmap_mu_bar_over_kappa_equals_loop():
-    kappas = jnp.array([2.0, 5.0, 8.0, 12.0])
-    f = lambda k: mu_bar_jax(wing_rock_Ae(k), B_WR, C_WR, jnp.eye(2))
-    batched = jax.vmap(f)(kappas)
-    np.testing.assert_allclose(batched, [float(f(k)) for k in kappas], rtol=1e-12)
+def test_jit_vmap_mu_bar_over_kappa_equals_eager_loop():
+    kappas = [2.0, 5.0, 8.0, 12.0]
+    Aes = jnp.stack([wing_rock_Ae(k) for k in kappas])
+    batched, ok = BATCHED_MU_BAR(Aes)
+    assert batched.shape == (4,) and bool(jnp.all(ok))
+    loop = [float(mu_bar_jax(Ae, B_WR, C_WR, jnp.eye(2))) for Ae in Aes]
+    np.testing.assert_allclose(batched, loop, rtol=1e-12)
     assert np.all(np.diff(np.asarray(batched)) > 0)  # Fig. 6: mu_bar grows with kappa
 
 
@@ -231,13 +275,13 @@ def test_vmap_mu_bar_over_kappa_equals_loop():
 def test_dP_dmu_matches_central_differences():
     Ae, B, Q0, mu = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2), 70.0
     f = lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu)
-    h = 1e-4 * mu  # truncation ~h^2 P''' ~ 1e-9, round-off ~eps |P| / h ~ 1e-13
+    # h = 1e-5 mu: truncation ~4e-10, round-off ~eps |P| / h ~ 1e-12 (measured 3e-10)
+    h = 1e-5 * mu
     fd = (f(mu + h) - f(mu - h)) / (2 * h)
-    np.testing.assert_allclose(jax.jacfwd(f)(mu), fd, rtol=1e-7, atol=1e-12)
-    np.testing.assert_allclose(jax.jacrev(f)(mu), fd, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(jax.jacfwd(f)(mu), fd, rtol=1e-8, atol=1e-13)
 
 
-@pytest.mark.parametrize("seed,n,m", SYSTEMS[:4])
+@pytest.mark.parametrize("seed,n,m", [SYSTEMS[1]])
 def test_dP_dL_matches_central_differences(seed, n, m):
     # P as a function of the observer gain through A_e = A - L C (C: n_y x n, here n_y = m).
     Ae, B, Ce, Q0 = random_system(seed, n, m)
@@ -248,16 +292,16 @@ def test_dP_dL_matches_central_differences(seed, n, m):
     mu = 0.5 * mu_bar_bisection(Ae, B, Ce, Q0)
     f = lambda L: solve_pdre_jax(A - L @ C, B, Ce, Q0, mu)
     J = jax.jacfwd(f)(jnp.asarray(L0))  # (n, n, n, m)
-    h = 1e-6
+    h = 1e-6  # entries of L are O(0.1): measured agreement 3e-10 of max |dP/dL_ij|
     for i in range(n):
         for j in range(m):
             E = np.zeros((n, m))
             E[i, j] = h
             fd = (f(L0 + E) - f(L0 - E)) / (2 * h)
-            np.testing.assert_allclose(J[:, :, i, j], fd, rtol=1e-6, atol=1e-7 * np.abs(fd).max())
+            np.testing.assert_allclose(J[:, :, i, j], fd, rtol=1e-7, atol=1e-8 * np.abs(fd).max())
 
 
-@pytest.mark.parametrize("seed,n,m", SYSTEMS[1:4])
+@pytest.mark.parametrize("seed,n,m", [SYSTEMS[1], SYSTEMS[3]])
 def test_reverse_mode_matches_forward_mode_all_inputs(seed, n, m):
     # <grad s, d> (reverse) == jvp(s)(d) (forward) == central difference, for
     # s = sum(W * P) and random directions d in (Ae, B, Ce, Q0 (symmetric), mu).
@@ -273,10 +317,11 @@ def test_reverse_mode_matches_forward_mode_all_inputs(seed, n, m):
     grads = jax.grad(s, argnums=(0, 1, 2, 3, 4))(*x)
     rev = sum(float(jnp.sum(g * t)) for g, t in zip(grads, d))
     _, fwd = jax.jvp(s, x, d)
+    # h = 1e-6 along d: the FD error falls as h^2 (5e-8 at 1e-5, 5e-10 at 1e-6 measured)
     h = 1e-6
     fd = (s(*(a + h * t for a, t in zip(x, d))) - s(*(a - h * t for a, t in zip(x, d)))) / (2 * h)
     assert float(fwd) == pytest.approx(rev, rel=1e-10)
-    assert float(fwd) == pytest.approx(float(fd), rel=1e-6)
+    assert float(fwd) == pytest.approx(float(fd), rel=1e-8)
 
 
 def test_second_derivative_in_mu():
@@ -289,20 +334,21 @@ def test_second_derivative_in_mu():
 
 def test_dmubar_dkappa_matches_central_differences():
     f = lambda k: mu_bar_jax(wing_rock_Ae(k), B_WR, C_WR, jnp.eye(2))
-    g_rev, g_fwd = float(jax.grad(f)(8.0)), float(jax.jacfwd(f)(8.0))
-    h = 1e-4 * 8.0  # mu_bar is accurate to ~1e-14 relative: FD round-off ~1e-10
+    g_rev = float(jax.grad(f)(8.0))  # reverse mode (forward mode: the test below)
+    # h = 1e-4 kappa: mu_bar is accurate to ~1e-15 relative, so round-off in the quotient is
+    # ~1e-11 and truncation ~1e-10 (measured agreement 8e-11)
+    h = 1e-4 * 8.0
     fd = float((f(8.0 + h) - f(8.0 - h)) / (2 * h))
-    assert g_rev == pytest.approx(fd, rel=1e-7)
-    assert g_fwd == pytest.approx(g_rev, rel=1e-12)
-    assert g_rev == pytest.approx(21.9492, rel=1e-5)
-    # independent route: central differences of the SciPy bisection (h = 1e-2: its ~1e-12
-    # relative resolution then costs ~1e-8 in the quotient; truncation ~1e-7)
+    assert g_rev == pytest.approx(fd, rel=1e-9)
+    assert g_rev == pytest.approx(21.949249, rel=1e-7)
+    # independent route: central differences of the SciPy bisection (h = 1e-2, as its
+    # resolution is ~1e-13 relative; measured agreement 7e-11)
     ref = lambda k: mu_bar_bisection(np.asarray(wing_rock_Ae(k)), B_WR, C_WR, np.eye(2))
     h = 1e-2
-    assert g_rev == pytest.approx((ref(8.0 + h) - ref(8.0 - h)) / (2 * h), rel=1e-6)
+    assert g_rev == pytest.approx((ref(8.0 + h) - ref(8.0 - h)) / (2 * h), rel=1e-8)
 
 
-@pytest.mark.parametrize("seed,n,m", [(2, 4, 2), (5, 6, 3), (3, 5, 2)])
+@pytest.mark.parametrize("seed,n,m", [SYSTEMS[1], SYSTEMS[3]])
 def test_dmubar_all_inputs_matches_central_differences(seed, n, m):
     # Several inputs: the envelope derivative uses the eigenvector of lambda_max Phi(w*).
     Ae, B, Ce, Q0 = random_system(seed, n, m)
@@ -315,10 +361,11 @@ def test_dmubar_all_inputs_matches_central_differences(seed, n, m):
     mb, fwd = jax.jvp(f, x, d)
     grads = jax.grad(f, argnums=(0, 1, 2, 3))(*x)
     rev = sum(float(jnp.sum(g * t)) for g, t in zip(grads, d))
-    h = 1e-5
+    # h = 1e-6 along d: FD error ~h^2 (1e-9 at 1e-5, 5e-11 at 1e-6 measured)
+    h = 1e-6
     fd = (f(*(a + h * t for a, t in zip(x, d))) - f(*(a - h * t for a, t in zip(x, d)))) / (2 * h)
     assert float(fwd) == pytest.approx(rev, rel=1e-10)
-    assert float(fwd) == pytest.approx(float(fd), rel=1e-6, abs=1e-9 * float(mb))
+    assert float(fwd) == pytest.approx(float(fd), rel=1e-8)
 
 
 # --------------------------------------------------------------------------------------------
@@ -327,23 +374,24 @@ def test_dmubar_all_inputs_matches_central_differences(seed, n, m):
 
 
 def test_float32_agrees_with_float64():
-    # Stated tolerance: 1e-4 relative for P (mu = 70, 80 % of mu_bar), 1e-5 for mu_bar,
-    # 1e-3 for the derivatives.
-    Ae32, Ae64 = wing_rock_Ae(8.0, jnp.float32), wing_rock_Ae(8.0)
-    B32, C32, Q32 = (jnp.asarray(x, jnp.float32) for x in (B_WR, C_WR, np.eye(2)))
+    # Stated tolerances (wing rock, kappa = 8): P at mu = 70 (80 % of mu_bar) within 1e-4
+    # relative, mu_bar within 1e-5, dP/dmu within 1e-3 (measured: 5e-8, 4e-7, 2e-6).
+    Ae64 = wing_rock_Ae(8.0)
+    Ae32, B32, C32, Q32 = (
+        jnp.asarray(np.asarray(x), jnp.float32) for x in (Ae64, B_WR, C_WR, np.eye(2))
+    )
     P32, ok = solve_pdre_jax(Ae32, B32, C32, Q32, jnp.float32(70.0), return_info=True)
     P64 = solve_pdre_jax(Ae64, B_WR, C_WR, np.eye(2), 70.0)
     assert bool(ok) and P32.dtype == jnp.float32
     assert rel(P32, P64) < 1e-4
     mb32 = mu_bar_jax(Ae32, B32, C32, Q32)
     assert mb32.dtype == jnp.float32
-    assert float(mb32) == pytest.approx(87.567914, rel=1e-5)
-    f32 = lambda k: mu_bar_jax(wing_rock_Ae(k, jnp.float32), B32, C32, Q32)
-    g32 = jax.grad(f32)(jnp.float32(8.0))
-    assert g32.dtype == jnp.float32 and float(g32) == pytest.approx(21.9492, rel=1e-3)
-    d32 = jax.grad(lambda mu: jnp.trace(solve_pdre_jax(Ae32, B32, C32, Q32, mu)))(jnp.float32(70.0))
-    d64 = jax.grad(lambda mu: jnp.trace(solve_pdre_jax(Ae64, B_WR, C_WR, np.eye(2), mu)))(70.0)
-    assert d32.dtype == jnp.float32 and float(d32) == pytest.approx(float(d64), rel=1e-3)
+    assert float(mb32) == pytest.approx(float(mu_bar_jax(Ae64, B_WR, C_WR, np.eye(2))), rel=1e-5)
+    f32 = lambda mu: solve_pdre_jax(Ae32, B32, C32, Q32, mu)
+    f64 = lambda mu: solve_pdre_jax(Ae64, B_WR, C_WR, np.eye(2), mu)
+    _, d32 = jax.jvp(f32, (jnp.float32(70.0),), (jnp.float32(1.0),))
+    _, d64 = jax.jvp(f64, (70.0,), (1.0,))
+    assert d32.dtype == jnp.float32 and rel(d32, d64) < 1e-3
 
 
 # --------------------------------------------------------------------------------------------
@@ -354,46 +402,50 @@ def test_float32_agrees_with_float64():
 def test_failure_flag_beyond_mu_bar():
     Ae, B, Q0 = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2)
     mb = float(mu_bar_jax(Ae, B, C_WR, Q0))
-    for mu in (1.001 * mb, 2.0 * mb, 1e3 * mb):
+    mus = jnp.array([0.999 * mb, 1.001 * mb, 2.0 * mb, 1e3 * mb, 1.0, 1.0])
+    P, ok = BATCHED_SOLVE(Ae, mus)  # under jit and vmap
+    assert np.array_equal(np.asarray(ok), [True, False, False, False, True, True])
+    assert np.all(np.isnan(np.asarray(P[1:4]))) and np.all(np.isfinite(np.asarray(P[0])))
+    for mu in mus[1:4]:
         P, ok = solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True)
         assert not bool(ok) and np.all(np.isnan(np.asarray(P)))
-        P, ok = jax.jit(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True))(mu)
-        assert not bool(ok) and np.all(np.isnan(np.asarray(P)))
-    P, ok = solve_pdre_jax(Ae, B, C_WR, Q0, 0.999 * mb, return_info=True)
-    assert bool(ok)
     msg = "no positive-definite stabilising solution"
     with pytest.raises(Exception, match=msg):
         solve_pdre_jax(Ae, B, C_WR, Q0, 1.01 * mb)
-    with pytest.raises(Exception, match=msg):
-        jax.jit(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu))(1.01 * mb)
-    with pytest.raises(Exception, match=msg):  # one failing element of a batch
-        jax.vmap(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu))(jnp.array([10.0, 1.01 * mb]))
+    with pytest.raises(Exception, match=msg):  # inside jit, one failing element of a batch
+        jax.jit(jax.vmap(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu)))(jnp.array([10.0, 1e3]))
 
 
 def test_failed_elements_do_not_poison_a_masked_gradient():
+    # The documented pattern: mask P before using it, then mask the loss. The failing
+    # element contributes zero, in value and in gradient (reverse and forward mode).
     Ae, B, Q0 = wing_rock_Ae(8.0), jnp.asarray(B_WR), jnp.eye(2)
 
     def loss(mus):
-        P, ok = jax.vmap(lambda mu: solve_pdre_jax(Ae, B, C_WR, Q0, mu, return_info=True))(mus)
-        P = jnp.where(ok[:, None, None], P, 0.0)
-        return jnp.sum(jnp.where(ok, jnp.trace(P @ P, axis1=1, axis2=2), 0.0))
+        total = 0.0
+        for i in range(2):
+            P, ok = solve_pdre_jax(Ae, B, C_WR, Q0, mus[i], return_info=True)
+            P = jnp.where(ok, P, 0.0)
+            total = total + jnp.where(ok, jnp.trace(P @ P), 0.0)
+        return total
 
-    mus = jnp.array([50.0, 100.0])
+    mus = jnp.array([50.0, 100.0])  # 100 > mu_bar = 87.57
     for g in (jax.grad(loss)(mus), jax.jacfwd(loss)(mus)):
         assert np.all(np.isfinite(np.asarray(g))) and float(g[1]) == 0.0 and float(g[0]) > 0
 
 
 def test_non_hurwitz_Ae_is_flagged_under_jit_and_rejected_eagerly():
-    Ae = np.array([[0.5, 1.0], [0.0, -1.0]])
-    f = jax.jit(lambda Ae: solve_pdre_jax(Ae, B_WR, C_WR, jnp.eye(2), 1.0, return_info=True))
-    P, ok = f(Ae)
-    assert not bool(ok) and np.all(np.isnan(np.asarray(P)))
-    mb, ok = jax.jit(lambda Ae: mu_bar_jax(Ae, B_WR, C_WR, jnp.eye(2), return_info=True))(Ae)
-    assert not bool(ok) and np.isnan(float(mb))
+    bad = jnp.array([[0.5, 1.0], [0.0, -1.0]])
+    P, ok = BATCHED_SOLVE(bad, jnp.ones(6))
+    assert not bool(jnp.any(ok)) and np.all(np.isnan(np.asarray(P)))
+    Aes = jnp.stack([wing_rock_Ae(8.0), bad, wing_rock_Ae(8.0), bad])
+    mb, ok = BATCHED_MU_BAR(Aes)
+    assert np.array_equal(np.asarray(ok), [True, False, True, False])
+    assert np.isnan(float(mb[1])) and float(mb[0]) == pytest.approx(87.5679, rel=1e-5)
     with pytest.raises(ValueError, match="Ae must be Hurwitz"):
-        solve_pdre_jax(Ae, B_WR, C_WR, np.eye(2), 1.0)
+        solve_pdre_jax(bad, B_WR, C_WR, np.eye(2), 1.0)
     with pytest.raises(ValueError, match="Ae must be Hurwitz"):
-        mu_bar_jax(Ae, B_WR, C_WR, np.eye(2))
+        mu_bar_jax(bad, B_WR, C_WR, np.eye(2))
 
 
 @pytest.mark.parametrize(
@@ -408,6 +460,7 @@ def test_non_hurwitz_Ae_is_flagged_under_jit_and_rejected_eagerly():
         ({"Ae": np.array([[np.nan, 1.0], [-1.0, -1.0]])}, "Ae has NaN or inf"),
         ({"mu": 0.0}, "mu must be a finite number > 0"),
         ({"mu": np.ones(2)}, "mu must be a scalar"),
+        ({"B": [0.0, 1.0]}, "B must be a 2-D array"),
     ],
 )
 def test_bad_input_raises_before_computing(kwargs, match):
