@@ -30,6 +30,55 @@ def _f(s, u, b):
     return np.stack([p, delta + u + xd2, xd2, F[1, 0] * xd1 + F[1, 1] * xd2 + p], axis=1)
 
 
+def loop_args(system, gamma=None, sigma=None, mu=None, b=None, n=1):
+    """Keyword arguments of `numpy_wing_rock` read off a jaxmrac wing-rock `ClosedLoop`.
+
+    Only attributes are read (as NumPy arrays), so the loops stay independent of jaxmrac's
+    code. `gamma`, `sigma`, `mu` (shape (N,)) and `b` (shape (N, 6)) override the system's
+    values per run; otherwise the system's values are repeated `n` times. The loops here
+    assume the defaults of `jaxmrac.scenarios.wing_rock` for everything else (d0 = 1, F, G,
+    M = 1, forward-Euler observer, one RK4 substep, a step command).
+    """
+    import scipy.linalg
+
+    ch = system.adaptive.channels[0]
+    dl = system.adaptive.delay_line
+    A, B_ = np.asarray(system.observer.A), np.asarray(system.observer.B)
+    Kx, Kr = np.asarray(system.nominal.Kx), np.asarray(system.nominal.Kr)
+    # reference model (2.13), exact discretisation with r held
+    M = np.zeros((3, 3))
+    M[:2, :2], M[:2, 2:] = A - B_ @ Kx, B_ @ Kr
+    E = scipy.linalg.expm(M * system.dt)
+
+    def per_run(value, default, shape):
+        if value is None:
+            return np.broadcast_to(np.asarray(default, dtype=float), shape).copy()
+        return np.asarray(value, dtype=float)
+
+    if gamma is not None:
+        n = np.shape(gamma)[0]
+    elif b is not None:
+        n = np.shape(b)[0]
+    return dict(
+        Kx=Kx[0],
+        Kr=float(Kr[0, 0]),
+        L=np.asarray(system.observer.L)[:, 0],
+        Phi_m=E[:2, :2],
+        Gam_m=E[:2, 2],
+        r0=float(np.asarray(system.reference.r0)[0]),
+        gamma=per_run(gamma, ch.gamma, (n,)),
+        sigma=per_run(sigma, ch.sigma, (n,)),
+        mu=per_run(mu, system.adaptive.mu, (n,)),
+        b=per_run(b, system.plant.b, (n, 6)),
+        a=np.asarray(ch.basis.potentials),
+        scale=np.asarray(ch.basis.scale),
+        D=dl.delay_samples,
+        dt=system.dt,
+        n_y_taps=dl.n_y_taps,
+        n_u_taps=dl.n_u_taps,
+    )
+
+
 def numpy_wing_rock(
     n_steps,
     *,
@@ -90,8 +139,19 @@ def numpy_wing_rock(
 
 
 def numba_wing_rock(parallel: bool):
-    """A Numba-compiled per-run loop (one run per outer iteration; `parallel` uses prange)."""
+    """A Numba-compiled per-run loop (one run per outer iteration; `parallel` uses prange).
+
+    Returns `run(n_steps, Kx0, Kx1, Kr, L0, L1, r0, gamma, sigma, mu, b, a, scale, D, dt)`,
+    giving φ after `n_steps` steps for every run. Scalars and tuples only in the inner loop, so
+    nothing is allocated per step.
+    """
     import numba
+
+    @numba.njit(inline="always")
+    def _fs(s0, s1, s2, s3, u, b):
+        delta = b[0] + b[1] * s0 + b[2] * s1 + b[3] * abs(s0) * s1 + b[4] * abs(s1) * s1
+        delta += b[5] * s0 * s0 * s0
+        return s1, delta + u + s3, s3, F[1, 0] * s2 + F[1, 1] * s3 + s1
 
     @numba.njit(parallel=parallel, fastmath=False, cache=False)
     def run(n_steps, Kx0, Kx1, Kr, L0, L1, r0, gamma, sigma, mu, b, a, scale, D, dt):
@@ -99,16 +159,17 @@ def numba_wing_rock(parallel: bool):
         n_buf = 3 * D + 1
         out = np.empty(N)
         for i in numba.prange(N):
-            s = np.zeros(4)
-            xh0 = 0.0
-            xh1 = 0.0
+            s0 = s1 = s2 = s3 = 0.0
+            xh0 = xh1 = 0.0
             W = np.zeros(7)
             zeta = np.zeros(7)
             buf_y = np.zeros(n_buf)
             buf_u = np.zeros(n_buf)
             u_prev = 0.0
+            g, sg, inv = gamma[i], sigma[i], 1.0 / (2.0 * mu[i])
+            bb = b[i]
             for k in range(n_steps):
-                y = s[0]
+                y = s0
                 j = k % n_buf
                 buf_y[j] = y
                 buf_u[j] = u_prev
@@ -125,35 +186,24 @@ def numba_wing_rock(parallel: bool):
                 u_n = -(Kx0 * xh0 + Kx1 * xh1) + Kr * r0
                 u = u_n - u_ad
                 e = y - xh0
-                g = gamma[i]
-                c = e - u_ad / (2.0 * mu[i])
+                c = e - u_ad * inv
                 for t in range(7):
-                    W[t] += dt * g * (zeta[t] * c - sigma[i] * W[t])
-                bb = b[i]
-                k1 = _fs(s, u, bb)
-                k2 = _fs(s + 0.5 * dt * k1, u, bb)
-                k3 = _fs(s + 0.5 * dt * k2, u, bb)
-                k4 = _fs(s + dt * k3, u, bb)
-                s = s + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-                innov = y - xh0
-                nxh0 = xh0 + dt * (xh1 + L0 * innov)
-                xh1 = xh1 + dt * (u_n + L1 * innov)
+                    W[t] += dt * g * (zeta[t] * c - sg * W[t])
+                h = 0.5 * dt
+                a0, a1, a2, a3 = _fs(s0, s1, s2, s3, u, bb)
+                b0, b1, b2, b3 = _fs(s0 + h * a0, s1 + h * a1, s2 + h * a2, s3 + h * a3, u, bb)
+                c0, c1, c2, c3 = _fs(s0 + h * b0, s1 + h * b1, s2 + h * b2, s3 + h * b3, u, bb)
+                d0, d1, d2, d3 = _fs(s0 + dt * c0, s1 + dt * c1, s2 + dt * c2, s3 + dt * c3, u, bb)
+                w = dt / 6.0
+                s0 = s0 + w * (a0 + 2 * b0 + 2 * c0 + d0)
+                s1 = s1 + w * (a1 + 2 * b1 + 2 * c1 + d1)
+                s2 = s2 + w * (a2 + 2 * b2 + 2 * c2 + d2)
+                s3 = s3 + w * (a3 + 2 * b3 + 2 * c3 + d3)
+                nxh0 = xh0 + dt * (xh1 + L0 * e)
+                xh1 = xh1 + dt * (u_n + L1 * e)
                 xh0 = nxh0
                 u_prev = u
-            out[i] = s[0]
-        return out
-
-    @numba.njit(inline="always")
-    def _fs(s, u, b):
-        phi, p, xd1, xd2 = s[0], s[1], s[2], s[3]
-        delta = (
-            b[0] + b[1] * phi + b[2] * p + b[3] * abs(phi) * p + b[4] * abs(p) * p + b[5] * phi**3
-        )
-        out = np.empty(4)
-        out[0] = p
-        out[1] = delta + u + xd2
-        out[2] = xd2
-        out[3] = -0.0004 * xd1 - 0.0320 * xd2 + p
+            out[i] = s0
         return out
 
     return run

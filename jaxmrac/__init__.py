@@ -15,9 +15,11 @@ from . import plants as plants
 from . import scenarios as scenarios
 from . import sim as sim
 from ._errors import NoSolutionError as NoSolutionError
+from ._xla import configure_cpu as configure_cpu
 from .sim import ClosedLoop as ClosedLoop
 from .sim import SimulationResult as SimulationResult
 from .sim import simulate as simulate
+from .sim import simulate_batch as simulate_batch
 
 __version__ = "0.1.0"
 
@@ -28,6 +30,8 @@ __all__ = [
     "scenarios",
     "sim",
     "simulate",
+    "simulate_batch",
+    "configure_cpu",
     "ClosedLoop",
     "SimulationResult",
     "NoSolutionError",

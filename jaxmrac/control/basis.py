@@ -12,6 +12,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._ops import UNROLL_MAX
+
 ACTIVATIONS = ("sigmoid", "tanh", "rbf", "linear")
 
 
@@ -70,17 +72,27 @@ class Activation(eqx.Module):
 
     def __call__(self, xi: Float[Array, " n"]) -> Float[Array, " s"]:
         z = self.potentials * (xi / self.scale)
-        if self.kind == "sigmoid":
-            phi = bipolar_sigmoid(z)
-        elif self.kind == "tanh":
-            phi = jnp.tanh(z)
-        elif self.kind == "rbf":
-            phi = jnp.exp(-((z - self.centres) ** 2) / self.widths)
+        n = z.shape[0]
+        if 0 < n <= UNROLL_MAX:
+            # One activation per input, then stacked: under vmap each is a contiguous (N,)
+            # array that XLA:CPU evaluates with SIMD, where the (N, n) block at once is walked
+            # with stride n, one run at a time (batched wing rock 1.35× faster, DESIGN.md §6).
+            phi = jnp.stack([self._activation(z[i], i) for i in range(n)])
         else:
-            phi = z
+            phi = self._activation(z, slice(None))
         if self.bias:
             phi = jnp.concatenate([jnp.ones((1,), phi.dtype), phi])
         return phi
+
+    def _activation(self, z, i):
+        """The activation of `z`, the inputs `i` of this basis (an index or a slice)."""
+        if self.kind == "sigmoid":
+            return bipolar_sigmoid(z)
+        if self.kind == "tanh":
+            return jnp.tanh(z)
+        if self.kind == "rbf":
+            return jnp.exp(-((z - self.centres[i]) ** 2) / self.widths[i])
+        return z
 
 
 def _broadcast(name, value, n):

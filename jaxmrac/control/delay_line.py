@@ -58,16 +58,38 @@ class DelayLine(eqx.Module):
         rec = jnp.concatenate([y0, u_prev0])
         return jnp.broadcast_to(rec, (self.n_buf, rec.shape[0]))
 
+    def record(self, y: Float[Array, " n_y"], u_prev: Float[Array, " n_u"]) -> Array:
+        """The record $(y_k, u_{k-1})$ that sample `k` stores."""
+        return jnp.concatenate([y, u_prev])
+
     def push(self, buf: Array, k: Int[Array, ""], y, u_prev) -> Array:
         """Write the record $(y_k, u_{k-1})$ of sample `k` into its slot `k mod n_buf`."""
-        rec = jnp.concatenate([y, u_prev]).astype(buf.dtype)
-        return buf.at[k % self.n_buf].set(rec)
+        return self.write(buf, k, self.record(y, u_prev))
+
+    def write(self, buf: Array, k: Int[Array, ""], rec: Array) -> Array:
+        """Write the record `rec` of sample `k` into its slot `k mod n_buf`."""
+        return buf.at[k % self.n_buf].set(rec.astype(buf.dtype))
+
+    def slot(self, buf: Array, k: Int[Array, ""]) -> Array:
+        """The record held in the slot that sample `k` writes (before it writes)."""
+        return buf[k % self.n_buf]
 
     def taps(self, buf: Array, k: Int[Array, ""]) -> Float[Array, " n_xi"]:
         """The regressor $\\xi_k$ of (2.9) read from the buffer after `push` of sample `k`."""
+        return self.regressor(buf, k, self.slot(buf, k))
+
+    def regressor(self, buf: Array, k: Int[Array, ""], rec: Array) -> Float[Array, " n_xi"]:
+        """$\\xi_k$ of (2.9) from the buffer *before* the push of sample `k`, given its record.
+
+        Equal to ``taps(write(buf, k, rec), k)``: tap 0 is the new record itself and every
+        other tap lies a whole multiple of $D$ back, in a slot the write does not touch. Reading
+        first lets `simulate` write the buffer once per step, after its divergence check, so
+        that freezing a diverged run selects one record instead of copying the whole ring.
+        """
         n_taps = max(self.n_y_taps, self.n_u_taps)
-        lags = jnp.arange(n_taps) * self.delay_samples
-        recs = buf[(k - lags) % self.n_buf]  # (n_taps, n_y + n_u), newest first
+        lags = jnp.arange(1, n_taps) * self.delay_samples
+        older = buf[(k - lags) % self.n_buf]  # (n_taps - 1, n_y + n_u), newest first
+        recs = jnp.concatenate([rec.astype(buf.dtype)[None], older])
         ys = recs[: self.n_y_taps, : self.n_y].reshape(-1)
         us = recs[: self.n_u_taps, self.n_y :].reshape(-1)
         return jnp.concatenate([ys, us])

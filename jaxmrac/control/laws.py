@@ -34,6 +34,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._ops import vecmat
 from .basis import Activation
 from .delay_line import DelayLine
 
@@ -173,16 +174,16 @@ class AdaptiveElement(eqx.Module):
 
     def output(self, W, zetas) -> Array:
         r"""$u_{ad} = \sum_b \hat W_b^T\zeta_b$ (2.15), (4.10)."""
-        # written as a broadcast-and-sum: a dot fusion per channel blocks the single-kernel
-        # while loop on XLA:CPU (DESIGN.md §6).
-        return sum(jnp.sum(Wb * z[:, None], axis=0) for Wb, z in zip(W, zetas))
+        # ζᵀW written out as multiply-adds (`jaxmrac._ops`): a dot or a multiply-reduce is a
+        # separate, unvectorised operation in the batched loop on XLA:CPU (DESIGN.md §6).
+        return sum(vecmat(z, Wb) for Wb, z in zip(W, zetas))
 
     def weight_derivative(self, W, zetas, e) -> tuple[Array, ...]:
         r"""$\dot{\hat W}_b$ of (2.23) / (3.1) / (4.18)–(4.20) for every channel."""
         out = []
         inv = 1.0 / (self.mu_divisor * self.mu)
         for c, Wb, z in zip(self.channels, W, zetas):
-            v = jnp.sum(Wb * z[:, None], axis=0)  # ζᵀW, so ζζᵀW = ζ vᵀ
+            v = vecmat(z, Wb)  # ζᵀW, so ζζᵀW = ζ vᵀ (written out, see `output`)
             dW = c.gamma * (z[:, None] * (e - inv * v)[None, :] - c.sigma * Wb)
             if c.diagonal:
                 dW = dW * jnp.eye(dW.shape[0], dW.shape[1], dtype=dW.dtype)

@@ -1,5 +1,6 @@
 """Simulation: the closed-loop system, sensors, integrators, `simulate` and its results."""
 
+from .batch import simulate_batch as simulate_batch
 from .integrators import rk4_step as rk4_step
 from .reference import PiecewiseConstant as PiecewiseConstant
 from .reference import Step as Step
@@ -16,6 +17,7 @@ __all__ = [
     "PiecewiseConstant",
     "BandLimitedWhiteNoise",
     "simulate",
+    "simulate_batch",
     "SimulationResult",
     "Metrics",
     "rk4_step",

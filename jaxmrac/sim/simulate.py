@@ -19,6 +19,11 @@ max of $y_r - y_m$, max $|u|$, the RMS of the control rate $(u_k - u_{k-1})/\Del
 and the divergence flag and time. A run whose plant state leaves the divergence bound or whose
 state, estimate or weights become non-finite is frozen at its last good carry (its metrics
 stop accumulating), so it cannot poison a vmapped batch or its gradient.
+
+Performance (XLA:CPU, measured in `docs/performance.md`): small matrix products are written out
+(`jaxmrac._ops`) and the delay line is read before it is written, so that a step writes one
+record of the ring. Batches go through `jaxmrac.sim.simulate_batch`; a CPU process should call
+`jaxmrac.configure_cpu` before anything else.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
+from .._ops import matvec
 from ..control.laws import Regressors
 from ..control.nominal import reference_model_discrete
 from .integrators import integrate
@@ -257,27 +263,29 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     u_n = system.nominal(c.xhat, r)
 
     # 2.-4. adaptive element
-    buf, yf, W = c.buf, c.yf, c.W
+    yf, W = c.yf, c.W
     if a is not None:
         if a.delay_line is not None:
-            buf = a.delay_line.push(buf, k, y, c.u_prev)
-            xi = a.delay_line.taps(buf, k)
+            # ξ_k is read before the record is written: the write comes once, after the
+            # divergence check at the end of the step
+            rec = a.delay_line.record(y, c.u_prev)
+            xi = a.delay_line.regressor(c.buf, k, rec)
         else:
             xi = jnp.zeros((0,), y.dtype)
         x_mod = plant.modeled_state(c.s)
         reg = Regressors(
             delay_line=xi,
             observer_state=c.xhat,
-            u_x=system.nominal.Kx @ c.xhat,
-            u_r=system.nominal.Kr @ r,
+            u_x=matvec(system.nominal.Kx, c.xhat),
+            u_r=matvec(system.nominal.Kr, r),
             state=x_mod,
         )
         zetas = a.bases(reg)
         u_ad = a.output(W, zetas)
         if a.error == "output":
-            e = a.M @ (y - system.observer.C @ c.xhat)
+            e = matvec(a.M, y - matvec(system.observer.C, c.xhat))
         else:
-            e = a.error_map @ (x_mod - c.xm)
+            e = matvec(a.error_map, x_mod - c.xm)
         if a.filter_order > 0:
             fa = consts.filt_a
             stages = []
@@ -303,10 +311,10 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     # 5. plant, 6. observer and reference model
     s = integrate(system.integrator, plant.vector_field, tk, c.s, u, dt, system.n_substeps)
     Phi, Gu, Gy = consts.obs
-    xhat = Phi @ c.xhat + Gu @ u_n + Gy @ y
+    xhat = matvec(Phi, c.xhat) + matvec(Gu, u_n) + matvec(Gy, y)
     Phim, Gm = consts.ref
-    y_m = system.Cr @ c.xm
-    xm = Phim @ c.xm + Gm @ r
+    y_m = matvec(system.Cr, c.xm)
+    xm = matvec(Phim, c.xm) + matvec(Gm, r)
 
     # metrics (for sample k) and divergence
     y_r = plant.regulated_output(c.s)
@@ -323,13 +331,19 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
         diverged=mt.diverged,
         t_diverged=mt.t_diverged,
     )
-    new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=buf, u_prev=u, xm=xm, metrics=new_metrics)
+    # (the ring is frozen separately, below)
+    new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=c.buf, u_prev=u, xm=xm, metrics=new_metrics)
     ok = jnp.all(jnp.isfinite(s)) & (jnp.max(jnp.abs(s)) < system.divergence_bound)
     ok = ok & jnp.all(jnp.isfinite(xhat)) & jnp.all(jnp.isfinite(u))
     for Wb in W:
         ok = ok & jnp.all(jnp.isfinite(Wb))
     keep = ok & ~mt.diverged
     out = jax.tree_util.tree_map(lambda n, o: jnp.where(keep, n, o), new, c)
+    if a is not None and a.delay_line is not None:
+        # A step changes one slot of the ring, so freezing selects that slot only: selecting
+        # the whole ring (as for the other leaves) copied it every step: 1.9× slower batched.
+        old = a.delay_line.slot(c.buf, k)
+        out = out._replace(buf=a.delay_line.write(c.buf, k, jnp.where(keep, rec, old)))
     just = ~ok & ~mt.diverged
     out = out._replace(
         metrics=out.metrics._replace(

@@ -1,0 +1,177 @@
+"""`jaxmrac.sim.simulate_batch` (chunked, sharded batches) and `jaxmrac.configure_cpu`."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmrac as jm
+from jaxmrac import _xla
+
+T = 1.0  # 200 samples
+
+
+@pytest.fixture(scope="module")
+def stable():
+    return jm.scenarios.wing_rock(mu=85.0)
+
+
+def _make(system):
+    def make(p):
+        s = eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, system, p["gamma"])
+        return eqx.tree_at(lambda s: s.plant.b, s, p["b"])
+
+    return make
+
+
+def _params(system, n):
+    return dict(
+        gamma=jnp.linspace(500.0, 1500.0, n),
+        b=system.plant.b[None, :] * jnp.linspace(0.8, 1.2, n)[:, None],
+    )
+
+
+def _assert_same(a, b):
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    for x, y in zip(la, lb):
+        assert x.shape == y.shape and x.dtype == y.dtype
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+
+
+def test_function_form_equals_vmap_with_padding(stable):
+    # 5 runs in chunks of 2: three chunks, the last padded with a repeat of run 5
+    make, p = _make(stable), _params(stable, 5)
+    got = jm.sim.simulate_batch(make, T, params=p, chunk_size=2, save=True)
+    want = jax.vmap(lambda q: jm.simulate(make(q), T))(p)
+    assert got.y.shape == (5, 200, 1)
+    _assert_same(got, want)
+
+
+def test_batched_system_form_equals_function_form(stable):
+    make, p = _make(stable), _params(stable, 3)
+    got = jm.sim.simulate_batch(eqx.filter_vmap(make)(p), T)
+    want = jm.sim.simulate_batch(make, T, params=p)
+    _assert_same(got.metrics, want.metrics)
+    assert got.y is None  # save=False by default for batches
+
+
+def test_keys_form_runs_one_noisy_run_per_key():
+    noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+    keys = jax.random.split(jax.random.key(3), 4)
+    got = jm.sim.simulate_batch(noisy, T, keys, save=True, save_every=10)
+    want = jax.vmap(lambda k: jm.simulate(noisy, T, k, save_every=10))(keys)
+    _assert_same(got, want)
+    assert float(jnp.max(jnp.abs(got.y[0] - got.y[1]))) > 1e-4  # the keys are used
+
+
+def test_diverging_run_stays_in_its_row(stable):
+    # b5 ×40 with Δ ×8 drives run 1 unstable (as in test_simulate); the others are unaffected
+    make = _make(stable)
+    p = _params(stable, 3)
+    p["b"] = p["b"].at[1, 5].multiply(40.0)
+
+    def make_div(q):
+        s = make(q)
+        return eqx.tree_at(lambda s: s.plant.delta_gain, s, 1.0 + 7.0 * (q["b"][5] > 1.0))
+
+    got = jm.sim.simulate_batch(make_div, 10.0, params=p, chunk_size=2)
+    assert list(np.asarray(got.diverged)) == [False, True, False]
+    single = jm.simulate(make_div(jax.tree_util.tree_map(lambda x: x[2], p)), 10.0, save=False)
+    np.testing.assert_allclose(got.ise[2], single.ise, rtol=1e-12)
+
+
+def test_gradient_through_batch_equals_gradient_through_vmap(stable):
+    make = _make(stable)
+    p = _params(stable, 3)
+
+    def cost_batch(g):
+        q = dict(p, gamma=g)
+        return jnp.sum(jm.sim.simulate_batch(make, 0.25, params=q, chunk_size=2).ise)
+
+    def cost_vmap(g):
+        q = dict(p, gamma=g)
+        return jnp.sum(jax.vmap(lambda r: jm.simulate(make(r), 0.25, save=False).ise)(q))
+
+    g_b, g_v = jax.grad(cost_batch)(p["gamma"]), jax.grad(cost_vmap)(p["gamma"])
+    assert np.all(np.isfinite(g_b)) and float(jnp.max(jnp.abs(g_b))) > 0
+    np.testing.assert_allclose(g_b, g_v, rtol=1e-10)
+
+
+def test_bad_input(stable):
+    make, p = _make(stable), _params(stable, 3)
+    with pytest.raises(ValueError, match="pass params="):
+        jm.sim.simulate_batch(make, T)
+    with pytest.raises(ValueError, match="share one leading batch size"):
+        jm.sim.simulate_batch(make, T, params=dict(p, gamma=p["gamma"][:2]))
+    with pytest.raises(ValueError, match="needs keys="):
+        jm.sim.simulate_batch(stable, T)
+    with pytest.raises(ValueError, match="params is for the function form"):
+        jm.sim.simulate_batch(stable, T, params=p)
+    with pytest.raises(ValueError, match="pass keys="):
+        noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+        jm.sim.simulate_batch(_make(noisy), T, params=p)
+    with pytest.raises(ValueError, match="save_every must be a positive int dividing"):
+        jm.sim.simulate_batch(make, T, params=p, save_every=7)
+    with pytest.raises(ValueError, match="must return a ClosedLoop"):
+        jm.sim.simulate_batch(lambda q: q, T, params=p)
+
+
+def test_configure_cpu_merges_flags(monkeypatch):
+    monkeypatch.setattr(_xla, "_backend_initialised", lambda: False)
+    monkeypatch.setenv(
+        "XLA_FLAGS",
+        "--xla_dump_hlo_as_text --xla_force_host_platform_device_count=8 "
+        "--xla_backend_extra_options=foo=1",
+    )
+    flags = jm.configure_cpu(n_devices=2).split()
+    assert os.environ["XLA_FLAGS"].split() == flags
+    assert "--xla_dump_hlo_as_text" in flags  # the user's flags are kept
+    assert "--xla_force_host_platform_device_count=2" in flags  # replaced, not duplicated
+    assert sum(f.startswith("--xla_force_host_platform_device_count") for f in flags) == 1
+    assert (
+        "--xla_backend_extra_options=foo=1,xla_cpu_small_while_loop_byte_threshold=" + str(10**15)
+    ) in flags
+    assert "--xla_cpu_prefer_vector_width=512" in flags
+    assert "--xla_cpu_experimental_ynn_fusion_type=" in flags
+    with pytest.raises(ValueError, match="n_devices must be a positive int"):
+        jm.configure_cpu(n_devices=0)
+
+
+def test_configure_cpu_after_backend_start_is_an_error():
+    jnp.zeros(1).block_until_ready()  # the backend is running now
+    with pytest.raises(RuntimeError, match="before JAX initialises its backend"):
+        jm.configure_cpu()
+
+
+def test_sharded_over_two_host_devices_equals_vmap():
+    # a fresh process: configure_cpu must run before JAX starts its backend
+    code = textwrap.dedent(
+        """
+        import jaxmrac as jm
+        jm.configure_cpu(n_devices=2)
+        import equinox as eqx, jax, jax.numpy as jnp, numpy as np
+        jax.config.update("jax_enable_x64", True)
+        assert len(jax.devices()) == 2
+        s = jm.scenarios.wing_rock(mu=85.0)
+        make = lambda g: eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, s, g)
+        g = jnp.linspace(500.0, 1500.0, 5)
+        got = jm.sim.simulate_batch(make, 0.5, params=g, chunk_size=2, save=True)
+        want = jax.vmap(lambda x: jm.simulate(make(x), 0.5))(g)
+        np.testing.assert_allclose(got.y, want.y, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got.ise, want.ise, rtol=1e-12)
+        print("OK")
+        """
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("OK")
