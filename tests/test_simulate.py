@@ -293,3 +293,16 @@ def test_t_final_not_whole_samples(stable):
 def test_noise_needs_key():
     with pytest.raises(ValueError, match="pass key=jax.random.key"):
         jm.simulate(jm.scenarios.wing_rock(noise_psd=1e-6, mu=85.0), 1.0)
+
+
+def test_error_bound_flags_a_run_that_loses_the_command(stable):
+    # the nominal loop with Δ and x_d drifts away; an error bound of 10° flags it well before
+    # the state bound does, and at the first sample where |y_r - y_m| > 10°
+    s = jm.scenarios.wing_rock(adaptive=False)
+    free = jm.simulate(s, 10.0)
+    bounded = jm.simulate(eqx.tree_at(lambda s: s.error_bound, s, jnp.radians(10.0)), 10.0)
+    err = np.abs(np.asarray(free.y_r - free.y_m)[:, 0])
+    k = int(np.argmax(err > np.radians(10.0)))
+    assert bool(bounded.diverged)
+    assert float(bounded.t_diverged) == pytest.approx((k + 1) * s.dt)
+    assert float(bounded.t_diverged) < float(free.t_diverged)

@@ -6,6 +6,7 @@ figure reproductions are in `test_spacecraft_figures.py` (slow).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import equinox as eqx
@@ -27,7 +28,6 @@ from jaxmrac.plants.spacecraft import (
 )
 from jaxmrac.scenarios.spacecraft import (
     LAMBDA_FIG22,
-    SampledAdaptiveElement,
     spacecraft,
     spacecraft_design,
 )
@@ -243,27 +243,29 @@ def test_noise_determinism_and_independence_in_the_loop():
 
 
 @eqx.filter_jit
-def _weight_derivative(element, W, z, e):
-    return element.weight_derivative(W, z, e)
+def _step_weights(element, W, z, e, dt):
+    return element.step_weights(W, z, e, dt)
 
 
-def test_euler_rule_equals_the_core_law():
-    """`weight_rule="euler"` is the core's AdaptiveElement law (2.23) exactly."""
-    sys = system(chapter=2, weight_rule="euler")
-    a = sys.adaptive
-    core = AdaptiveElement(a.channels, a.M, a.mu, mu_divisor=2.0, delay_line=a.delay_line)
+def test_euler_rule_is_forward_euler_of_the_printed_law():
+    """`weight_rule="euler"`: W + dt·γ[ζeᵀ − σW − ζζᵀW/(2μ)] of (2.23), written out in NumPy."""
+    a = system(chapter=2, weight_rule="euler").adaptive
     rng = np.random.default_rng(1)
     W = tuple(jnp.asarray(rng.normal(size=w.shape)) for w in a.init_weights())
     z = (jnp.asarray(rng.uniform(-1, 1, size=W[0].shape[0])),)
     e = jnp.asarray(rng.normal(size=3))
-    for mine, ref in zip(_weight_derivative(a, W, z, e), _weight_derivative(core, W, z, e)):
-        np.testing.assert_allclose(np.asarray(mine), np.asarray(ref), rtol=1e-13, atol=1e-13)
+    c, Wn, zn, en = a.channels[0], np.asarray(W[0]), np.asarray(z[0]), np.asarray(e)
+    g, sg, mu = float(c.gamma), float(c.sigma), float(a.mu)
+    ref = Wn + DT * g * (np.outer(zn, en) - sg * Wn - np.outer(zn, zn) @ Wn / (2 * mu))
+    (mine,) = _step_weights(a, W, z, e, DT)
+    np.testing.assert_allclose(np.asarray(mine), ref, rtol=1e-13, atol=1e-13)
 
 
 def test_zoh_rule_is_the_exact_solution_over_the_sample():
     """The "zoh" step equals expm of the held linear law (independent: scipy expm) for a full
     and a diagonal channel, and agrees with Euler to O(dt²)."""
     a = system(chapter=4).adaptive
+    assert a.weight_rule == "zoh"
     rng = np.random.default_rng(2)
     W = tuple(jnp.asarray(rng.normal(size=w.shape)) for w in a.init_weights())
     W = W[:2] + (jnp.diag(jnp.diagonal(W[2])),)
@@ -273,17 +275,16 @@ def test_zoh_rule_is_the_exact_solution_over_the_sample():
         jnp.asarray([-15.8, -6.3, 25.3]),
     )
     e = jnp.asarray(rng.normal(size=3))
-    dW = _weight_derivative(a, W, z, e)
-    for i, (c, Wb, zb, d) in enumerate(zip(a.channels, W, z, dW)):
-        W_next = np.asarray(Wb + a.dt * d)
+    W_next = _step_weights(a, W, z, e, DT)
+    for c, Wb, zb, Wn in zip(a.channels, W, z, W_next):
         g, s = float(c.gamma), float(c.sigma)
-        cm = float(a.channel_mu_divisors[i]) * float(a.mu)
+        cm = float(c.mu_divisor) * float(a.mu)
         zz = np.asarray(zb)
         if c.diagonal:
             lam = g * s + g * zz**2 / cm
             ref = np.diag(
-                np.exp(-lam * a.dt) * np.diag(np.asarray(Wb))
-                + (1 - np.exp(-lam * a.dt)) / lam * g * zz * np.asarray(e)
+                np.exp(-lam * DT) * np.diag(np.asarray(Wb))
+                + (1 - np.exp(-lam * DT)) / lam * g * zz * np.asarray(e)
             )
         else:
             G = g * s * np.eye(zz.size) + g * np.outer(zz, zz) / cm
@@ -291,29 +292,17 @@ def test_zoh_rule_is_the_exact_solution_over_the_sample():
             n = zz.size  # augmented expm for Ẇ = −G W + F with F held
             aug = np.zeros((2 * n, 2 * n))
             aug[:n, :n], aug[:n, n:] = -G, np.eye(n)
-            E = scipy.linalg.expm(aug * a.dt)
+            E = scipy.linalg.expm(aug * DT)
             ref = E[:n, :n] @ np.asarray(Wb) + E[:n, n:] @ F
-        np.testing.assert_allclose(W_next, ref, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(Wn), ref, rtol=1e-10, atol=1e-12)
     # O(dt^2) agreement with Euler for a mild channel
-    c0 = a.channels[1]
+    euler = dataclasses.replace(a, weight_rule="euler")
     errs = []
     for h in (1e-3, 5e-4):
-        ah, eu = (
-            SampledAdaptiveElement(
-                a.channels,
-                M=a.M,
-                mu=a.mu,
-                dt=h,
-                weight_rule=rule,
-                channel_mu_divisors=a.channel_mu_divisors,
-                delay_line=a.delay_line,
-            )
-            for rule in ("zoh", "euler")
-        )
-        d_z = _weight_derivative(ah, W, z, e)[1]
-        d_e = _weight_derivative(eu, W, z, e)[1]
-        errs.append(float(jnp.max(jnp.abs(h * (d_z - d_e)))))
-    assert c0.diagonal is False and 3.5 < errs[0] / errs[1] < 4.5
+        d_z = _step_weights(a, W, z, e, h)[1]
+        d_e = _step_weights(euler, W, z, e, h)[1]
+        errs.append(float(jnp.max(jnp.abs(d_z - d_e))))
+    assert a.channels[1].diagonal is False and 3.5 < errs[0] / errs[1] < 4.5
 
 
 def test_ch4_law_reduces_to_ch2_law():
@@ -322,13 +311,8 @@ def test_ch4_law_reduces_to_ch2_law():
     sensor noise on, same key)."""
     sys4 = system(chapter=4, noise=True, gamma_W2=0.0, gamma_d=0.0)
     a = sys4.adaptive
-    single = SampledAdaptiveElement(
-        a.channels[:1],
-        M=a.M,
-        mu=a.mu,
-        dt=a.dt,
-        channel_mu_divisors=a.channel_mu_divisors[:1],
-        delay_line=a.delay_line,
+    single = AdaptiveElement(
+        a.channels[:1], M=a.M, mu=a.mu, weight_rule=a.weight_rule, delay_line=a.delay_line
     )
     sys2 = eqx.tree_at(lambda s: s.adaptive, sys4, single)
     key = jax.random.key(11)

@@ -13,6 +13,20 @@ which is (2.23) with $c_\mu = 2$ and $e = \tilde y$; (3.1) with $e = \tilde y_f$
 weights $\hat D = \mathrm{diag}(\hat d_i)$ obey
 $\dot{\hat d}_i = \gamma_d[u_{r_i}\tilde y_i - \sigma_d \hat d_i - u_{r_i}^2 \hat d_i/(c_\mu\mu)]$.
 
+Discrete rules for the weights (`weight_rule`), with $\zeta$ and $e$ held over the sample:
+``"euler"`` (default) is forward Euler, $\hat W_{k+1} = \hat W_k + \Delta t\,\dot{\hat W}_k$;
+``"zoh"`` is the exact solution of the held linear law: with $a = \gamma\sigma$,
+$b = \gamma/(c_\mu\mu)$, $s = |\zeta|^2$ and $\varphi(z) = (1 - e^{-z})/z$,
+
+$$\hat W_{k+1} = e^{-a\Delta t}\big[\hat W_k - b\Delta t\,\varphi(bs\Delta t)\,
+  \zeta\zeta^T\hat W_k\big] + \gamma\Delta t\,\varphi((a + bs)\Delta t)\,\zeta e^T,$$
+
+and per entry $\hat d_{k+1} = e^{-\lambda\Delta t}\hat d_k + \gamma\Delta t\,
+\varphi(\lambda\Delta t)\,\zeta_i e_i$, $\lambda = a + b\zeta_i^2$, for a diagonal channel.
+Forward Euler is unstable once $\Delta t\,(a + bs) > 2$: the $\hat d_i$ law (4.20) at the
+thesis' spacecraft numbers has $\Delta t\,\gamma_d u_{r_i}^2/\mu = 10$; "zoh" is stable for
+every $\Delta t$ and equals Euler to first order.
+
 The error signal $e$ is either the output error $\tilde y = M(y - C\hat x)$ (2.17), optionally
 filtered by $\tau\dot{\tilde y}_f = -\tilde y_f + \tilde y$ (3.2) (a cascade of `filter_order`
 identical first-order sections), or, for the classical state-feedback MRAC used as a comparison,
@@ -40,6 +54,7 @@ from .delay_line import DelayLine
 
 SOURCES = ("delay_line", "observer_state", "u_x", "u_r", "state")
 ERRORS = ("output", "state")
+WEIGHT_RULES = ("euler", "zoh")
 
 
 class Regressors(NamedTuple):
@@ -61,15 +76,18 @@ class Channel(eqx.Module):
         gamma: adaptation gain $\gamma_b \ge 0$ (0 switches the block's adaptation off).
         sigma: σ-modification gain $\sigma_b \ge 0$.
         diagonal: keep $\hat W_b$ diagonal (the $\hat d_i$ of (4.20)); needs a square block.
+        mu_divisor: this channel's $c_\mu$ (None: the element's `mu_divisor`), for laws that mix
+            divisors such as (4.59)–(4.61) (2, 2, 1).
     """
 
     basis: Activation
     gamma: Float[Array, ""]
     sigma: Float[Array, ""]
+    mu_divisor: Float[Array, ""] | None
     source: str = eqx.field(static=True, default="delay_line")
     diagonal: bool = eqx.field(static=True, default=False)
 
-    def __init__(self, basis, gamma, sigma, source="delay_line", diagonal=False):
+    def __init__(self, basis, gamma, sigma, source="delay_line", diagonal=False, mu_divisor=None):
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
         for name, v in (("gamma", gamma), ("sigma", sigma)):
@@ -79,6 +97,10 @@ class Channel(eqx.Module):
         self.sigma = jnp.asarray(sigma, dtype=float)
         self.source = source
         self.diagonal = diagonal
+        if mu_divisor is not None:
+            _check_nonnegative("mu_divisor", mu_divisor)
+            mu_divisor = jnp.asarray(mu_divisor, dtype=float)
+        self.mu_divisor = mu_divisor
 
     def regressor(self, reg: Regressors) -> Array:
         return getattr(reg, self.source)
@@ -99,6 +121,7 @@ class AdaptiveElement(eqx.Module):
         error: ``"output"`` for $\tilde y = M(y - C\hat x)$; ``"state"`` for $B^TP_m(x - x_m)$.
         error_map: $B^TP_m$, shape `(m, n_x)`, for ``error="state"``.
         adapt: False freezes all weights at zero (the nominal controller alone).
+        weight_rule: ``"euler"`` or ``"zoh"`` (module docstring).
     """
 
     channels: tuple[Channel, ...]
@@ -111,6 +134,7 @@ class AdaptiveElement(eqx.Module):
     delay_line: DelayLine | None = eqx.field(default=None)
     error: str = eqx.field(static=True, default="output")
     adapt: bool = eqx.field(static=True, default=True)
+    weight_rule: str = eqx.field(static=True, default="euler")
 
     def __init__(
         self,
@@ -125,6 +149,7 @@ class AdaptiveElement(eqx.Module):
         error="output",
         error_map=None,
         adapt=True,
+        weight_rule="euler",
     ):
         self.channels = tuple(channels)
         if not self.channels:
@@ -161,6 +186,9 @@ class AdaptiveElement(eqx.Module):
                     )
         self.delay_line = delay_line
         self.adapt = adapt
+        if weight_rule not in WEIGHT_RULES:
+            raise ValueError(f"weight_rule must be one of {WEIGHT_RULES}, got {weight_rule!r}")
+        self.weight_rule = weight_rule
 
     @property
     def m(self) -> int:
@@ -178,17 +206,49 @@ class AdaptiveElement(eqx.Module):
         # separate, unvectorised operation in the batched loop on XLA:CPU (DESIGN.md §6).
         return sum(vecmat(z, Wb) for Wb, z in zip(W, zetas))
 
+    def _inv_mu(self, c: Channel):
+        r"""$1/(c_\mu\mu)$ for channel `c`."""
+        div = self.mu_divisor if c.mu_divisor is None else c.mu_divisor
+        return 1.0 / (div * self.mu)
+
     def weight_derivative(self, W, zetas, e) -> tuple[Array, ...]:
         r"""$\dot{\hat W}_b$ of (2.23) / (3.1) / (4.18)–(4.20) for every channel."""
         out = []
-        inv = 1.0 / (self.mu_divisor * self.mu)
         for c, Wb, z in zip(self.channels, W, zetas):
             v = vecmat(z, Wb)  # ζᵀW, so ζζᵀW = ζ vᵀ (written out, see `output`)
-            dW = c.gamma * (z[:, None] * (e - inv * v)[None, :] - c.sigma * Wb)
+            dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
             if c.diagonal:
                 dW = dW * jnp.eye(dW.shape[0], dW.shape[1], dtype=dW.dtype)
             out.append(dW)
         return tuple(out)
+
+    def step_weights(self, W, zetas, e, dt) -> tuple[Array, ...]:
+        r"""$\hat W_{k+1}$ from $\hat W_k$ by the `weight_rule` (module docstring)."""
+        if self.weight_rule == "euler":
+            return tuple(Wb + dt * d for Wb, d in zip(W, self.weight_derivative(W, zetas, e)))
+        out = []
+        for c, Wb, z in zip(self.channels, W, zetas):
+            a = c.gamma * c.sigma
+            b = c.gamma * self._inv_mu(c)
+            if c.diagonal:
+                lam = a + b * z**2
+                d = jnp.exp(-lam * dt) * jnp.diagonal(Wb) + c.gamma * dt * _phi1(lam * dt) * z * e
+                out.append(jnp.eye(Wb.shape[0], Wb.shape[1], dtype=Wb.dtype) * d[None, :])
+            else:
+                s = jnp.sum(z**2)
+                v = vecmat(z, Wb)
+                decay = jnp.exp(-a * dt)
+                shrink = decay * b * dt * _phi1(b * s * dt)
+                gain = c.gamma * dt * _phi1((a + b * s) * dt)
+                out.append(decay * Wb + z[:, None] * (gain * e - shrink * v)[None, :])
+        return tuple(out)
+
+
+def _phi1(z):
+    r"""$\varphi(z) = (1 - e^{-z})/z$, $\varphi(0) = 1$, NaN-safe in value and gradient."""
+    small = jnp.abs(z) < 1e-6
+    zs = jnp.where(small, 1.0, z)
+    return jnp.where(small, 1.0 - 0.5 * z + z**2 / 6.0, -jnp.expm1(-zs) / zs)
 
 
 def _concrete(x) -> bool:

@@ -38,7 +38,7 @@ and (4.61) by $\mu$. `mu_divisor=None` uses the printed divisor of each channel'
 2; Ch. 4 unfiltered: 1, 1, 1; Ch. 4 filtered: 2, 2, 1); a number applies to all channels.
 `docs/spacecraft.md` reports which choice reproduces the figures.
 
-**Weight discretisation** (`weight_rule`). The core advances the weights by forward Euler. For
+**Weight discretisation** (`weight_rule`, see `jaxmrac.control.laws`). For
 the $\hat d_i$ law (4.20) with the thesis' numbers, $\Delta t\,\gamma_d u_{r_i}^2/\mu =
 0.005 \cdot 10 \cdot 25.3^2/3.2 = 10 > 2$: forward Euler at the thesis' $\Delta t = 0.005$ is
 numerically unstable (the continuous law has a 0.5 ms time constant). The default
@@ -50,21 +50,18 @@ $$\hat W_{k+1} = e^{-a\Delta t}\big[\hat W_k - b\Delta t\,\varphi(bs\Delta t)\,
   \zeta\zeta^T\hat W_k\big] + \gamma\Delta t\,\varphi((a + bs)\Delta t)\,\zeta e^T,$$
 
 and, for a diagonal channel, the scalar version per $\hat d_i$. It equals forward Euler to
-first order in $\Delta t$. ``"euler"`` is the core's rule. (This lives here as
-`SampledAdaptiveElement` until the core offers it; see `docs/spacecraft.md`.)
+first order in $\Delta t$; ``"euler"`` is forward Euler (the wing rock's default).
 """
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
 
 from .. import design
 from ..control.basis import Activation
 from ..control.delay_line import DelayLine
-from ..control.laws import AdaptiveElement, Channel
+from ..control.laws import WEIGHT_RULES, AdaptiveElement, Channel
 from ..control.nominal import NominalController, Observer
 from ..plants.spacecraft import (
     DELTA_CH2,
@@ -84,88 +81,12 @@ from .wing_rock import whole_samples
 
 CHAPTERS = (2, 3, 4)
 BASES = ("delay-line", "observer-states")
-WEIGHT_RULES = ("zoh", "euler")
 #: §2.5, §4.4: the attitude command (quaternion vector part)
 COMMAND = (-0.5, -0.2, 0.8)
 #: §3.5, §4.6: PSD of the attitude sensor noise
 NOISE_PSD = 2e-4
 #: §4.4: the input uncertainty of Figs. 22–25
 LAMBDA_FIG22 = (1.2, 0.6, 1.2)
-
-
-class SampledAdaptiveElement(AdaptiveElement):
-    r"""`AdaptiveElement` with a per-channel μ-divisor and an exact sampled weight update.
-
-    The core steps the weights as $\hat W_{k+1} = \hat W_k + \Delta t\,\dot{\hat W}_k$ with
-    $\dot{\hat W}_k$ from `weight_derivative`. This subclass returns, for
-    ``weight_rule="zoh"``, the *effective* derivative $(\hat W^{zoh}_{k+1} - \hat W_k)/\Delta t$
-    of the exact solution over the sample (module docstring), so the core's step lands on it;
-    ``"euler"`` returns the law itself.
-
-    Arguments (beyond `AdaptiveElement`'s):
-        dt: the controller period the weights are advanced by (static).
-        weight_rule: ``"zoh"`` or ``"euler"`` (static).
-        channel_mu_divisors: $c_\mu$ per channel, shape `(n_channels,)`.
-    """
-
-    channel_mu_divisors: Float[Array, " n_channels"]
-    dt: float = eqx.field(static=True)
-    weight_rule: str = eqx.field(static=True)
-
-    def __init__(self, channels, M, mu, *, dt, weight_rule="zoh", channel_mu_divisors, **kw):
-        divs = np.atleast_1d(np.asarray(channel_mu_divisors, dtype=float))
-        kw.setdefault("mu_divisor", float(divs[0]))
-        super().__init__(channels, M, mu, **kw)
-        if weight_rule not in WEIGHT_RULES:
-            raise ValueError(f"weight_rule must be one of {WEIGHT_RULES}, got {weight_rule!r}")
-        if divs.shape != (len(self.channels),):
-            raise ValueError(
-                f"channel_mu_divisors must have one entry per channel ({len(self.channels)}), "
-                f"got shape {divs.shape}"
-            )
-        if not np.all(divs > 0):
-            raise ValueError(f"channel_mu_divisors must be > 0, got {divs.tolist()}")
-        self.channel_mu_divisors = jnp.asarray(divs)
-        self.dt = float(dt)
-        self.weight_rule = weight_rule
-
-    def weight_derivative(self, W, zetas, e):
-        r"""Effective $\dot{\hat W}_b$ of (2.23) / (3.1) / (4.18)–(4.20) / (4.59)–(4.61)."""
-        out = []
-        dt = self.dt
-        for i, (c, Wb, z) in enumerate(zip(self.channels, W, zetas)):
-            a = c.gamma * c.sigma
-            b = c.gamma / (self.channel_mu_divisors[i] * self.mu)
-            v = jnp.sum(Wb * z[:, None], axis=0)  # ζᵀW
-            if self.weight_rule == "euler":
-                dW = z[:, None] * (c.gamma * e - b * v)[None, :] - a * Wb
-                if c.diagonal:
-                    dW = dW * jnp.eye(dW.shape[0], dW.shape[1], dtype=dW.dtype)
-                out.append(dW)
-                continue
-            # the exact step written as an effective derivative, so that the core's
-            # W + dt·dW lands on it: dW = α W + ζ (β ζᵀW + κ e)ᵀ (one outer product, as Euler)
-            if c.diagonal:
-                lam = a + b * z**2
-                alpha = jnp.expm1(-lam * dt) / dt
-                kappa = c.gamma * _phi1(lam * dt)
-                d = jnp.diagonal(Wb)
-                dd = alpha * d + kappa * z * e
-                out.append(jnp.eye(Wb.shape[0], Wb.shape[1], dtype=Wb.dtype) * dd[None, :])
-            else:
-                s = jnp.sum(z**2)
-                alpha = jnp.expm1(-a * dt) / dt
-                beta = -jnp.exp(-a * dt) * b * _phi1(b * s * dt)
-                kappa = c.gamma * _phi1((a + b * s) * dt)
-                out.append(alpha * Wb + z[:, None] * (beta * v + kappa * e)[None, :])
-        return tuple(out)
-
-
-def _phi1(z):
-    r"""$\varphi(z) = (1 - e^{-z})/z$, $\varphi(0) = 1$, NaN-safe in value and gradient."""
-    small = jnp.abs(z) < 1e-6
-    zs = jnp.where(small, 1.0, z)
-    return jnp.where(small, 1.0 - 0.5 * z + z**2 / 6.0, -jnp.expm1(-zs) / zs)
 
 
 def spacecraft_design(chapter: int = 2, J=INERTIA, Q=None, R: float = 1e-3, Qw=None, Rv=1e-3):
@@ -485,13 +406,15 @@ def _adaptive_element(
     else:
         _positive("mu_divisor", mu_divisor, "the c in zeta zeta^T / (c mu)")
         divs = (float(mu_divisor),) * len(channels)
-    return SampledAdaptiveElement(
+    channels = [
+        Channel(c.basis, c.gamma, c.sigma, c.source, c.diagonal, mu_divisor=dv)
+        for c, dv in zip(channels, divs)
+    ]
+    return AdaptiveElement(
         channels,
         M=Mm,
         mu=mu,
-        dt=dt,
         weight_rule=weight_rule,
-        channel_mu_divisors=divs,
         tau=tau,
         filter_order=filter_order if filtered else 0,
         delay_line=dl,

@@ -10,8 +10,8 @@ At sample $k$ ($t_k = k\Delta t$), with $s_k$ the plant state:
    discretisation $\tilde y_{f,k} = a\tilde y_{f,k-1} + (1 - a)\tilde y_k$, $a = e^{-\Delta t/\tau}$
    (updated with the current sample, so $\tau \to 0$ recovers the unfiltered law exactly);
 5. hold $u_k$ over $[t_k, t_{k+1})$ and integrate the plant (RK4 with `n_substeps`, or diffrax);
-6. advance the weights by forward Euler of the update law, $\hat W_{k+1} = \hat W_k +
-   \Delta t\,\dot{\hat W}_k$; the observer by the `Observer` rule (forward Euler by default);
+6. advance the weights by the element's `weight_rule` (forward Euler of the update law by
+   default, or its exact solution with $\zeta$, $e$ held); the observer by the `Observer` rule (forward Euler by default);
    the reference model (2.13) by its exact discretisation.
 
 Streaming metrics accumulate in the carry so that a study can skip the histories: ISE and
@@ -299,8 +299,7 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
         else:
             e_law = e
         if a.adapt:
-            dW = a.weight_derivative(W, zetas, e_law)
-            W = tuple(Wb + dt * d for Wb, d in zip(W, dW))
+            W = a.step_weights(W, zetas, e_law, dt)
         else:
             u_ad = jnp.zeros_like(u_n)
     else:
@@ -335,6 +334,7 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=c.buf, u_prev=u, xm=xm, metrics=new_metrics)
     ok = jnp.all(jnp.isfinite(s)) & (jnp.max(jnp.abs(s)) < system.divergence_bound)
     ok = ok & jnp.all(jnp.isfinite(xhat)) & jnp.all(jnp.isfinite(u))
+    ok = ok & ~(jnp.max(jnp.abs(err)) > system.error_bound)
     for Wb in W:
         ok = ok & jnp.all(jnp.isfinite(Wb))
     keep = ok & ~mt.diverged

@@ -36,6 +36,9 @@ class ClosedLoop(eqx.Module):
         integrator: ``"rk4"`` or a diffrax solver instance (static).
         divergence_bound: a run whose plant state leaves $\|s\|_\infty <$ bound, or whose
             state, estimate or weights turn non-finite, is flagged and frozen.
+        error_bound: a run whose tracking error $\|y_r - y_m\|_\infty$ exceeds this bound is
+            flagged and frozen too (default inf). This catches runs that lose the command while
+            their state stays bounded, e.g. a tumbling spacecraft ($|q| \le 1$).
     """
 
     plant: AbstractPlant
@@ -48,6 +51,7 @@ class ClosedLoop(eqx.Module):
     adaptive: AdaptiveElement | None
     noise: BandLimitedWhiteNoise | None
     divergence_bound: Float[Array, ""]
+    error_bound: Float[Array, ""]
     dt: float = eqx.field(static=True)
     n_substeps: int = eqx.field(static=True)
     integrator: str | diffrax.AbstractSolver = eqx.field(static=True)
@@ -68,6 +72,7 @@ class ClosedLoop(eqx.Module):
         n_substeps=1,
         integrator="rk4",
         divergence_bound=1e6,
+        error_bound=float("inf"),
     ):
         self.plant = plant
         self.nominal = nominal
@@ -79,6 +84,7 @@ class ClosedLoop(eqx.Module):
         self.adaptive = adaptive
         self.noise = noise
         self.divergence_bound = jnp.asarray(divergence_bound, dtype=float)
+        self.error_bound = jnp.asarray(error_bound, dtype=float)
         if not (isinstance(dt, (int, float)) and dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a positive float (the controller period), got {dt!r}")
         self.dt = float(dt)
