@@ -7,6 +7,8 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Float
 
+from .._ops import matvec
+
 OBSERVER_RULES = ("euler", "zoh")
 
 
@@ -17,7 +19,8 @@ class NominalController(eqx.Module):
     Kr: Float[Array, "m m"]
 
     def __call__(self, xhat, r):
-        return -self.Kx @ xhat + self.Kr @ r
+        # written out (not `@`) so that the products fuse into the step: see `jaxmrac._ops`
+        return matvec(self.Kr, r) - matvec(self.Kx, xhat)
 
 
 class Observer(eqx.Module):

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._ops import matvec
 from ._base import AbstractPlant
 
 #: (2.68): b0 … b5
@@ -81,7 +82,9 @@ class WingRock(AbstractPlant):
     def vector_field(self, t, state, u):
         x, xd = state[:2], state[2:]
         p_dot = self.delta_gain * self.delta(x) + self.d0 * u[0] + self.xd_gain * xd[1]
-        xd_dot = self.F @ xd + self.G @ x
+        # written out (not `@`): on XLA:CPU each 2×2 dot is its own unfused loop inside the
+        # time loop; as multiply-adds they fuse with the rest of the step (docs/performance.md)
+        xd_dot = matvec(self.F, xd) + matvec(self.G, x)
         return jnp.concatenate([jnp.stack([x[1], p_dot]), xd_dot])
 
     def output(self, state):
