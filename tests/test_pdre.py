@@ -342,3 +342,13 @@ def test_validation_happens_before_computation(monkeypatch):
     with pytest.raises(ValueError):
         mu_bar(-AE, BB, CE, I2)
     assert calls == []
+
+
+def test_mu_bar_is_inf_when_n0_vanishes():
+    # Remark 2.2.5: with Ce = Bᵀ P0 (so N0 = 0) the PDRE has a solution for every μ, and μ̄ = ∞;
+    # the Hamiltonian test alone misjudges this for large μ (review finding B2).
+    Ae = np.array([[-1.0, 0.5], [-0.5, -2.0]])
+    B = np.array([[1.0], [0.3]])
+    P0 = scipy.linalg.solve_continuous_lyapunov(Ae.T, -np.eye(2))
+    with pytest.warns(RuntimeWarning, match="returning inf"):
+        assert mu_bar(Ae, B, B.T @ P0, np.eye(2)) == float("inf")

@@ -285,6 +285,28 @@ def test_wrong_reference_shape(stable):
         )
 
 
+def test_mu_divisor_must_be_positive():
+    ch = Channel(Activation([0.82, 0.82]), 1000.0, 0.0, source="observer_state")
+    with pytest.raises(ValueError, match="mu_divisor must be a finite number > 0"):
+        AdaptiveElement([ch], M=1.0, mu=70.0, mu_divisor=0.0)
+
+
+def test_overflowing_step_does_not_poison_the_gradient():
+    # With divergence_bound = 1e100 the diverging nominal wing rock reaches |φ| ~ 1e100, where
+    # an unguarded RK4 stage overflows (φ³ of the stage state ~ (1e297)³ = inf) and the
+    # zero-weighted cotangent of the flagged step gives 0 · inf = NaN in the gradient (checked
+    # by hand without the clip: NaN). The vector field sees the state clipped to the bound, so
+    # the step stays finite and so does the gradient (review finding B1).
+    def cost(b5):
+        s = jm.scenarios.wing_rock(adaptive=False, divergence_bound=1e100)
+        s = eqx.tree_at(lambda s: s.plant.b, s, s.plant.b.at[5].set(b5))
+        res = jm.simulate(s, 12.0, save=False, save_every=100)
+        return res.ise, res.diverged
+
+    (_, diverged), g = jax.value_and_grad(cost, has_aux=True)(0.3218)
+    assert bool(diverged) and np.isfinite(float(g))
+
+
 def test_t_final_not_whole_samples(stable):
     with pytest.raises(ValueError, match="is not a whole number of samples"):
         jm.simulate(stable, 1.0023)
@@ -304,5 +326,5 @@ def test_error_bound_flags_a_run_that_loses_the_command(stable):
     err = np.abs(np.asarray(free.y_r - free.y_m)[:, 0])
     k = int(np.argmax(err > np.radians(10.0)))
     assert bool(bounded.diverged)
-    assert float(bounded.t_diverged) == pytest.approx((k + 1) * s.dt)
+    assert float(bounded.t_diverged) == pytest.approx(k * s.dt)
     assert float(bounded.t_diverged) < float(free.t_diverged)

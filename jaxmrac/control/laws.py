@@ -98,7 +98,7 @@ class Channel(eqx.Module):
         self.source = source
         self.diagonal = diagonal
         if mu_divisor is not None:
-            _check_nonnegative("mu_divisor", mu_divisor)
+            _check_positive("mu_divisor", mu_divisor)
             mu_divisor = jnp.asarray(mu_divisor, dtype=float)
         self.mu_divisor = mu_divisor
 
@@ -158,7 +158,7 @@ class AdaptiveElement(eqx.Module):
         mu_ = float(mu) if _concrete(mu) else None
         if mu_ is not None and not mu_ > 0:
             raise ValueError(f"mu must be > 0 (0 < mu < mu_bar of Lemma 2.2.1), got {mu_}")
-        _check_nonnegative("mu_divisor", mu_divisor)
+        _check_positive("mu_divisor", mu_divisor)
         self.mu = jnp.asarray(mu, dtype=float)
         self.mu_divisor = jnp.asarray(mu_divisor, dtype=float)
         if filter_order < 0 or int(filter_order) != filter_order:
@@ -264,3 +264,8 @@ def _check_nonnegative(name, v):
         fv = float(v)
         if not (fv >= 0) or fv != fv:
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+
+
+def _check_positive(name, v):
+    if _concrete(v) and not (float(v) > 0 and float(v) != float("inf")):
+        raise ValueError(f"{name} must be a finite number > 0, got {v!r}")

@@ -229,6 +229,12 @@ def _peak_frequency_bound(Ae, B, Ce, Q0) -> float:
     return float(np.max(np.linalg.eigvalsh(Phi)[:, -1]))
 
 
+def _frequency_scale(Ae, B, Ce, Q0) -> float:
+    """The size of the terms of Φ at ω = 0, to judge whether a peak of Φ is round-off."""
+    G0 = np.linalg.solve(-Ae, B)
+    return float(np.linalg.norm(G0.T @ Q0 @ G0, 2) + 2.0 * np.linalg.norm(Ce @ G0, 2))
+
+
 def _bisect(feasible, lo, hi, rtol, max_iter=200):
     """Geometric bisection of [lo, hi] (lo feasible, hi not) until hi/lo ≤ 1 + rtol."""
     for _ in range(max_iter):
@@ -283,6 +289,19 @@ def mu_bar(Ae, B, Ce, Q0, *, rtol=1e-6, mu_max=1e12):
     def feasible(mu):
         return _has_dichotomy(Ae, B, Ce, Q0, mu)
 
+    gamma = _peak_frequency_bound(Ae, B, Ce, Q0)
+    # sup Φ ≤ 0 (up to round-off) means the PR condition holds for every μ: μ̄ = ∞. The
+    # Hamiltonian test below cannot show it for large μ, since ‖H‖ grows like μ and its
+    # imaginary-axis tolerance with it (Remark 2.2.5: N0 = 0 gives exactly this case).
+    if gamma <= 1e-10 * _frequency_scale(Ae, B, Ce, Q0):
+        warnings.warn(
+            f"mu_bar: sup_w lambda_max Phi(w) = {gamma:.3g} <= 0 on the frequency grid, so "
+            "(2.24) has a solution for every mu; returning inf (the output-error system is "
+            "positive real, Remark 2.2.5)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return float("inf")
     if feasible(mu_max):
         warnings.warn(
             f"mu_bar: (2.24) has a solution up to mu_max={mu_max:.3g}; returning inf "
@@ -292,7 +311,6 @@ def mu_bar(Ae, B, Ce, Q0, *, rtol=1e-6, mu_max=1e12):
         )
         return float("inf")
 
-    gamma = _peak_frequency_bound(Ae, B, Ce, Q0)
     hi = min(1.0 / gamma, mu_max) if gamma > 0.0 else 1.0
     factor = 2.0 if gamma > 0.0 else 10.0
     while feasible(hi):

@@ -404,4 +404,8 @@ def _qbar_inv_apply(q0, q, v):
     r"""$\bar Q^{-1} v$ with $\bar Q = q_0 I + [q]_\times$ (2.83):
     $\bar Q^{-1} = (q_0^2 I - q_0[q]_\times + q q^T) / (q_0 (q_0^2 + |q|^2))$."""
     num = q0**2 * v - q0 * _cross(q, v) + q * jnp.sum(q * v)
-    return num / (q0 * (q0**2 + jnp.sum(q**2)))
+    den = q0 * (q0**2 + jnp.sum(q**2))
+    # Q̄ is singular at q0 = 0 (a 180° rotation): keep the inversion finite there, so that a run
+    # reaching it is flagged and frozen rather than turning the batch's gradient into NaN.
+    tiny = jnp.finfo(den.dtype).eps ** 0.5
+    return num / jnp.where(jnp.abs(den) > tiny, den, jnp.where(den < 0, -tiny, tiny))

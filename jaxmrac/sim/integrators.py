@@ -1,8 +1,13 @@
 r"""Integration of the plant over one controller sample with the input held (ZOH).
 
 Default: classical fixed-step RK4 with `n_substeps` substeps of $\Delta t / n$ (4th order; see
-`tests/test_integrators.py` for the measured order against `expm` on a linear plant). Any
+`tests/test_simulate.py` for the measured order against `expm` on a linear plant). Any
 diffrax solver can be chosen instead; it then takes the same `n_substeps` constant steps.
+
+`integrate` evaluates the vector field at the state clipped to the divergence bound. For a
+state inside the bound this changes nothing; it keeps every RK stage finite when one step
+leaves the bound, so that the step which flags a diverging run cannot overflow to inf — whose
+zero-weighted cotangent would otherwise turn the batch's gradient into NaN (0 · inf).
 """
 
 from __future__ import annotations
@@ -47,7 +52,11 @@ def diffrax_step(solver, f, t, s, u, dt, n_substeps: int):
     return sol.ys[0]
 
 
-def integrate(integrator, f, t, s, u, dt, n_substeps: int):
+def integrate(integrator, f, t, s, u, dt, n_substeps: int, bound=None):
+    """One controller sample of the plant; `bound` clips the state the vector field sees."""
+    if bound is not None:
+        f_raw = f
+        f = lambda t, s, u: f_raw(t, jnp.clip(s, -bound, bound), u)
     if integrator == "rk4":
         return rk4_step(f, t, s, u, dt, n_substeps)
     return diffrax_step(integrator, f, t, s, u, dt, n_substeps)

@@ -28,6 +28,7 @@ record of the ring. Batches go through `jaxmrac.sim.simulate_batch`; a CPU proce
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -44,7 +45,13 @@ from .system import ClosedLoop
 
 
 class Metrics(NamedTuple):
-    """Streaming metrics of one run (all scalars)."""
+    """Streaming metrics of one run (all scalars).
+
+    The sums and maxima stop at the divergence time: for a diverged run they cover only
+    $[0, t_{div})$, so a run that diverges early can have a *smaller* ISE than a bounded one.
+    Rank or tune on them only together with `diverged` (e.g. mask diverged runs, or add a
+    penalty such as `jnp.where(m.diverged, big, m.ise)`).
+    """
 
     ise: Array  # ∫ |y_r - y_m|² dt
     max_abs_error: Array  # max_k |y_r - y_m|_inf
@@ -76,8 +83,10 @@ class SimulationResult(eqx.Module):
     Histories hold one row per saved sample $t_k$ (every `save_every`-th sample from 0):
     `t`, `y` (measured, noisy), `y_r` (regulated), `y_m` (reference model (2.13)), `u`, `u_ad`,
     `u_n`, `r`, `x` (full plant state), `xhat`, `y_tilde` (output error used by the law), and
-    `W` (tuple of weight histories, one per channel). After divergence a run is frozen, so its
-    histories repeat the last good sample; `diverged` and `t_diverged` say when.
+    `W` (tuple of weight histories, one per channel). After divergence a run is frozen: its
+    state no longer advances, and its histories past `t_diverged` are recomputed from the
+    frozen state (noise still drawn, delay line stale) and carry no meaning; plots should mask
+    them (`jaxmrac.figures._plot.until_divergence`).
     """
 
     t: Array | None
@@ -142,9 +151,7 @@ def simulate(
         )
     if system.noise is not None and key is None:
         raise ValueError("system has sensor noise: pass key=jax.random.key(seed)")
-    if key is None:
-        key = jax.random.key(0)
-    return _simulate(system, key, n_steps, save, save_every, checkpoint)
+    return _dispatch(system, key, n_steps, save, save_every, checkpoint)
 
 
 def _n_steps(t_final, dt):
@@ -162,8 +169,40 @@ def _n_steps(t_final, dt):
     return n
 
 
-@eqx.filter_jit
-def _simulate(system: ClosedLoop, key, n_steps: int, save: bool, save_every: int, checkpoint: bool):
+def _dispatch(system, key, n_steps, save, save_every, checkpoint):
+    """`_simulate` through a plain `jax.jit` of the system's array leaves.
+
+    Why: `eqx.filter_jit` re-partitions the whole PyTree on every call, ~50 µs of a single run's
+    ~1.2 ms. Here the static part (tree structure and non-array leaves, as `filter_jit` would
+    treat them) is a hashable static argument and the arrays go to `jax.jit` as they are, whose
+    C++ dispatch costs a few µs. Every array leaf stays a traced argument, so `vmap`/`grad`/
+    `jit` over any of them (Kx, Kr, L, A, B, ...) see the discretisation follow it.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(system)
+    arrays = [x for x in leaves if eqx.is_array(x)]
+    static = (treedef, tuple(None if eqx.is_array(x) else x for x in leaves))
+    try:
+        hash(static)
+    except TypeError:  # an unhashable non-array leaf: let filter_jit deal with it
+        key = jax.random.key(0) if key is None else key
+        return _simulate(system, key, n_steps, save, save_every, checkpoint)
+    return _simulate_leaves(arrays, key, static, n_steps, save, save_every, checkpoint)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6))
+def _simulate_leaves(arrays, key, static, n_steps, save, save_every, checkpoint):
+    treedef, others = static
+    it = iter(arrays)
+    leaves = [next(it) if x is None else x for x in others]
+    system = jax.tree_util.tree_unflatten(treedef, leaves)
+    if key is None:  # made here, a constant of the trace, not a computation of its own per call
+        key = jax.random.key(0)
+    return _simulate_impl(system, key, n_steps, save, save_every, checkpoint)
+
+
+def _simulate_impl(
+    system: ClosedLoop, key, n_steps: int, save: bool, save_every: int, checkpoint: bool
+):
     carry0, consts = _init(system)
 
     def step(k, c):
@@ -197,6 +236,10 @@ def _simulate(system: ClosedLoop, key, n_steps: int, save: bool, save_every: int
         metrics=carry.metrics,
         final_W=carry.W,
     )
+
+
+# the same, for callers already inside a trace (`simulate_batch`) or with unhashable leaves
+_simulate = eqx.filter_jit(_simulate_impl)
 
 
 class _Consts(NamedTuple):
@@ -308,7 +351,16 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     u = u_n - u_ad
 
     # 5. plant, 6. observer and reference model
-    s = integrate(system.integrator, plant.vector_field, tk, c.s, u, dt, system.n_substeps)
+    s = integrate(
+        system.integrator,
+        plant.vector_field,
+        tk,
+        c.s,
+        u,
+        dt,
+        system.n_substeps,
+        bound=system.divergence_bound,
+    )
     Phi, Gu, Gy = consts.obs
     xhat = matvec(Phi, c.xhat) + matvec(Gu, u_n) + matvec(Gy, y)
     Phim, Gm = consts.ref
@@ -334,7 +386,9 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=c.buf, u_prev=u, xm=xm, metrics=new_metrics)
     ok = jnp.all(jnp.isfinite(s)) & (jnp.max(jnp.abs(s)) < system.divergence_bound)
     ok = ok & jnp.all(jnp.isfinite(xhat)) & jnp.all(jnp.isfinite(u))
-    ok = ok & ~(jnp.max(jnp.abs(err)) > system.error_bound)
+    # the tracking error belongs to sample k (t_k), the state bound to the new state (t_k + dt)
+    err_ok = ~(jnp.max(jnp.abs(err)) > system.error_bound)
+    ok = ok & err_ok
     for Wb in W:
         ok = ok & jnp.all(jnp.isfinite(Wb))
     keep = ok & ~mt.diverged
@@ -348,7 +402,7 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     out = out._replace(
         metrics=out.metrics._replace(
             diverged=mt.diverged | ~ok,
-            t_diverged=jnp.where(just, tk + dt, mt.t_diverged),
+            t_diverged=jnp.where(just, jnp.where(err_ok, tk + dt, tk), mt.t_diverged),
         )
     )
     rec = dict(
