@@ -6,9 +6,12 @@ At sample $k$ ($t_k = k\Delta t$), with $s_k$ the plant state:
 2. push $(y_k, u_{k-1})$ into the delay line and read $\xi_k$ (2.9);
 3. $u_{n,k} = -K_x\hat x_k + K_r r_k$ (2.11), $u_{ad,k} = \sum_b \hat W_{b,k}^T\zeta_b$ (2.15),
    $u_k = u_{n,k} - u_{ad,k}$ (2.14);
-4. output error $\tilde y_k = M(y_k - C\hat x_k)$ (2.17); filtered error (3.2) by its exact
-   discretisation $\tilde y_{f,k} = a\tilde y_{f,k-1} + (1 - a)\tilde y_k$, $a = e^{-\Delta t/\tau}$
-   (updated with the current sample, so $\tau \to 0$ recovers the unfiltered law exactly);
+4. output error $\tilde y_k = M(y_k - C\hat x_k)$ (2.17); filtered error (3.2) by
+   $\tilde y_{f,k} = a\tilde y_{f,k-1} + (1 - a)\tilde y_k$, $a = e^{-\Delta t/\tau}$: the exact
+   discretisation of (3.2) with $\tilde y$ held at $\tilde y_k$ over the preceding interval
+   (one sample ahead of a causal ZOH), chosen so that $\tau \to 0$ recovers the unfiltered law
+   exactly; `filter_order` n cascades n such sections (not the exact discretisation of
+   $1/(\tau s + 1)^n$);
 5. hold $u_k$ over $[t_k, t_{k+1})$ and integrate the plant (RK4 with `n_substeps`, or diffrax);
 6. advance the weights by the element's `weight_rule` (forward Euler of the update law by
    default, or its exact solution with $\zeta$, $e$ held); the observer by the `Observer` rule (forward Euler by default);
