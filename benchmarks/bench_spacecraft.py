@@ -10,7 +10,8 @@ loop (4 states, 7 basis functions), vmapped over ±20 % scalings of its b-coeffi
 
 Reported: compile time, best-of-`repeat` wall time, ns per run-step, and the ratio
 spacecraft / wing rock per run-step. By default the XLA:CPU flag that compiles the scan as one
-kernel is set (DESIGN.md §6); `--no-flag` measures without it.
+kernel is set through `jaxmrac.configure_cpu` (DESIGN.md §6; one host device per core, the batch
+sharded over them by `jaxmrac.sim.simulate_batch`); `--no-flag` measures without it.
 """
 
 from __future__ import annotations
@@ -19,8 +20,6 @@ import argparse
 import os
 import sys
 import time
-
-FLAG = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000000"
 
 
 def main(argv=None):
@@ -33,8 +32,10 @@ def main(argv=None):
         "--breakdown", action="store_true", help="also time the pieces of one spacecraft step"
     )
     args = p.parse_args(argv)
-    if not args.no_flag and FLAG not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FLAG).strip()
+    if not args.no_flag:
+        import jaxmrac
+
+        jaxmrac.configure_cpu()
 
     import equinox as eqx
     import jax
@@ -53,24 +54,21 @@ def main(argv=None):
     lams = jnp.asarray(rng.uniform(0.6, 1.4, size=(N, 3)))
     keys = jax.random.split(jax.random.key(0), N)
 
-    @eqx.filter_jit
-    def sc_batch(lams, keys):
-        def one(lam, key):
-            s = eqx.tree_at(lambda m: m.plant.Lambda, sc, lam)
-            return jm.simulate(s, T, key=key, save=False).metrics
+    # `make` is defined once: simulate_batch compiles per (make, structure), like jax.jit
+    def sc_make(lam):
+        return eqx.tree_at(lambda m: m.plant.Lambda, sc, lam)
 
-        return jax.vmap(one)(lams, keys)
+    def sc_batch(lams, keys):
+        return jm.sim.simulate_batch(sc_make, T, keys, params=lams).metrics
 
     wr = jm.scenarios.wing_rock(mu=85.0)
     scales = jnp.asarray(rng.uniform(0.8, 1.2, size=(N, 6)))
 
-    @eqx.filter_jit
-    def wr_batch(scales):
-        def one(sc_):
-            s = eqx.tree_at(lambda m: m.plant.b, wr, wr.plant.b * sc_)
-            return jm.simulate(s, T, save=False).metrics
+    def wr_make(sc_):
+        return eqx.tree_at(lambda m: m.plant.b, wr, wr.plant.b * sc_)
 
-        return jax.vmap(one)(scales)
+    def wr_batch(scales):
+        return jm.sim.simulate_batch(wr_make, T, params=scales).metrics
 
     def timed(fn, *a):
         t0 = time.perf_counter()

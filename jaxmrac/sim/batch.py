@@ -70,6 +70,10 @@ def simulate_batch(
 
     Returns:
         A `SimulationResult` whose leaves have a leading axis of length N.
+
+    Compilation is cached per `make` function (and system structure), as for `jax.jit`: define
+    `make` once and reuse it. A new function object each call (e.g. a lambda written inside the
+    calling function) compiles again every call (~1–5 s).
     """
     make, shared, batched, n = _as_builder(system, params, keys)
     probe = jax.eval_shape(lambda s, b: make(s, _first(b)), shared, batched)
