@@ -162,6 +162,7 @@ def spacecraft(
     n_substeps: int = 1,
     integrator="rk4",
     divergence_bound: float = 1e4,
+    error_bound: float = float("inf"),
     allow_mu_above_mu_bar: bool = False,
 ) -> ClosedLoop:
     r"""The flexible-spacecraft closed loop of §2.5 / §3.5 / §4.4 / §4.6 (Figs. 13–25).
@@ -204,7 +205,9 @@ def spacecraft(
         dt: controller period (0.005 s).
         J, delta, mode_frequencies, mode_damping: plant data ((2.77), (2.78)/(4.56), §2.5).
         weight_rule: ``"zoh"`` (default, exact over the sample) or ``"euler"`` (the core's).
-        observer_rule, n_substeps, integrator, divergence_bound: see `ClosedLoop`.
+        observer_rule, n_substeps, integrator, divergence_bound, error_bound: see `ClosedLoop`
+            (e.g. ``error_bound=0.5`` flags a run that tumbles, since |q| ≤ 1 keeps the state
+            bounded).
         allow_mu_above_mu_bar: simulate even if μ ≥ μ̄.
 
     Returns:
@@ -302,6 +305,7 @@ def spacecraft(
         n_substeps=n_substeps,
         integrator=integrator,
         divergence_bound=divergence_bound,
+        error_bound=error_bound,
     )
 
 

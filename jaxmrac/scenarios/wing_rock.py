@@ -84,6 +84,7 @@ def wing_rock(
     integrator="rk4",
     noise_psd: float | None = None,
     divergence_bound: float = 1e4,
+    error_bound: float = float("inf"),
     allow_mu_above_mu_bar: bool = False,
 ) -> ClosedLoop:
     r"""The wing-rock closed loop of §2.4 (Figs. 7–12).
@@ -102,6 +103,7 @@ def wing_rock(
             0.005 for the observer-state baseline as printed), μ, output map.
         Q0: $Q_0$ of (2.24) used for the μ̄ check (default $I_2$).
         potentials: activation potentials (default [0.82]*4 + [5, 5] for the delay line).
+        error_bound: flag and freeze a run once |φ − y_m| exceeds it (see `ClosedLoop`).
         noise_psd: PSD of band-limited white noise on the roll measurement (None: no noise).
         allow_mu_above_mu_bar: by default μ ≥ μ̄(κ, M, Q0) is an error (Theorem 2.3.1 needs
             μ < μ̄); set True to simulate anyway.
@@ -179,4 +181,5 @@ def wing_rock(
         n_substeps=n_substeps,
         integrator=integrator,
         divergence_bound=divergence_bound,
+        error_bound=error_bound,
     )
