@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 
 def _parser():
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
         tqdm.write("\n".join(report.lines()) + f"\n  ({time.perf_counter() - t0:.1f} s)")
     n_no = sum(not c.reproduces for r in reports for c in r.claims)
     n_all = sum(len(r.claims) for r in reports)
-    print(f"\n{n_all - n_no} of {n_all} claims reproduce; figures in {args.out}/")
+    print(f"\n{n_all - n_no} of {n_all} claims reproduce; figures in {Path(args.out)}/")
     return 0
 
 
