@@ -79,12 +79,7 @@ def simulate_batch(
     probe = jax.eval_shape(lambda s, b: make(s, _first(b)), shared, batched)
     if not isinstance(probe, ClosedLoop):
         raise ValueError(f"system(params) must return a ClosedLoop, got {type(probe).__name__}")
-    n_steps = _n_steps(t_final, probe.dt)
-    if not (isinstance(save_every, int) and save_every >= 1 and n_steps % save_every == 0):
-        raise ValueError(
-            f"save_every must be a positive int dividing the number of steps ({n_steps}), "
-            f"got {save_every!r}"
-        )
+    n_steps = _n_steps(t_final, probe.dt, save_every)
     if probe.noise is not None and keys is None:
         raise ValueError("system has sensor noise: pass keys=jax.random.split(key, N)")
     if not (isinstance(chunk_size, int) and chunk_size >= 1):

@@ -146,18 +146,24 @@ def simulate(
     """
     if not isinstance(system, ClosedLoop):
         raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
-    n_steps = _n_steps(t_final, system.dt)
-    if not (isinstance(save_every, int) and save_every >= 1 and n_steps % save_every == 0):
-        raise ValueError(
-            f"save_every must be a positive int dividing the number of steps ({n_steps}), "
-            f"got {save_every!r}"
-        )
+    n_steps = _n_steps(t_final, system.dt, save_every)
     if system.noise is not None and key is None:
         raise ValueError("system has sensor noise: pass key=jax.random.key(seed)")
     return _dispatch(system, key, n_steps, save, save_every, checkpoint)
 
 
-def _n_steps(t_final, dt):
+def _n_steps(t_final, dt, save_every=1):
+    """The number of samples in `t_final`, checked, and that `save_every` divides it."""
+    n = _whole_samples(t_final, dt)
+    if not (isinstance(save_every, int) and save_every >= 1 and n % save_every == 0):
+        raise ValueError(
+            f"save_every must be a positive int dividing the number of steps ({n}), "
+            f"got {save_every!r}"
+        )
+    return n
+
+
+def _whole_samples(t_final, dt):
     try:
         t_final = float(t_final)
     except TypeError:
