@@ -42,6 +42,7 @@ Regressor sources of a channel:
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import equinox as eqx
@@ -262,7 +263,7 @@ def _concrete(x) -> bool:
 def _check_nonnegative(name, v):
     if _concrete(v):
         fv = float(v)
-        if not (fv >= 0) or fv != fv:
+        if not (fv >= 0 and math.isfinite(fv)):
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
 
 
