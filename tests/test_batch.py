@@ -175,3 +175,84 @@ def test_sharded_over_two_host_devices_equals_vmap():
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().endswith("OK")
+
+
+# --- the batch-trailing layout (the default where supported) against vmap of `simulate`
+
+
+def _spacecraft_ch4():
+    # every piece of the law at once: three channels (delay line, u_x, diagonal u_r), the zoh
+    # rule, the filtered error, per-channel mu divisors, sensor noise
+    return jm.scenarios.spacecraft(4, noise=True, filtered=True, gamma_W2=5.0, gamma_d=10.0)
+
+
+def test_trailing_layout_equals_vmap_on_the_spacecraft():
+    sc = _spacecraft_ch4()
+    lams = jnp.asarray(np.random.default_rng(0).uniform(0.6, 1.4, size=(5, 3)))
+    keys = jax.random.split(jax.random.key(1), 5)
+
+    def make(lam):
+        return eqx.tree_at(lambda m: m.plant.Lambda, sc, lam)
+
+    kw = dict(params=lams, chunk_size=2, save=True, save_every=5)
+    got = jm.sim.simulate_batch(make, 0.5, keys, layout="trailing", **kw)
+    want = jm.sim.simulate_batch(make, 0.5, keys, layout="vmap", **kw)
+    loop = jm.simulate(make(lams[3]), 0.5, keys[3], save_every=5)
+    assert (
+        got.y.shape == (5, 20, 3)
+        and got.W[0].shape == (5, 20) + sc.adaptive.init_weights()[0].shape
+    )
+    la, lb = jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)
+    assert jax.tree_util.tree_structure(got) == jax.tree_util.tree_structure(want)
+    for x, y in zip(la, lb):
+        assert x.shape == y.shape and x.dtype == y.dtype
+        # sums in another order: equal up to rounding
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(got.u[3], loop.u, rtol=1e-9, atol=1e-11)
+    assert float(jnp.max(jnp.abs(got.final_W[0]))) > 0  # the weights moved
+
+
+def test_trailing_layout_with_a_piecewise_reference_and_shared_leaves(stable):
+    ref = jm.sim.PiecewiseConstant([0.0, 0.3, 0.6], [[0.5], [1.0], [-0.2]])
+    s = eqx.tree_at(lambda s: s.reference, stable, ref)
+    # only the plant's b varies: everything else is shared (trailing axis of length 1)
+    make = lambda b: eqx.tree_at(lambda s: s.plant.b, s, b)
+    b = stable.plant.b[None, :] * jnp.linspace(0.9, 1.1, 3)[:, None]
+    got = jm.sim.simulate_batch(make, 1.0, params=b, save=True, layout="trailing")
+    want = jax.vmap(lambda q: jm.simulate(make(q), 1.0))(b)
+    np.testing.assert_allclose(got.y, want.y, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(got.r[:, :, 0], want.r[:, :, 0], rtol=0, atol=0)
+    assert set(np.unique(np.asarray(got.r))) == {0.5, 1.0, -0.2}
+
+
+def test_trailing_layout_gradient_equals_vmap_gradient(stable):
+    make, p = _make(stable), _params(stable, 3)
+
+    def cost(g, layout):
+        q = dict(p, gamma=g)
+        res = jm.sim.simulate_batch(make, 0.25, params=q, layout=layout, checkpoint=True,
+                                    save_every=5)  # fmt: skip
+        return jnp.sum(res.ise)
+
+    g_t = jax.grad(cost)(p["gamma"], "trailing")
+    g_v = jax.grad(cost)(p["gamma"], "vmap")
+    assert np.all(np.isfinite(g_t)) and float(jnp.max(jnp.abs(g_t))) > 0
+    np.testing.assert_allclose(g_t, g_v, rtol=1e-10)
+
+
+def test_layout_choice_and_errors(stable):
+    make, p = _make(stable), _params(stable, 2)
+    with pytest.raises(ValueError, match="layout must be one of"):
+        jm.sim.simulate_batch(make, T, params=p, layout="columns")
+    odd = eqx.tree_at(lambda s: s.reference, stable, _Ramp())
+    with pytest.raises(ValueError, match="layout='trailing' is not available: the reference"):
+        jm.sim.simulate_batch(lambda q: odd, T, params=p, layout="trailing")
+    # auto falls back to vmap for such a system and still runs it
+    got = jm.sim.simulate_batch(lambda q: odd, T, params=p)
+    want = jm.simulate(odd, T, save=False)
+    np.testing.assert_allclose(got.ise[0], want.ise, rtol=1e-12)
+
+
+class _Ramp(eqx.Module):
+    def __call__(self, t):
+        return jnp.reshape(0.5 * t, (1,))

@@ -71,6 +71,7 @@ class Activation(eqx.Module):
         return self.n_inputs + int(self.bias)
 
     def __call__(self, xi: Float[Array, " n"]) -> Float[Array, " s"]:
+        # (also for batch-trailing arrays, `jaxmrac._ops`: ξ (n, *B), leaves (n, 1))
         z = self.potentials * (xi / self.scale)
         n = z.shape[0]
         if 0 < n <= UNROLL_MAX:
@@ -81,7 +82,7 @@ class Activation(eqx.Module):
         else:
             phi = self._activation(z, slice(None))
         if self.bias:
-            phi = jnp.concatenate([jnp.ones((1,), phi.dtype), phi])
+            phi = jnp.concatenate([jnp.ones((1,) + phi.shape[1:], phi.dtype), phi])
         return phi
 
     def _activation(self, z, i):

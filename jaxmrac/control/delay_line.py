@@ -90,6 +90,7 @@ class DelayLine(eqx.Module):
         lags = jnp.arange(1, n_taps) * self.delay_samples
         older = buf[(k - lags) % self.n_buf]  # (n_taps - 1, n_y + n_u), newest first
         recs = jnp.concatenate([rec.astype(buf.dtype)[None], older])
-        ys = recs[: self.n_y_taps, : self.n_y].reshape(-1)
-        us = recs[: self.n_u_taps, self.n_y :].reshape(-1)
+        batch = recs.shape[2:]  # trailing batch axes (`jaxmrac._ops`), () for one run
+        ys = recs[: self.n_y_taps, : self.n_y].reshape((-1,) + batch)
+        us = recs[: self.n_u_taps, self.n_y :].reshape((-1,) + batch)
         return jnp.concatenate([ys, us])

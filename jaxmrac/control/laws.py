@@ -49,7 +49,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._ops import vecmat
+from .._ops import diagonal, eye_like, vecmat
 from .basis import Activation
 from .delay_line import DelayLine
 
@@ -219,7 +219,7 @@ class AdaptiveElement(eqx.Module):
             v = vecmat(z, Wb)  # ζᵀW, so ζζᵀW = ζ vᵀ (written out, see `output`)
             dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
             if c.diagonal:
-                dW = dW * jnp.eye(dW.shape[0], dW.shape[1], dtype=dW.dtype)
+                dW = dW * eye_like(dW)
             out.append(dW)
         return tuple(out)
 
@@ -233,10 +233,10 @@ class AdaptiveElement(eqx.Module):
             b = c.gamma * self._inv_mu(c)
             if c.diagonal:
                 lam = a + b * z**2
-                d = jnp.exp(-lam * dt) * jnp.diagonal(Wb) + c.gamma * dt * _phi1(lam * dt) * z * e
-                out.append(jnp.eye(Wb.shape[0], Wb.shape[1], dtype=Wb.dtype) * d[None, :])
+                d = jnp.exp(-lam * dt) * diagonal(Wb) + c.gamma * dt * _phi1(lam * dt) * z * e
+                out.append(eye_like(Wb) * d[None, :])
             else:
-                s = jnp.sum(z**2)
+                s = jnp.sum(z**2, axis=0)
                 v = vecmat(z, Wb)
                 decay = jnp.exp(-a * dt)
                 shrink = decay * b * dt * _phi1(b * s * dt)

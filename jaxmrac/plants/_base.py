@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 from jaxtyping import Array, Float
@@ -21,7 +22,17 @@ class AbstractPlant(eqx.Module):
         regulated_output(state) -> y_r  the tracked output (2.1)
         modeled_state(state) -> x     the modeled part of the state, the one the observer estimates
     and set the static sizes `n_state`, `n_x`, `n_y`, `n_u`.
+
+    A plant whose methods index and reduce only the *leading* axes of `state` and `u` (and of
+    its own leaves), e.g. `state[0]`, `jnp.sum(v, axis=0)`, the helpers of `jaxmrac._ops`,
+    never `state[..., 0]`, `@` or a full reduction, also runs on batch-trailing arrays (shape
+    `(n_state, N)`, leaves `(*shape, N)` or `(*shape, 1)`) and may set `batch_trailing = True`:
+    `jaxmrac.sim.simulate_batch` then runs its batches in that layout, the fast one on CPU
+    (docs/performance.md).
     """
+
+    #: The methods work on batch-trailing arrays (see above); False: batches use `vmap`.
+    batch_trailing: ClassVar[bool] = False
 
     # Static sizes: subclasses define them as `ClassVar[int]` or as `eqx.field(static=True)`.
     n_state: eqx.AbstractVar[int]

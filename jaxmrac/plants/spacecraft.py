@@ -61,6 +61,8 @@ drift at $\Delta t = 0.005$ (measured in `tests/test_spacecraft.py`).
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -117,6 +119,7 @@ class Spacecraft(AbstractPlant):
     n_x: int = eqx.field(static=True)
     n_y: int = eqx.field(static=True)
     n_u: int = eqx.field(static=True)
+    batch_trailing: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -238,7 +241,7 @@ class Spacecraft(AbstractPlant):
         else:
             h = _matvec(self.J, w) + _rmatvec(self.delta, deta)  # Jω + δᵀη̇
             rhs = rhs - _cross(w, h)
-            dq0 = -0.5 * jnp.sum(q * w)
+            dq0 = -0.5 * jnp.sum(q * w, axis=0)
             dq = 0.5 * (_cross(q, w) + q0 * w)
         Jmb = self.J - _gram(self.delta)
         dw = _matvec(_inv3(Jmb), rhs)
@@ -246,12 +249,13 @@ class Spacecraft(AbstractPlant):
         return jnp.concatenate([dq0[None], dq, dw, deta, ddeta])
 
     def _check_call_shapes(self, state, u):
-        if jnp.shape(u) != (3,):
+        # only the leading (event) axis: trailing axes are a batch (`jaxmrac._ops`)
+        if jnp.shape(u)[:1] != (3,) or jnp.ndim(u) != jnp.ndim(state):
             raise ValueError(
                 f"the spacecraft input (torque, or pseudo-control u1 = Qbar J^-1 u) must have "
                 f"shape (3,), got {jnp.shape(u)}"
             )
-        if jnp.shape(state) != (self.n_state,):
+        if jnp.shape(state)[:1] != (self.n_state,):
             raise ValueError(
                 f"state must have shape ({self.n_state},) = (q0, q[3], omega[3], eta[N], "
                 f"eta_dot[N]), got {jnp.shape(state)}"
@@ -273,7 +277,7 @@ class Spacecraft(AbstractPlant):
 
     def quaternion_norm_error(self, state):
         """$q_0^2 + |q|^2 - 1$ (zero for the exact solution)."""
-        return state[0] ** 2 + jnp.sum(state[1:4] ** 2) - 1.0
+        return state[0] ** 2 + jnp.sum(state[1:4] ** 2, axis=0) - 1.0
 
     def nominal_model(self):
         r"""$(A, B, C)$ of the linear design model at $q_0 = 1$ (the thesis omits (2.84)–(2.85),
@@ -359,7 +363,8 @@ def attitude_quaternion(attitude) -> Array:
 
 # --------------------------------------------------------------------------------------------
 # small fixed-size linear algebra, written out: a dot or LAPACK call per step would block the
-# single-kernel while loop on XLA:CPU (DESIGN.md §6)
+# single-kernel while loop on XLA:CPU (DESIGN.md §6). All of it indexes and reduces the leading
+# axes only, so it also runs on batch-trailing arrays (`jaxmrac._ops`).
 # --------------------------------------------------------------------------------------------
 
 
@@ -403,8 +408,8 @@ def _inv3(M):
 def _qbar_inv_apply(q0, q, v):
     r"""$\bar Q^{-1} v$ with $\bar Q = q_0 I + [q]_\times$ (2.83):
     $\bar Q^{-1} = (q_0^2 I - q_0[q]_\times + q q^T) / (q_0 (q_0^2 + |q|^2))$."""
-    num = q0**2 * v - q0 * _cross(q, v) + q * jnp.sum(q * v)
-    den = q0 * (q0**2 + jnp.sum(q**2))
+    num = q0**2 * v - q0 * _cross(q, v) + q * jnp.sum(q * v, axis=0)
+    den = q0 * (q0**2 + jnp.sum(q**2, axis=0))
     # Q̄ is singular at q0 = 0 (a 180° rotation): keep the inversion finite there, so that a run
     # reaching it is flagged and frozen rather than turning the batch's gradient into NaN.
     tiny = jnp.finfo(den.dtype).eps ** 0.5

@@ -53,6 +53,7 @@ class WingRock(AbstractPlant):
     n_x: ClassVar[int] = 2
     n_y: ClassVar[int] = 1
     n_u: ClassVar[int] = 1
+    batch_trailing: ClassVar[bool] = True
 
     def __init__(self, b=B_COEFFS, d0=1.0, F=F_MATRIX, G=G_MATRIX, delta_gain=1.0, xd_gain=1.0):
         self.b = jnp.asarray(b, dtype=float)

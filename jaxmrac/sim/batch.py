@@ -10,7 +10,15 @@ axis), computed the fast way on XLA:CPU (DESIGN.md §6):
   `vmap` of the scan over time: a chunk's carry stays in cache (one 8192-wide vmap was ~1.7×
   slower than chunks of 256);
 - the batch is padded to a whole number of chunks per device by repeating its last run; the
-  padding is dropped from the result.
+  padding is dropped from the result;
+- inside a chunk the time loop runs in the **batch-trailing layout** (``layout="trailing"``,
+  the default where every component supports it): each run's small vectors lie along the
+  *last* axis, so that a state component, a weight or a delay-line tap of all the chunk's runs
+  is one contiguous vector (SIMD), where ``vmap`` would put the batch first and walk every
+  run's vectors with a stride. The step is the same code as a single run's (`jaxmrac._ops`
+  states the convention); leaves that do not vary over the batch keep a trailing axis of
+  length 1 instead of being copied per run. ``layout="vmap"`` is the plain ``vmap`` of
+  `simulate`, for plants or references that index their last axis.
 
 This is the engine a Monte Carlo study runs on: give it a function from sampled parameters to a
 `ClosedLoop`, the samples, and one noise key per run.
@@ -29,10 +37,14 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from .simulate import SimulationResult, _n_steps, _simulate
+from ..plants._base import AbstractPlant
+from .reference import PiecewiseConstant, Step
+from .sensors import BandLimitedWhiteNoise
+from .simulate import SimulationResult, _init, _n_steps, _result, _scan, _simulate
 from .system import ClosedLoop
 
 _AXIS = "batch"
+LAYOUTS = ("auto", "trailing", "vmap")
 
 
 def simulate_batch(
@@ -46,6 +58,7 @@ def simulate_batch(
     save_every: int = 1,
     checkpoint: bool = False,
     devices: Sequence[jax.Device] | None = None,
+    layout: str = "auto",
 ) -> SimulationResult:
     r"""Simulate a batch of closed loops; the result has a leading batch axis on every leaf.
 
@@ -67,6 +80,11 @@ def simulate_batch(
         save, save_every, checkpoint: as for `simulate`. `save` defaults to False here: a batch's
             histories take N × steps × outputs of memory; metrics stream in the carry.
         devices: devices to shard over (default: all of `jax.devices()`).
+        layout: ``"trailing"`` (the batch on the last axis inside each chunk, module
+            docstring), ``"vmap"`` (``vmap`` of `simulate`), or ``"auto"``: trailing when the
+            plant declares `batch_trailing`, the reference is a `Step` or `PiecewiseConstant`
+            and the integrator is ``"rk4"``, else vmap. Both give the same numbers (up to the
+            rounding of reordered sums).
 
     Returns:
         A `SimulationResult` whose leaves have a leading axis of length N.
@@ -84,6 +102,7 @@ def simulate_batch(
         raise ValueError("system has sensor noise: pass keys=jax.random.split(key, N)")
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
+    trailing = _use_trailing(probe, layout)
     devices = list(jax.devices() if devices is None else devices)
     n_dev = len(devices)
     # runs per chunk and chunks per device, so that n_dev * n_chunks * chunk >= n
@@ -93,23 +112,29 @@ def simulate_batch(
     batched = jax.tree_util.tree_map(lambda x: _pad(x, n_pad), batched)
     keys = None if keys is None else _pad(keys, n_pad)
     mesh = Mesh(np.asarray(devices), (_AXIS,))
-    out = _run(
-        make, shared, batched, keys, mesh, n_chunks, chunk, n_steps, save, save_every, checkpoint
-    )
+    opts = (n_steps, save, save_every, checkpoint, trailing)
+    out = _run(make, shared, batched, keys, mesh, n_chunks, chunk, opts)
     return jax.tree_util.tree_map(lambda x: x[:n], out)
 
 
 @eqx.filter_jit
-def _run(make, shared, batched, keys, mesh, n_chunks, chunk, n_steps, save, save_every, checkpoint):
+def _run(make, shared, batched, keys, mesh, n_chunks, chunk, opts):
+    n_steps, save, save_every, checkpoint, trailing = opts
+
     def per_device(shared, batched, keys):
         def one(b, key):
             key = jax.random.key(0) if key is None else key
             return _simulate(make(shared, b), key, n_steps, save, save_every, checkpoint)
 
-        # (n_chunks * chunk, ...) -> (n_chunks, chunk, ...) -> lax.map over chunks of vmap
+        def chunk_fn(bk):
+            if trailing:
+                return _trailing_chunk(make, shared, *bk, opts[:4])
+            return jax.vmap(one)(*bk)
+
+        # (n_chunks * chunk, ...) -> (n_chunks, chunk, ...) -> lax.map over chunks
         split = lambda x: x.reshape((n_chunks, chunk) + x.shape[1:])
         xs = jax.tree_util.tree_map(split, (batched, keys))
-        res = jax.lax.map(lambda bk: jax.vmap(one)(*bk), xs)
+        res = jax.lax.map(chunk_fn, xs)
         return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), res)
 
     batch, replicated = PartitionSpec(_AXIS), PartitionSpec()
@@ -122,6 +147,101 @@ def _run(make, shared, batched, keys, mesh, n_chunks, chunk, n_steps, save, save
         out_specs=batch,
         check_vma=False,
     )(shared, batched, keys)
+
+
+# --- the batch-trailing layout
+
+
+def _use_trailing(probe: ClosedLoop, layout: str) -> bool:
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+    if layout == "vmap":
+        return False
+    why = []
+    if not getattr(type(probe.plant), "batch_trailing", False):
+        why.append(f"the plant {type(probe.plant).__name__} does not declare batch_trailing = True")
+    if not isinstance(probe.reference, (Step, PiecewiseConstant)):
+        why.append(f"the reference is a {type(probe.reference).__name__}, not a Step or "
+                   f"PiecewiseConstant")  # fmt: skip
+    if probe.noise is not None and not isinstance(probe.noise, BandLimitedWhiteNoise):
+        why.append(f"the noise is a {type(probe.noise).__name__}")
+    if probe.integrator != "rk4":
+        why.append("the integrator is not 'rk4'")
+    if layout == "trailing" and why:
+        raise ValueError(f"layout='trailing' is not available: {'; '.join(why)}; use 'vmap'")
+    return not why
+
+
+def _trailing_chunk(make, shared, b, keys, opts):
+    """One chunk of runs (`b`: leaves with a leading chunk axis) in the batch-trailing layout.
+
+    The systems and the discretised constants are built by `vmap` (batch first, once per
+    chunk); every leaf is then moved to the last axis, or given a trailing axis of length 1
+    where it is the same for all runs (found from the jaxpr: it does not depend on `b`); the
+    time loop runs on that layout; the results get their batch axis back in front.
+    """
+    n_steps, save, save_every, checkpoint = opts
+    size = jax.tree_util.tree_leaves((b, keys))[0].shape[0]
+    b0 = _first(b)
+    system0 = make(shared, b0)  # (traced once, only for the structure)
+    arrays0, static = eqx.partition(system0, eqx.is_array)
+    sys_dep = _depends(lambda bb: eqx.filter(make(shared, bb), eqx.is_array), b0)
+    sys_axes = _axes_tree(arrays0, sys_dep)
+    arrays = jax.vmap(
+        lambda bb: eqx.filter(make(shared, bb), eqx.is_array), out_axes=sys_axes, axis_size=size
+    )(b)
+    consts_dep = _depends(lambda arr: _init(eqx.combine(arr, static))[1], arrays0, mask=sys_dep)
+    consts0 = _init(system0)[1]
+    carry0, consts = jax.vmap(
+        lambda arr: _init(eqx.combine(arr, static)),
+        in_axes=(sys_axes,),
+        out_axes=(0, _axes_tree(consts0, consts_dep)),
+        axis_size=size,
+    )(arrays)
+    system = eqx.combine(_to_trailing(arrays, sys_dep), static)
+    consts = _to_trailing(consts, consts_dep)
+    carry0 = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1), carry0)
+    key = jax.random.key(0) if keys is None else keys
+    carry, recs = _scan(system, consts, carry0, key, n_steps, save, save_every, checkpoint)
+    front = lambda x: jnp.moveaxis(x, -1, 0)
+    carry = carry._replace(W=jax.tree_util.tree_map(front, carry.W))
+    return _result(carry, jax.tree_util.tree_map(front, recs) if save else {})
+
+
+def _depends(fn, x, mask=None):
+    """For each array leaf of `fn(x)`: does it depend on the array leaves of `x` (those marked
+    True in `mask`, a list over `x`'s array leaves; default all)? A forward pass over the
+    jaxpr; calls with sub-jaxprs count as depending on all their inputs (conservative)."""
+    from jax.extend.core import Literal
+
+    leaves = [v for v in jax.tree_util.tree_leaves(x) if eqx.is_array(v)]
+    mask = [True] * len(leaves) if mask is None else list(mask)
+
+    def flat(*leaves_):
+        it = iter(leaves_)
+        x_ = jax.tree_util.tree_map(lambda v: next(it) if eqx.is_array(v) else v, x)
+        return jax.tree_util.tree_leaves(fn(x_))
+
+    closed = jax.make_jaxpr(flat)(*leaves)
+    jaxpr = closed.jaxpr
+    dep = {v for v, m in zip(jaxpr.invars, mask) if m}
+    for eqn in jaxpr.eqns:
+        if any(not isinstance(v, Literal) and v in dep for v in eqn.invars):
+            dep.update(eqn.outvars)
+    return [not isinstance(v, Literal) and v in dep for v in jaxpr.outvars]
+
+
+def _axes_tree(tree, dep):
+    """`tree` with its array leaves replaced by 0 (in `dep`) or None, for vmap's axes."""
+    it = iter(dep)
+    return jax.tree_util.tree_map(lambda v: 0 if next(it) else None, tree)
+
+
+def _to_trailing(tree, dep):
+    """Batched leaves (leading axis) to the last axis; shared ones get a trailing axis of 1."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    out = [jnp.moveaxis(v, 0, -1) if d else v[..., None] for v, d in zip(leaves, dep)]
+    return jax.tree_util.tree_unflatten(treedef, out)
 
 
 # --- the three forms of `system`, as make(shared, batched_slice) -> ClosedLoop

@@ -43,5 +43,13 @@ class PiecewiseConstant(eqx.Module):
         return self.values.shape[1]
 
     def __call__(self, t):
-        i = jnp.clip(jnp.searchsorted(self.times, t, side="right") - 1, 0, self.times.shape[0] - 1)
-        return self.values[i]
+        n = self.times.shape[0]
+        if n > 64 and self.times.ndim == 1:
+            i = jnp.clip(jnp.searchsorted(self.times, t, side="right") - 1, 0, n - 1)
+            return self.values[i]
+        # a chain of selects (the same value: the last i with times[i] <= t, else values[0]);
+        # it also runs on batch-trailing leaves (`jaxmrac._ops`), where searchsorted cannot
+        r = self.values[0]
+        for i in range(1, n):
+            r = jnp.where(t >= self.times[i], self.values[i], r)
+        return r

@@ -35,5 +35,14 @@ class BandLimitedWhiteNoise(eqx.Module):
         self.psd = psd_
 
     def sample(self, key, k, dt):
+        """$v_k$ for one run, or for a batch-trailing layout (`jaxmrac._ops`): with a batch of
+        keys, shape `(N,)`, the samples come as `(p, N)`, each run's from its own key."""
         std = jnp.sqrt(self.psd / dt)
-        return std * jax.random.normal(jax.random.fold_in(key, k), self.psd.shape, std.dtype)
+        p = self.psd.shape[0]
+
+        def draw(key):
+            return jax.random.normal(jax.random.fold_in(key, k), (p,), std.dtype)
+
+        if jnp.ndim(key) == 0:
+            return std * draw(key)
+        return std * jax.vmap(draw, out_axes=-1)(key)

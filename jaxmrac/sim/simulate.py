@@ -213,6 +213,15 @@ def _simulate_impl(
     system: ClosedLoop, key, n_steps: int, save: bool, save_every: int, checkpoint: bool
 ):
     carry0, consts = _init(system)
+    carry, recs = _scan(system, consts, carry0, key, n_steps, save, save_every, checkpoint)
+    return _result(carry, recs if save else {})
+
+
+def _scan(system, consts, carry0, key, n_steps, save, save_every, checkpoint):
+    """The time loop: `n_steps` steps as a scan over blocks of `save_every` steps.
+
+    Runs on one run's arrays or on batch-trailing ones (`jaxmrac._ops`, `simulate_batch`),
+    with `key` one key or one per run."""
 
     def step(k, c):
         return _step(system, consts, key, k, c)
@@ -227,8 +236,10 @@ def _simulate_impl(
     if checkpoint:
         block = jax.checkpoint(block)
     starts = jnp.arange(0, n_steps, save_every)
-    carry, recs = jax.lax.scan(block, carry0, starts)
-    hist = recs if save else {}
+    return jax.lax.scan(block, carry0, starts)
+
+
+def _result(carry, hist):
     return SimulationResult(
         t=hist.get("t"),
         y=hist.get("y"),
@@ -323,7 +334,7 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
             rec = a.delay_line.record(y, c.u_prev)
             xi = a.delay_line.regressor(c.buf, k, rec)
         else:
-            xi = jnp.zeros((0,), y.dtype)
+            xi = jnp.zeros((0,) + y.shape[1:], y.dtype)
         x_mod = plant.modeled_state(c.s)
         reg = Regressors(
             delay_line=xi,
@@ -383,23 +394,24 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     first = k == 0
     du = (u - c.u_prev) / dt
     new_metrics = Metrics(
-        ise=mt.ise + dt * jnp.sum(err**2),
-        max_abs_error=jnp.maximum(mt.max_abs_error, jnp.max(jnp.abs(err))),
-        max_abs_u=jnp.maximum(mt.max_abs_u, jnp.max(jnp.abs(u))),
-        sum_du2=mt.sum_du2 + jnp.where(first, 0.0, jnp.sum(du**2)),
+        ise=mt.ise + dt * jnp.sum(err**2, axis=0),
+        max_abs_error=jnp.maximum(mt.max_abs_error, jnp.max(jnp.abs(err), axis=0)),
+        max_abs_u=jnp.maximum(mt.max_abs_u, jnp.max(jnp.abs(u), axis=0)),
+        sum_du2=mt.sum_du2 + jnp.where(first, 0.0, jnp.sum(du**2, axis=0)),
         n_rate=mt.n_rate + jnp.where(first, 0.0, 1.0),
         diverged=mt.diverged,
         t_diverged=mt.t_diverged,
     )
     # (the ring is frozen separately, below)
     new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=c.buf, u_prev=u, xm=xm, metrics=new_metrics)
-    ok = jnp.all(jnp.isfinite(s)) & (jnp.max(jnp.abs(s)) < system.divergence_bound)
-    ok = ok & jnp.all(jnp.isfinite(xhat)) & jnp.all(jnp.isfinite(u))
+    # (reductions over the leading axes only: trailing axes are a batch, `jaxmrac._ops`)
+    ok = jnp.all(jnp.isfinite(s), axis=0) & (jnp.max(jnp.abs(s), axis=0) < system.divergence_bound)
+    ok = ok & jnp.all(jnp.isfinite(xhat), axis=0) & jnp.all(jnp.isfinite(u), axis=0)
     # the tracking error belongs to sample k (t_k), the state bound to the new state (t_k + dt)
-    err_ok = ~(jnp.max(jnp.abs(err)) > system.error_bound)
+    err_ok = ~(jnp.max(jnp.abs(err), axis=0) > system.error_bound)
     ok = ok & err_ok
     for Wb in W:
-        ok = ok & jnp.all(jnp.isfinite(Wb))
+        ok = ok & jnp.all(jnp.isfinite(Wb), axis=(0, 1))
     keep = ok & ~mt.diverged
     out = jax.tree_util.tree_map(lambda n, o: jnp.where(keep, n, o), new, c)
     if a is not None and a.delay_line is not None:
@@ -428,4 +440,10 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
         y_tilde=e,
         W=c.W,
     )
+    # one row per run in a batch-trailing layout, also for what all runs share (t, a shared r)
+    batch = mt.ise.shape
+    if batch:
+        nb = len(batch)
+        rec = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, x.shape[: x.ndim - nb] + batch)
+                                     if x.ndim >= nb else jnp.broadcast_to(x, batch), rec)  # fmt: skip
     return out, rec
