@@ -37,7 +37,6 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from ..plants._base import AbstractPlant
 from .reference import PiecewiseConstant, Step
 from .sensors import BandLimitedWhiteNoise
 from .simulate import SimulationResult, _init, _n_steps, _result, _scan, _simulate
