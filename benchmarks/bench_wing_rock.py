@@ -42,7 +42,7 @@ def main():
     ap.add_argument("--quick", action="store_true", help="N = 1024, 3 repeats (a smoke run)")
     ap.add_argument("--n", type=int, default=8192, help="batch size (default 8192)")
     ap.add_argument("--repeat", type=int, default=5, help="timed calls per row (default 5)")
-    ap.add_argument("--chunk-size", type=int, default=256)
+    ap.add_argument("--chunk-size", type=int, default=None, help="default: simulate_batch's")
     ap.add_argument("--devices", type=int, default=None, help="host devices (default: cores)")
     ap.add_argument("--no-baselines", action="store_true", help="skip NumPy and Numba")
     args = ap.parse_args()
@@ -65,7 +65,9 @@ def main():
     params = sample_params(base, n, seed=0)
     rows, notes = [], []
     print(f"XLA_FLAGS={flags}")
-    print(f"{len(jax.devices())} devices, {os.cpu_count()} cores; N = {n}, chunk {args.chunk_size}")
+    print(
+        f"{len(jax.devices())} devices, {os.cpu_count()} cores; N = {n}, chunk {args.chunk_size or 'default'}"
+    )
 
     # ---- jaxmrac, batched, float64 and float32
     results = {}

@@ -12,8 +12,6 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._ops import UNROLL_MAX
-
 ACTIVATIONS = ("sigmoid", "tanh", "rbf", "linear")
 
 
@@ -73,14 +71,7 @@ class Activation(eqx.Module):
     def __call__(self, xi: Float[Array, " n"]) -> Float[Array, " s"]:
         # (also for batch-trailing arrays, `jaxmrac._ops`: ξ (n, *B), leaves (n, 1))
         z = self.potentials * (xi / self.scale)
-        n = z.shape[0]
-        if 0 < n <= UNROLL_MAX:
-            # One activation per input, then stacked: under vmap each is a contiguous (N,)
-            # array that XLA:CPU evaluates with SIMD, where the (N, n) block at once is walked
-            # with stride n, one run at a time (batched wing rock 1.35× faster, DESIGN.md §6).
-            phi = jnp.stack([self._activation(z[i], i) for i in range(n)])
-        else:
-            phi = self._activation(z, slice(None))
+        phi = self._activation(z, slice(None))
         if self.bias:
             phi = jnp.concatenate([jnp.ones((1,) + phi.shape[1:], phi.dtype), phi])
         return phi

@@ -52,7 +52,7 @@ def simulate_batch(
     keys: jax.Array | None = None,
     *,
     params: Any = None,
-    chunk_size: int = 256,
+    chunk_size: int | None = None,
     save: bool = False,
     save_every: int = 1,
     checkpoint: bool = False,
@@ -75,7 +75,9 @@ def simulate_batch(
         keys: one `jax.random` key per run, e.g. ``jax.random.split(key, N)`` (needed when the
             system has sensor noise); None runs every run with `simulate`'s default key.
         params: PyTree of arrays with a leading batch axis of length N, for the function form.
-        chunk_size: runs per `vmap` chunk on a device (smaller when the batch is smaller).
+        chunk_size: runs per chunk on a device (smaller when the batch is smaller); default
+            64 in the trailing layout, 256 with vmap (the best measured on XLA:CPU for the
+            wing rock, docs/performance.md).
         save, save_every, checkpoint: as for `simulate`. `save` defaults to False here: a batch's
             histories take N × steps × outputs of memory; metrics stream in the carry.
         devices: devices to shard over (default: all of `jax.devices()`).
@@ -99,9 +101,11 @@ def simulate_batch(
     n_steps = _n_steps(t_final, probe.dt, save_every)
     if probe.noise is not None and keys is None:
         raise ValueError("system has sensor noise: pass keys=jax.random.split(key, N)")
-    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+    if chunk_size is not None and not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
     trailing = _use_trailing(probe, layout)
+    if chunk_size is None:
+        chunk_size = 64 if trailing else 256
     devices = list(jax.devices() if devices is None else devices)
     n_dev = len(devices)
     # runs per chunk and chunks per device, so that n_dev * n_chunks * chunk >= n
