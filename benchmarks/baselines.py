@@ -70,8 +70,8 @@ def loop_args(system, gamma=None, sigma=None, mu=None, b=None, n=1):
         sigma=per_run(sigma, ch.sigma, (n,)),
         mu=per_run(mu, system.adaptive.mu, (n,)),
         b=per_run(b, system.plant.b, (n, 6)),
-        a=np.asarray(ch.basis.potentials),
-        scale=np.asarray(ch.basis.scale),
+        a=_per_regressor(ch.basis.potentials, dl),
+        scale=_per_regressor(ch.basis.scale, dl),
         D=dl.delay_samples,
         dt=system.dt,
         n_y_taps=dl.n_y_taps,
@@ -207,3 +207,12 @@ def numba_wing_rock(parallel: bool):
         return out
 
     return run
+
+
+def _per_regressor(values, dl):
+    """A basis leaf given per signal (φ, u) spread over the taps, or as given per regressor:
+    the plain loops activate every tap when they read it."""
+    v = np.asarray(values)
+    if v.shape[0] == dl.n_regressors:
+        return v
+    return np.concatenate([np.full(dl.n_y_taps, v[0]), np.full(dl.n_u_taps, v[1])])

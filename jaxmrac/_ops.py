@@ -20,8 +20,47 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 #: Inner dimensions up to this size are written out; larger ones use a dot (single run) or
-#: a multiply-reduce over the leading axis (batch-trailing arrays).
+#: a reduction over the leading axis (batch-trailing arrays, `sum0`).
 UNROLL_MAX = 16
+#: Longest reduction `sum0`/`max0` hand to one `reduce`: XLA:CPU rewrites longer ones into a
+#: reduce-window and a reduce, separate unfused loops inside the time loop.
+REDUCE_BLOCK = 4096
+
+
+def sum0(x):
+    """The sum over the leading axis as `reduce`s of at most `REDUCE_BLOCK` terms.
+
+    Why not written out as adds: a long chain of adds is cheap enough that XLA fuses it into
+    every consumer, and the freeze of a run selects every carry leaf on it (a 147-term
+    finiteness sum recomputed in each: the spacecraft step 30× slower). A `reduce` is
+    computed once; kept short, it is not split into unfused loops.
+    """
+    return _blocked(jnp.sum, x)
+
+
+def max0(x):
+    """The maximum over the leading axis, as `sum0` (NaN propagates)."""
+    return _blocked(jnp.max, x)
+
+
+def _blocked(reduce, x):
+    n = x.shape[0]
+    if n <= REDUCE_BLOCK:
+        return reduce(x, axis=0)
+    parts = [reduce(x[i : i + REDUCE_BLOCK], axis=0) for i in range(0, n, REDUCE_BLOCK)]
+    return reduce(jnp.stack(parts), axis=0)
+
+
+def all_finite(x, n_event: int = 1):
+    """Whether every entry of the `n_event` leading axes is finite, per trailing batch entry.
+
+    Evaluated as the finiteness of their sum (`sum0`): a NaN or an infinity
+    anywhere makes the sum non-finite; a sum that overflows although every entry is finite
+    (entries of ~1e307) reads as non-finite too, which for a simulation is divergence anyway.
+    """
+    for _ in range(n_event):
+        x = sum0(x)
+    return jnp.isfinite(x)
 
 
 def matvec(A, x):
@@ -30,7 +69,7 @@ def matvec(A, x):
     if k > UNROLL_MAX:
         if A.ndim == 2 and x.ndim == 1:
             return A @ x
-        return jnp.sum(A * x[None], axis=1)
+        return sum0(jnp.moveaxis(A, 1, 0) * x[:, None])
     if k == 0:
         return jnp.zeros(A.shape[:1] + jnp.broadcast_shapes(A.shape[2:], x.shape[1:]),
                          jnp.result_type(A, x))  # fmt: skip
@@ -46,7 +85,7 @@ def vecmat(x, A):
     if k > UNROLL_MAX:
         if A.ndim == 2 and x.ndim == 1:
             return x @ A
-        return jnp.sum(x[:, None] * A, axis=0)
+        return sum0(x[:, None] * A)
     if k == 0:
         return jnp.zeros(A.shape[1:2] + jnp.broadcast_shapes(A.shape[2:], x.shape[1:]),
                          jnp.result_type(A, x))  # fmt: skip
@@ -54,6 +93,23 @@ def vecmat(x, A):
     for j in range(1, k):
         out = out + x[j] * A[j]
     return out
+
+
+def materialize(x, n_event: int):
+    """`x`, computed once per step in a batch-trailing layout (identity without batch axes).
+
+    Why: XLA:CPU fuses cheap elementwise producers into every consumer, and into a consumer
+    that broadcasts them (the rank-one update of a 49 × 3 weight block) it recomputes them
+    for every element: the per-run gains, error and freeze predicate were evaluated 147
+    times per run and step. A `reduce` is not fused into its consumers, so `x` goes through
+    a sum over a pair `(x, -0.0)`: the same value (a -0.0 turns into +0.0), computed once.
+    (`lax.optimization_barrier` does not do this on XLA:CPU: it is removed before fusion.)
+    """
+    if x.ndim <= n_event:
+        return x
+    if x.dtype == jnp.bool_:
+        return jnp.any(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
+    return jnp.sum(jnp.stack([x, jnp.full_like(x, -0.0)]), axis=0)
 
 
 def eye_like(W):

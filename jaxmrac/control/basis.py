@@ -69,12 +69,19 @@ class Activation(eqx.Module):
         return self.n_inputs + int(self.bias)
 
     def __call__(self, xi: Float[Array, " n"]) -> Float[Array, " s"]:
-        # (also for batch-trailing arrays, `jaxmrac._ops`: ξ (n, *B), leaves (n, 1))
-        z = self.potentials * (xi / self.scale)
-        phi = self._activation(z, slice(None))
-        if self.bias:
-            phi = jnp.concatenate([jnp.ones((1,) + phi.shape[1:], phi.dtype), phi])
-        return phi
+        r"""$\zeta = [1, \phi(a \odot \xi / s)]$ (also for batch-trailing arrays,
+        `jaxmrac._ops`: ξ `(n, *B)`, leaves `(n, 1)`)."""
+        return self.with_bias(self.activate(xi))
+
+    def activate(self, xi: Float[Array, " n"]) -> Float[Array, " n"]:
+        r"""$\phi(a \odot \xi / s)$, without the bias."""
+        return self._activation(self.potentials * (xi / self.scale), slice(None))
+
+    def with_bias(self, phi: Float[Array, " n"]) -> Float[Array, " s"]:
+        r"""`phi` with the bias $\zeta_1 = 1$ prepended (if this basis has one)."""
+        if not self.bias:
+            return phi
+        return jnp.concatenate([jnp.ones((1,) + phi.shape[1:], phi.dtype), phi])
 
     def _activation(self, z, i):
         """The activation of `z`, the inputs `i` of this basis (an index or a slice)."""

@@ -49,7 +49,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._ops import diagonal, eye_like, vecmat
+from .._ops import all_finite, diagonal, eye_like, materialize, max0, sum0, vecmat
 from .basis import Activation
 from .delay_line import DelayLine
 
@@ -178,13 +178,22 @@ class AdaptiveElement(eqx.Module):
         if uses_dl and delay_line is None:
             raise ValueError("a 'delay_line' channel needs delay_line=DelayLine(...)")
         if delay_line is not None and uses_dl:
-            for c in self.channels:
-                if c.source == "delay_line" and c.basis.n_inputs != delay_line.n_regressors:
+            n_sig = delay_line.n_y + delay_line.n_u
+            dl_channels = [c for c in self.channels if c.source == "delay_line"]
+            for c in dl_channels:
+                if c.basis.n_inputs not in (delay_line.n_regressors, n_sig):
                     raise ValueError(
                         f"delay-line basis has {c.basis.n_inputs} inputs but the delay line "
                         f"gives {delay_line.n_regressors} regressors "
-                        f"(n_y*n_y_taps + n_u*n_u_taps); give one potential per regressor"
+                        f"(n_y*n_y_taps + n_u*n_u_taps) from {n_sig} signals (n_y + n_u); "
+                        f"give one potential per regressor, or one per signal"
                     )
+            if len(dl_channels) > 1 and any(c.basis.n_inputs == n_sig for c in dl_channels):
+                raise ValueError(
+                    "only a single delay-line channel may give one potential per signal (its "
+                    "activations are what the delay line stores); give the others one per "
+                    "regressor"
+                )
         self.delay_line = delay_line
         self.adapt = adapt
         if weight_rule not in WEIGHT_RULES:
@@ -195,11 +204,52 @@ class AdaptiveElement(eqx.Module):
     def m(self) -> int:
         return self.M.shape[0]
 
+    @property
+    def cached_channel(self) -> int | None:
+        r"""The delay-line channel whose activations the delay line stores, or None.
+
+        A delay-line basis with one potential (and scale, centre, width) per *signal*
+        ($n_y + n_u$ inputs) gives every tap of a signal the same activation function, so
+        $\phi(a\,y_{k-jD}/s)$ is the value computed when $y_{k-jD}$ arrived: the delay line
+        stores the activated record $\phi(a \odot (y_k, u_{k-1}) / s)$ and a step evaluates
+        $n_y + n_u$ activations instead of $n_\xi$ (6 instead of 48 for the spacecraft's
+        11 + 5 taps). The numbers are the same as with the per-regressor form holding
+        the same potentials: the same operations on the same values. With one potential per
+        *regressor* the raw records are stored and every tap is activated when read.
+        """
+        dl = self.delay_line
+        if dl is None:
+            return None
+        for i, c in enumerate(self.channels):
+            if c.source == "delay_line" and c.basis.n_inputs == dl.n_y + dl.n_u:
+                return i
+        return None
+
+    def ring_record(self, y, u_prev):
+        r"""What the delay line stores for sample k: $(y_k, u_{k-1})$, activated if a channel
+        gives one potential per signal (`cached_channel`)."""
+        rec = self.delay_line.record(y, u_prev)
+        i = self.cached_channel
+        return rec if i is None else self.channels[i].basis.activate(rec)
+
     def init_weights(self, dtype=float) -> tuple[Array, ...]:
-        return tuple(jnp.zeros((c.basis.n_basis, self.m), dtype) for c in self.channels)
+        return tuple(jnp.zeros((self.n_basis(j), self.m), dtype) for j in range(len(self.channels)))
+
+    def n_basis(self, j: int) -> int:
+        r"""The number of basis functions of channel `j` (rows of $\hat W_j$)."""
+        c = self.channels[j]
+        if j == self.cached_channel:
+            return self.delay_line.n_regressors + int(c.basis.bias)
+        return c.basis.n_basis
 
     def bases(self, reg: Regressors) -> tuple[Array, ...]:
-        return tuple(c.basis(c.regressor(reg)) for c in self.channels)
+        r"""$\zeta_b$ of every channel; ``reg.delay_line`` holds activated taps for the
+        `cached_channel` (read from a delay line of `ring_record`s)."""
+        i = self.cached_channel
+        return tuple(
+            c.basis.with_bias(reg.delay_line) if j == i else c.basis(c.regressor(reg))
+            for j, c in enumerate(self.channels)
+        )
 
     def output(self, W, zetas) -> Array:
         r"""$u_{ad} = \sum_b \hat W_b^T\zeta_b$ (2.15), (4.10)."""
@@ -225,24 +275,54 @@ class AdaptiveElement(eqx.Module):
 
     def step_weights(self, W, zetas, e, dt) -> tuple[Array, ...]:
         r"""$\hat W_{k+1}$ from $\hat W_k$ by the `weight_rule` (module docstring)."""
-        if self.weight_rule == "euler":
-            return tuple(Wb + dt * d for Wb, d in zip(W, self.weight_derivative(W, zetas, e)))
-        out = []
+        return self.advance(W, zetas, e, dt)[0]
+
+    def advance(self, W, zetas, e, dt):
+        r"""$(\hat W_{k+1}, \text{ok})$: the new weights and whether all of them are finite.
+
+        Every rule is a scaling plus a rank-one update, $\hat W_{k+1} = \alpha\hat W_k +
+        \zeta c^T$ (euler: $\alpha = 1 - \Delta t\gamma\sigma$, $c = \Delta t\gamma(e -
+        v/(c_\mu\mu))$; zoh: $\alpha = e^{-a\Delta t}$, $c = g e - h v$, $v = \hat W_k^T
+        \zeta$), so column $j$ obeys $\sum_i |\hat W_{k+1,ij}| \le |\alpha|\sum_i
+        |\hat W_{k,ij}| + \sum_i|\zeta_i|\,|c_j|$. `ok` is that bound below
+        `finfo.max / 2**16` (False for a NaN anywhere): it needs the old weights, which were
+        finite, and small vectors, not a second pass over the new weights (that pass and the
+        select on it made the spacecraft's 49 × 3 step 2.2× slower batched). Diagonal channels
+        are checked entry by entry.
+        """
+        out, ok = [], True
         for c, Wb, z in zip(self.channels, W, zetas):
             a = c.gamma * c.sigma
             b = c.gamma * self._inv_mu(c)
             if c.diagonal:
-                lam = a + b * z**2
-                d = jnp.exp(-lam * dt) * diagonal(Wb) + c.gamma * dt * _phi1(lam * dt) * z * e
-                out.append(eye_like(Wb) * d[None, :])
+                if self.weight_rule == "euler":
+                    v = vecmat(z, Wb)
+                    dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
+                    new = Wb + dt * (dW * eye_like(dW))
+                else:
+                    lam = a + b * z**2
+                    d = jnp.exp(-lam * dt) * diagonal(Wb) + c.gamma * dt * _phi1(lam * dt) * z * e
+                    new = eye_like(Wb) * d[None, :]
+                out.append(new)
+                ok = ok & all_finite(new, 2)
+                continue
+            v = vecmat(z, Wb)  # ζᵀW, so ζζᵀW = ζ vᵀ
+            if self.weight_rule == "euler":
+                dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
+                out.append(Wb + dt * dW)
+                alpha = 1.0 - dt * a
+                col = dt * c.gamma * (e - self._inv_mu(c) * v)
             else:
-                s = jnp.sum(z**2, axis=0)
-                v = vecmat(z, Wb)
+                s = sum0(z * z)
                 decay = jnp.exp(-a * dt)
                 shrink = decay * b * dt * _phi1(b * s * dt)
                 gain = c.gamma * dt * _phi1((a + b * s) * dt)
-                out.append(decay * Wb + z[:, None] * (gain * e - shrink * v)[None, :])
-        return tuple(out)
+                col = materialize(gain * e - shrink * v, 1)
+                alpha = materialize(decay, 0)
+                out.append(alpha * Wb + z[:, None] * col[None, :])
+            bound = jnp.abs(alpha) * sum0(jnp.abs(Wb)) + sum0(jnp.abs(z)) * jnp.abs(col)
+            ok = ok & (max0(bound) < jnp.finfo(Wb.dtype).max / 2**16)
+        return tuple(out), ok
 
 
 def _phi1(z):

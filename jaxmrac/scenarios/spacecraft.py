@@ -383,7 +383,8 @@ def _adaptive_element(
     if basis == "delay-line":
         D = whole_samples("delay", delay, dt)
         dl = DelayLine(n_y=3, n_u=3, n_y_taps=n_y_taps, n_u_taps=n_u_taps, delay_samples=D)
-        pots = [y_potential] * (3 * n_y_taps) + [u_potential] * (3 * n_u_taps)
+        # one potential per signal: the delay line stores the activations (`cached_channel`)
+        pots = [y_potential] * 3 + [u_potential] * 3
         channels.append(Channel(Activation(pots), gamma, sigma, source="delay_line"))
     else:
         channels.append(

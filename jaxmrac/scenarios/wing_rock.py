@@ -102,7 +102,8 @@ def wing_rock(
         gamma, sigma, mu, M: adaptation gain, σ-modification (default 0.05/γ for the delay line,
             0.005 for the observer-state baseline as printed), μ, output map.
         Q0: $Q_0$ of (2.24) used for the μ̄ check (default $I_2$).
-        potentials: activation potentials (default [0.82]*4 + [5, 5] for the delay line).
+        potentials: activation potentials of the delay line, one per regressor (default: 0.82
+            on every φ tap and 5 on every u tap, given per signal, `AdaptiveElement.cached_channel`).
         error_bound: flag and freeze a run once |φ − y_m| exceeds it (see `ClosedLoop`).
         noise_psd: PSD of band-limited white noise on the roll measurement (None: no noise).
         allow_mu_above_mu_bar: by default μ ≥ μ̄(κ, M, Q0) is an error (Theorem 2.3.1 needs
@@ -143,8 +144,10 @@ def wing_rock(
         if basis == "delay-line":
             D = whole_samples("delay", delay, dt)
             dl = DelayLine(n_y=1, n_u=1, n_y_taps=n_y_taps, n_u_taps=n_u_taps, delay_samples=D)
-            a = [0.82] * n_y_taps + [5.0] * n_u_taps if potentials is None else potentials
-            scale = [normalisation] * n_y_taps + [1.0] * n_u_taps
+            if potentials is None:  # one per signal (φ, u): the delay line stores activations
+                a, scale = [0.82, 5.0], [normalisation, 1.0]
+            else:  # one per regressor
+                a, scale = potentials, [normalisation] * n_y_taps + [1.0] * n_u_taps
             ch = Channel(Activation(a, scale), gamma, 0.05 / gamma if sigma is None else sigma)
             element = AdaptiveElement([ch], M=Mm, mu=mu, delay_line=dl)
         elif basis == "observer-states":

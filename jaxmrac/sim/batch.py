@@ -193,14 +193,17 @@ def _trailing_chunk(make, shared, b, keys, opts):
     arrays = jax.vmap(
         lambda bb: eqx.filter(make(shared, bb), eqx.is_array), out_axes=sys_axes, axis_size=size
     )(b)
-    consts_dep = _depends(lambda arr: _init(eqx.combine(arr, static))[1], arrays0, mask=sys_dep)
-    consts0 = _init(system0)[1]
+    key0 = jax.random.key(0)  # (the constants do not depend on the key)
+    consts_dep = _depends(
+        lambda arr: _init(eqx.combine(arr, static), key0)[1], arrays0, mask=sys_dep
+    )
+    consts0 = _init(system0, key0)[1]
     carry0, consts = jax.vmap(
-        lambda arr: _init(eqx.combine(arr, static)),
-        in_axes=(sys_axes,),
+        lambda arr, kk: _init(eqx.combine(arr, static), key0 if kk is None else kk),
+        in_axes=(sys_axes, None if keys is None else 0),
         out_axes=(0, _axes_tree(consts0, consts_dep)),
         axis_size=size,
-    )(arrays)
+    )(arrays, keys)
     system = eqx.combine(_to_trailing(arrays, sys_dep), static)
     consts = _to_trailing(consts, consts_dep)
     carry0 = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1), carry0)

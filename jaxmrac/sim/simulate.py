@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from .._ops import matvec
+from .._ops import all_finite, materialize, matvec, max0, sum0
 from ..control.laws import Regressors
 from ..control.nominal import reference_model_discrete
 from .integrators import integrate
@@ -77,6 +77,7 @@ class _Carry(NamedTuple):
     buf: Array  # delay-line ring buffer (n_buf, n_y + n_u) or (0, 0)
     u_prev: Array
     xm: Array
+    v: Array  # the sensor noise of the current sample, drawn one step ahead, or (0,)
     metrics: Metrics
 
 
@@ -212,7 +213,7 @@ def _simulate_leaves(arrays, key, static, n_steps, save, save_every, checkpoint)
 def _simulate_impl(
     system: ClosedLoop, key, n_steps: int, save: bool, save_every: int, checkpoint: bool
 ):
-    carry0, consts = _init(system)
+    carry0, consts = _init(system, key)
     carry, recs = _scan(system, consts, carry0, key, n_steps, save, save_every, checkpoint)
     return _result(carry, recs if save else {})
 
@@ -268,7 +269,7 @@ class _Consts(NamedTuple):
     filt_a: Array
 
 
-def _init(system: ClosedLoop):
+def _init(system: ClosedLoop, key):
     dt = system.dt
     dtype = system.x0.dtype
     ob = system.observer
@@ -277,7 +278,8 @@ def _init(system: ClosedLoop):
     y0 = system.plant.output(system.x0)
     u_prev0 = jnp.zeros((m,), dtype)
     if a is not None and a.delay_line is not None:
-        buf = a.delay_line.init(y0, u_prev0)
+        rec0 = a.ring_record(y0, u_prev0)
+        buf = jnp.broadcast_to(rec0, (a.delay_line.n_buf, rec0.shape[0]))
     else:
         buf = jnp.zeros((0, 0), dtype)
     W = a.init_weights(dtype) if a is not None else ()
@@ -300,6 +302,7 @@ def _init(system: ClosedLoop):
         buf=buf,
         u_prev=u_prev0,
         xm=jnp.zeros_like(system.xhat0),
+        v=_noise(system, key, 0, y0),
         metrics=metrics,
     )
     consts = _Consts(
@@ -310,16 +313,24 @@ def _init(system: ClosedLoop):
     return carry, consts
 
 
+def _noise(system, key, k, y):
+    """The noise sample $v_k$ in `y`'s dtype, or an empty array without noise."""
+    if system.noise is None:
+        return jnp.zeros((0,) + y.shape[1:], y.dtype)
+    return system.noise.sample(key, k, system.dt).astype(y.dtype)
+
+
 def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     dt = system.dt
     plant, a = system.plant, system.adaptive
     t = k * dt
     tk = jnp.asarray(t, c.s.dtype)
 
-    # 1. measurement
+    # 1. measurement (v_k was drawn one step ahead: a value of the carry, XLA:CPU does not
+    # recompute the generator in every consumer of y, which cost ~4× the draw batched)
     y = plant.output(c.s)
     if system.noise is not None:
-        y = y + system.noise.sample(key, k, dt).astype(y.dtype)
+        y = y + c.v
     r = system.reference(tk)
 
     # 3. nominal control
@@ -331,7 +342,8 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
         if a.delay_line is not None:
             # ξ_k is read before the record is written: the write comes once, after the
             # divergence check at the end of the step
-            rec = a.delay_line.record(y, c.u_prev)
+            # (activated when the delay line stores activations: `cached_channel`)
+            rec = a.ring_record(y, c.u_prev)
             xi = a.delay_line.regressor(c.buf, k, rec)
         else:
             xi = jnp.zeros((0,) + y.shape[1:], y.dtype)
@@ -343,7 +355,8 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
             u_r=matvec(system.nominal.Kr, r),
             state=x_mod,
         )
-        zetas = a.bases(reg)
+        # (computed once per step in a batch-trailing layout: `jaxmrac._ops.materialize`)
+        zetas = tuple(materialize(z, 1) for z in a.bases(reg))
         u_ad = a.output(W, zetas)
         if a.error == "output":
             e = matvec(a.M, y - matvec(system.observer.C, c.xhat))
@@ -361,14 +374,15 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
             e_law = inp
         else:
             e_law = e
+        e_law = materialize(e_law, 1)
         if a.adapt:
-            W = a.step_weights(W, zetas, e_law, dt)
+            W, W_ok = a.advance(W, zetas, e_law, dt)
         else:
             u_ad = jnp.zeros_like(u_n)
     else:
         u_ad = jnp.zeros_like(u_n)
         e = jnp.zeros_like(u_n)
-    u = u_n - u_ad
+    u = materialize(u_n - u_ad, 1)
 
     # 5. plant, 6. observer and reference model
     s = integrate(
@@ -394,25 +408,27 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     first = k == 0
     du = (u - c.u_prev) / dt
     new_metrics = Metrics(
-        ise=mt.ise + dt * jnp.sum(err**2, axis=0),
-        max_abs_error=jnp.maximum(mt.max_abs_error, jnp.max(jnp.abs(err), axis=0)),
-        max_abs_u=jnp.maximum(mt.max_abs_u, jnp.max(jnp.abs(u), axis=0)),
-        sum_du2=mt.sum_du2 + jnp.where(first, 0.0, jnp.sum(du**2, axis=0)),
+        ise=mt.ise + dt * sum0(err * err),
+        max_abs_error=jnp.maximum(mt.max_abs_error, max0(jnp.abs(err))),
+        max_abs_u=jnp.maximum(mt.max_abs_u, max0(jnp.abs(u))),
+        sum_du2=mt.sum_du2 + jnp.where(first, 0.0, sum0(du * du)),
         n_rate=mt.n_rate + jnp.where(first, 0.0, 1.0),
         diverged=mt.diverged,
         t_diverged=mt.t_diverged,
     )
     # (the ring is frozen separately, below)
-    new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=c.buf, u_prev=u, xm=xm, metrics=new_metrics)
-    # (reductions over the leading axes only: trailing axes are a batch, `jaxmrac._ops`)
-    ok = jnp.all(jnp.isfinite(s), axis=0) & (jnp.max(jnp.abs(s), axis=0) < system.divergence_bound)
-    ok = ok & jnp.all(jnp.isfinite(xhat), axis=0) & jnp.all(jnp.isfinite(u), axis=0)
+    v = _noise(system, key, k + 1, y)
+    new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=c.buf, u_prev=u, xm=xm, v=v, metrics=new_metrics)
+    # (reductions over the leading axes only, written out: trailing axes are a batch,
+    # `jaxmrac._ops`). max|s| < bound is False for a NaN or an infinity in s too.
+    ok = max0(jnp.abs(s)) < system.divergence_bound
+    ok = ok & all_finite(xhat) & all_finite(u)
     # the tracking error belongs to sample k (t_k), the state bound to the new state (t_k + dt)
-    err_ok = ~(jnp.max(jnp.abs(err), axis=0) > system.error_bound)
+    err_ok = ~(max0(jnp.abs(err)) > system.error_bound)
     ok = ok & err_ok
-    for Wb in W:
-        ok = ok & jnp.all(jnp.isfinite(Wb), axis=(0, 1))
-    keep = ok & ~mt.diverged
+    if a is not None and a.adapt:
+        ok = ok & W_ok  # all of W_{k+1} finite (`AdaptiveElement.advance`)
+    keep = materialize(ok & ~mt.diverged, 0)
     out = jax.tree_util.tree_map(lambda n, o: jnp.where(keep, n, o), new, c)
     if a is not None and a.delay_line is not None:
         # A step changes one slot of the ring, so freezing selects that slot only: selecting
