@@ -22,33 +22,23 @@ import jax.numpy as jnp
 #: Inner dimensions up to this size are written out; larger ones use a dot (single run) or
 #: a reduction over the leading axis (batch-trailing arrays, `sum0`).
 UNROLL_MAX = 16
-#: Longest reduction `sum0`/`max0` hand to one `reduce`: XLA:CPU rewrites longer ones into a
-#: reduce-window and a reduce, separate unfused loops inside the time loop.
-REDUCE_BLOCK = 4096
 
 
 def sum0(x):
-    """The sum over the leading axis as `reduce`s of at most `REDUCE_BLOCK` terms.
+    """The sum over the leading axis (the event axis of a batch-trailing array).
 
-    Why not written out as adds: a long chain of adds is cheap enough that XLA fuses it into
-    every consumer, and the freeze of a run selects every carry leaf on it (a 147-term
-    finiteness sum recomputed in each: the spacecraft step 30× slower). A `reduce` is
-    computed once; kept short, it is not split into unfused loops.
+    A `reduce`, not a chain of adds: a chain is cheap enough that XLA:CPU fuses it into
+    every consumer, and the freeze of a run selects every carry leaf on its result (a
+    147-term finiteness sum recomputed in each: the spacecraft step 30× slower). A reduce is
+    computed once. (Splitting long sums into reduces of ≤ 32 terms, which XLA:CPU does not
+    rewrite into a reduce-window, measured slower: 169 vs 157 ns per run-step.)
     """
-    return _blocked(jnp.sum, x)
+    return jnp.sum(x, axis=0)
 
 
 def max0(x):
     """The maximum over the leading axis, as `sum0` (NaN propagates)."""
-    return _blocked(jnp.max, x)
-
-
-def _blocked(reduce, x):
-    n = x.shape[0]
-    if n <= REDUCE_BLOCK:
-        return reduce(x, axis=0)
-    parts = [reduce(x[i : i + REDUCE_BLOCK], axis=0) for i in range(0, n, REDUCE_BLOCK)]
-    return reduce(jnp.stack(parts), axis=0)
+    return jnp.max(x, axis=0)
 
 
 def all_finite(x, n_event: int = 1):
@@ -107,8 +97,15 @@ def materialize(x, n_event: int):
     """
     if x.ndim <= n_event:
         return x
+    return compute_once(x)
+
+
+def compute_once(x):
+    """`x` as the result of a `reduce` (see `materialize`), whatever its shape."""
     if x.dtype == jnp.bool_:
         return jnp.any(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
+    if jnp.issubdtype(x.dtype, jnp.integer):
+        return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0, dtype=x.dtype)
     return jnp.sum(jnp.stack([x, jnp.full_like(x, -0.0)]), axis=0)
 
 

@@ -21,6 +21,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
+from .._ops import compute_once
+
 
 class DelayLine(eqx.Module):
     """Static description of a tapped delay line; its buffer lives in the scan carry.
@@ -88,7 +90,10 @@ class DelayLine(eqx.Module):
         """
         n_taps = max(self.n_y_taps, self.n_u_taps)
         lags = jnp.arange(1, n_taps) * self.delay_samples
-        older = buf[(k - lags) % self.n_buf]  # (n_taps - 1, n_y + n_u), newest first
+        slots = (k - lags) % self.n_buf
+        if buf.ndim > 2:  # batch-trailing: the gather would redo the remainders per element
+            slots = compute_once(slots)
+        older = buf[slots]  # (n_taps - 1, n_y + n_u), newest first
         recs = jnp.concatenate([rec.astype(buf.dtype)[None], older])
         batch = recs.shape[2:]  # trailing batch axes (`jaxmrac._ops`), () for one run
         ys = recs[: self.n_y_taps, : self.n_y].reshape((-1,) + batch)
