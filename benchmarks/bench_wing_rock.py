@@ -1,6 +1,6 @@
 """Benchmark: the wing-rock closed loop (thesis §2.4) through jaxmrac's public API vs plain loops.
 
-Run:  python benchmarks/bench_wing_rock.py [--quick] [--n 8192] [--repeat 5] [--chunk-size 256]
+Run:  python benchmarks/bench_wing_rock.py [--quick] [--n 8192] [--repeat 5] [--chunk-size 64]
 
 Wing rock with the delay-line adaptive element, 30 s at dt = 0.005 (6000 steps), a batch of N
 runs with γ (σ = 0.05/γ), μ and the six b-coefficients sampled per run (seeded), so the runs
@@ -8,7 +8,8 @@ differ and a good share of them diverges (flagged and frozen, as in any robustne
 Timed in one process on this machine:
 
 - `jaxmrac.sim.simulate_batch` in float64 and float32 (chunks of `--chunk-size` runs, sharded
-  over the host devices that `jaxmrac.configure_cpu` sets up, one per core);
+  over the host devices that `jaxmrac.configure_cpu` sets up, one per core), in its default
+  batch-trailing layout and, as the baseline of the same run, in ``layout="vmap"``;
 - `jaxmrac.simulate` of one run (N = 1), wall time after compilation, with and without histories;
 - compile times (first call minus the best later call);
 - the same loop in plain NumPy, vectorised over the batch, and in Numba, one run per iteration,
@@ -71,17 +72,35 @@ def main():
 
     # ---- jaxmrac, batched, float64 and float32
     results = {}
-    for name, dtype in (("float64", jnp.float64), ("float32", jnp.float32)):
-        make = Make(jm.sim.astype(base, dtype))
-        p = {k: jnp.asarray(v, dtype) for k, v in params.items()}
+    for layout in ("trailing", "vmap"):
+        for name, dtype in (("float64", jnp.float64), ("float32", jnp.float32)):
+            make = Make(jm.sim.astype(base, dtype))
+            p = {k: jnp.asarray(v, dtype) for k, v in params.items()}
 
-        def call(make=make, p=p):
-            return jm.sim.simulate_batch(make, T_FINAL, params=p, chunk_size=args.chunk_size)
+            def call(make=make, p=p, layout=layout):
+                return jm.sim.simulate_batch(
+                    make, T_FINAL, params=p, chunk_size=args.chunk_size, layout=layout
+                )
 
-        first, _, results[name] = timed(call)
-        runs = [timed(call)[:2] for _ in range(args.repeat)]
-        rows.append((f"jaxmrac simulate_batch, {name}", runs, n * n_steps, "batch"))
-        notes.append(f"compile, simulate_batch {name}: {first - min(r[0] for r in runs):.2f} s")
+            first, _, res = timed(call)
+            runs = [timed(call)[:2] for _ in range(args.repeat)]
+            label = f"jaxmrac simulate_batch, {name}" + ("" if layout == "trailing" else ", vmap")
+            rows.append((label, runs, n * n_steps, "batch"))
+            compile_s = first - min(r[0] for r in runs)
+            notes.append(f"compile, simulate_batch {name} ({layout} layout): {compile_s:.2f} s")
+            if layout == "trailing":
+                results[name] = res
+            else:
+                ref = results[name]
+                same = np.mean(np.asarray(res.diverged) == np.asarray(ref.diverged))
+                ok = ~np.asarray(res.diverged) & ~np.asarray(ref.diverged)
+                ise_v, ise_t = np.asarray(res.ise)[ok], np.asarray(ref.ise)[ok]
+                d = np.max(np.abs(ise_v - ise_t) / ise_t)
+                notes.append(
+                    f"{name}: vmap layout vs trailing (sums in another order): same divergence "
+                    f"flag in {100 * same:.2f} % of runs, ISE of bounded runs within {d:.1e} "
+                    f"(relative)"
+                )
     div = np.asarray(results["float64"].diverged)
     div32 = np.asarray(results["float32"].diverged)
     both = ~div & ~div32

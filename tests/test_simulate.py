@@ -328,3 +328,46 @@ def test_error_bound_flags_a_run_that_loses_the_command(stable):
     assert bool(bounded.diverged)
     assert float(bounded.t_diverged) == pytest.approx(k * s.dt)
     assert float(bounded.t_diverged) < float(free.t_diverged)
+
+
+# --- the delay line storing activations (one potential per signal)
+
+
+def test_per_signal_potentials_equal_per_regressor_potentials(stable):
+    """The default wing rock gives one potential per signal, so the delay line stores the
+    activations; the same potentials given per regressor (raw records, every tap activated when
+    read) give the same numbers: the same operations on the same values."""
+    assert stable.adaptive.cached_channel == 0
+    assert stable.adaptive.channels[0].basis.n_inputs == 2
+    assert stable.adaptive.init_weights()[0].shape == (7, 1)
+    per_reg = jm.scenarios.wing_rock(mu=85.0, potentials=[0.82] * 4 + [5.0] * 2)
+    assert per_reg.adaptive.cached_channel is None
+    a = jm.simulate(stable, T_SHORT)
+    b = jm.simulate(per_reg, T_SHORT)
+    np.testing.assert_array_equal(np.asarray(a.u), np.asarray(b.u))
+    np.testing.assert_array_equal(np.asarray(a.W[0]), np.asarray(b.W[0]))
+    assert float(jnp.max(jnp.abs(a.W[0]))) > 1e-3
+
+
+def test_only_one_delay_line_channel_may_be_per_signal():
+    dl = DelayLine(n_y=1, n_u=1, n_y_taps=4, n_u_taps=2, delay_samples=30)
+    chs = [Channel(Activation([0.82, 5.0]), 1000.0, 0.0), Channel(Activation([1.0] * 6), 1.0, 0.0)]
+    with pytest.raises(ValueError, match="only a single delay-line channel"):
+        AdaptiveElement(chs, M=1.0, mu=70.0, delay_line=dl)
+
+
+def test_weight_bound_flags_exactly_the_non_finite_updates(stable):
+    """`advance` flags a step by a bound, not by a pass over the new weights: check it against
+    the plain test on random weights, with NaN / inf / huge inputs planted."""
+    a = stable.adaptive
+    rng = np.random.default_rng(0)
+    W = (jnp.asarray(rng.normal(size=(7, 1))),)
+    z = (jnp.asarray(rng.uniform(-1, 1, size=7)),)
+    for rule in ("euler", "zoh"):
+        el = AdaptiveElement(a.channels, M=a.M, mu=a.mu, delay_line=a.delay_line, weight_rule=rule)
+        for e, finite in (([0.3], True), ([-2e3], True), ([np.nan], False), ([np.inf], False)):
+            new, ok = el.advance(W, z, jnp.asarray(e), 0.005)
+            assert bool(ok) == finite == bool(jnp.all(jnp.isfinite(new[0]))), (rule, e)
+        # conservative near overflow: weights within 2**16 of the largest float count as diverged
+        new, ok = el.advance(W, z, jnp.asarray([1e303]), 0.005)
+        assert not bool(ok) and bool(jnp.all(jnp.isfinite(new[0])))

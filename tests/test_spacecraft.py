@@ -462,3 +462,30 @@ def test_other_bad_input():
         spacecraft(4, gamma_d=-1.0)
     with pytest.raises(ValueError, match="weight_rule must be one of"):
         spacecraft(2, weight_rule="rk4")
+
+
+def test_noise_draws_are_standard_normal_in_both_precisions():
+    """draw="float32" (default): N(0, 1) to float32 rounding. Tail fractions of 400 000 samples
+    against the normal's (binomial bands of 5.7 sigma); the largest |z| below 5.33 (its
+    construction). draw="float64" is `jax.random.normal` of `fold_in(key, k)`."""
+    from scipy import stats
+
+    from jaxmrac.sim.sensors import standard_normal
+
+    n = 400_000
+    key = jax.random.key(5)
+    z = np.asarray(
+        jax.jit(jax.vmap(lambda k: standard_normal(jax.random.fold_in(key, k), 4)))(
+            jnp.arange(n // 4)
+        )
+    ).ravel()
+    assert z.dtype == np.float32 and np.max(np.abs(z)) < 5.33
+    for c in (1.0, 2.0, 3.0):
+        p = 2 * stats.norm.sf(c)
+        assert abs(np.mean(np.abs(z) > c) - p) < 5.7 * np.sqrt(p * (1 - p) / n), c
+    noise = jm.sim.BandLimitedWhiteNoise([2e-4] * 3, draw="float64")
+    v = noise.sample(key, 7, DT)
+    want = np.sqrt(2e-4 / DT) * jax.random.normal(jax.random.fold_in(key, 7), (3,), jnp.float64)
+    np.testing.assert_allclose(v, want, rtol=1e-15)
+    with pytest.raises(ValueError, match="draw must be one of"):
+        jm.sim.BandLimitedWhiteNoise([2e-4], draw="half")
