@@ -371,3 +371,37 @@ def test_weight_bound_flags_exactly_the_non_finite_updates(stable):
         # conservative near overflow: weights within 2**16 of the largest float count as diverged
         new, ok = el.advance(W, z, jnp.asarray([1e303]), 0.005)
         assert not bool(ok) and bool(jnp.all(jnp.isfinite(new[0])))
+
+
+def test_n_signals_equal_to_n_regressors_stays_per_regressor():
+    """Taps (2, 0) of (φ, u) give 2 regressors from 2 signals: the basis is per regressor (its
+    second potential belongs to the second φ tap), so the delay line must not cache."""
+    kw = dict(mu=85.0, n_y_taps=2, n_u_taps=0)
+    a = jm.scenarios.wing_rock(potentials=[0.82, 0.2], **kw)
+    b = jm.scenarios.wing_rock(potentials=[0.82, 0.5], **kw)
+    assert a.adaptive.cached_channel is None
+    ra, rb = jm.simulate(a, T_SHORT, save=False), jm.simulate(b, T_SHORT, save=False)
+    assert abs(float(ra.ise) - float(rb.ise)) > 1e-9  # the second potential is used
+
+
+def test_euler_bound_covers_the_intermediates_of_the_update():
+    """Forward Euler computes W + dt γ(ζqᵀ − σW): σW or ζqᵀ can overflow although
+    α = 1 − dtγσ and dtγζqᵀ would not; the flag must say so (found in review)."""
+    lin = Activation([1.0], kind="linear", bias=False)
+    for gamma, sigma, W, z, e, dt in (
+        (1e-9, 1e9, 1e300, 1.0, 0.0, 1.0),  # σW overflows, α = 0
+        (1e-10, 0.0, 0.0, 1e155, 1e155, 1e-2),  # ζq overflows before the multiplication by γ
+    ):
+        el = AdaptiveElement([Channel(lin, gamma, sigma, source="u_r")], M=1.0, mu=jnp.inf)
+        new, ok = el.advance((jnp.array([[W]]),), (jnp.array([z]),), jnp.array([e]), dt)
+        assert not bool(jnp.all(jnp.isfinite(new[0]))) and not bool(ok)
+
+
+def test_legacy_raw_keys_work_like_typed_keys():
+    noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-5)
+    a = jm.simulate(noisy, 0.5, jax.random.PRNGKey(3), save=False)
+    b = jm.simulate(noisy, 0.5, jax.random.key(3), save=False)
+    assert float(a.ise) == float(b.ise)
+    raw = jm.sim.simulate_batch(noisy, 0.5, jax.random.split(jax.random.PRNGKey(3), 3))
+    typed = jm.sim.simulate_batch(noisy, 0.5, jax.random.split(jax.random.key(3), 3))
+    np.testing.assert_array_equal(np.asarray(raw.ise), np.asarray(typed.ise))

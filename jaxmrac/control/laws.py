@@ -188,7 +188,12 @@ class AdaptiveElement(eqx.Module):
                         f"(n_y*n_y_taps + n_u*n_u_taps) from {n_sig} signals (n_y + n_u); "
                         f"give one potential per regressor, or one per signal"
                     )
-            if len(dl_channels) > 1 and any(c.basis.n_inputs == n_sig for c in dl_channels):
+            per_signal = n_sig != delay_line.n_regressors
+            if (
+                len(dl_channels) > 1
+                and per_signal
+                and any(c.basis.n_inputs == n_sig for c in dl_channels)
+            ):
                 raise ValueError(
                     "only a single delay-line channel may give one potential per signal (its "
                     "activations are what the delay line stores); give the others one per "
@@ -215,13 +220,18 @@ class AdaptiveElement(eqx.Module):
         $n_y + n_u$ activations instead of $n_\xi$ (6 instead of 48 for the spacecraft's
         11 + 5 taps). The numbers are the same as with the per-regressor form holding
         the same potentials: the same operations on the same values. With one potential per
-        *regressor* the raw records are stored and every tap is activated when read.
+        *regressor* the raw records are stored and every tap is activated when read; so they
+        are whenever $n_y + n_u$ equals the number of regressors (e.g. taps (2, 0) for
+        $n_y = n_u = 1$), where the two readings cannot be told apart by their sizes.
         """
         dl = self.delay_line
         if dl is None:
             return None
+        n_sig = dl.n_y + dl.n_u
+        if n_sig == dl.n_regressors:  # one input per signal *is* one per regressor: no cache
+            return None
         for i, c in enumerate(self.channels):
-            if c.source == "delay_line" and c.basis.n_inputs == dl.n_y + dl.n_u:
+            if c.source == "delay_line" and c.basis.n_inputs == n_sig:
                 return i
         return None
 
@@ -280,15 +290,18 @@ class AdaptiveElement(eqx.Module):
     def advance(self, W, zetas, e, dt):
         r"""$(\hat W_{k+1}, \text{ok})$: the new weights and whether all of them are finite.
 
-        Every rule is a scaling plus a rank-one update, $\hat W_{k+1} = \alpha\hat W_k +
-        \zeta c^T$ (euler: $\alpha = 1 - \Delta t\gamma\sigma$, $c = \Delta t\gamma(e -
-        v/(c_\mu\mu))$; zoh: $\alpha = e^{-a\Delta t}$, $c = g e - h v$, $v = \hat W_k^T
-        \zeta$), so column $j$ obeys $\sum_i |\hat W_{k+1,ij}| \le |\alpha|\sum_i
-        |\hat W_{k,ij}| + \sum_i|\zeta_i|\,|c_j|$. `ok` is that bound below
-        `finfo.max / 2**16` (False for a NaN anywhere): it needs the old weights, which were
-        finite, and small vectors, not a second pass over the new weights (that pass and the
-        select on it made the spacecraft's 49 × 3 step 2.2× slower batched). Diagonal channels
-        are checked entry by entry.
+        Every rule is a scaling plus a rank-one update. zoh computes exactly
+        $\hat W_{k+1} = \alpha\hat W_k + \zeta c^T$ ($\alpha = e^{-a\Delta t}$,
+        $c = g e - h v$, $v = \hat W_k^T\zeta$), so column $j$ obeys $\sum_i |\hat W_{k+1,ij}|
+        \le |\alpha|\sum_i |\hat W_{k,ij}| + \sum_i|\zeta_i|\,|c_j|$; euler computes
+        $\hat W_k + \Delta t\gamma(\zeta q^T - \sigma\hat W_k)$, $q = e - v/(c_\mu\mu)$, and the
+        same bound with $\alpha = 1 + \sigma(1 + \gamma + \Delta t\gamma)$,
+        $c = (1 + \gamma + \Delta t\gamma)q$ covers each of its intermediates. `ok` is the
+        bound below `finfo.max / 2**16` (False for a NaN anywhere): it needs the old weights,
+        which were finite, and small vectors, not a second pass over the new weights (that pass
+        and the select on it made the spacecraft's 49 × 3 step 2.2× slower batched). So
+        weights within 2¹⁶ of the largest float count as diverged. Diagonal channels are
+        checked entry by entry.
         """
         out, ok = [], True
         for c, Wb, z in zip(self.channels, W, zetas):
@@ -308,10 +321,14 @@ class AdaptiveElement(eqx.Module):
                 continue
             v = vecmat(z, Wb)  # ζᵀW, so ζζᵀW = ζ vᵀ
             if self.weight_rule == "euler":
-                dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
+                q = e - self._inv_mu(c) * v
+                dW = c.gamma * (z[:, None] * q[None, :] - c.sigma * Wb)
                 out.append(Wb + dt * dW)
-                alpha = 1.0 - dt * a
-                col = dt * c.gamma * (e - self._inv_mu(c) * v)
+                # every intermediate of W + dt γ(ζqᵀ − σW) (σW, ζqᵀ, their γ- and dt-multiples)
+                # is bounded entrywise by (1 + σ + γσ + dtγσ)|W| + (1 + γ + dtγ)|ζ||q|
+                g = jnp.abs(c.gamma)
+                alpha = 1.0 + jnp.abs(c.sigma) * (1.0 + g + dt * g)
+                col = (1.0 + g + dt * g) * q
             else:
                 s = sum0(z * z)
                 decay = jnp.exp(-a * dt)

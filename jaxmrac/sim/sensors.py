@@ -62,7 +62,9 @@ class BandLimitedWhiteNoise(eqx.Module):
         def draw(key):
             return standard_normal(jax.random.fold_in(key, k), p, self.draw).astype(std.dtype)
 
-        if jnp.ndim(key) == 0:
+        # one key: a typed key of shape (), or legacy raw key data of shape (2,)
+        typed = jnp.issubdtype(jnp.asarray(key).dtype, jax.dtypes.prng_key)
+        if jnp.ndim(key) == (0 if typed else 1):
             return std * draw(key)
         return std * jax.vmap(draw, out_axes=-1)(key)
 

@@ -89,7 +89,7 @@ class SimulationResult(eqx.Module):
     `u_n`, `r`, `x` (full plant state), `xhat`, `y_tilde` (output error used by the law), and
     `W` (tuple of weight histories, one per channel). After divergence a run is frozen: its
     state no longer advances, and its histories past `t_diverged` are recomputed from the
-    frozen state (noise still drawn, delay line stale) and carry no meaning; plots should mask
+    frozen state (noise and delay line stale) and carry no meaning; plots should mask
     them (`jaxmrac.figures._plot.until_divergence`).
     """
 
