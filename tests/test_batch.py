@@ -256,3 +256,22 @@ def test_layout_choice_and_errors(stable):
 class _Ramp(eqx.Module):
     def __call__(self, t):
         return jnp.reshape(0.5 * t, (1,))
+
+
+def test_a_plant_that_indexes_its_last_axis_cannot_claim_batch_trailing(stable):
+    from typing import ClassVar
+
+    class LastAxis(jm.plants.WingRock):
+        batch_trailing: ClassVar[bool] = True
+
+        def output(self, state):  # indexes the last axis: wrong for a batch-trailing array
+            return state[..., :1]
+
+    s = eqx.tree_at(lambda s: s.plant, stable, LastAxis())
+    make = lambda g: eqx.tree_at(lambda x: x.adaptive.channels[0].gamma, s, g)
+    g = jnp.array([900.0, 1100.0])
+    with pytest.raises(ValueError, match="LastAxis.output does not treat trailing axes"):
+        jm.sim.simulate_batch(make, T, params=g)
+    got = jm.sim.simulate_batch(make, T, params=g, layout="vmap")  # the way out it names
+    want = jax.vmap(lambda x: jm.simulate(make(x), T, save=False))(g)
+    np.testing.assert_allclose(got.ise, want.ise, rtol=1e-12)

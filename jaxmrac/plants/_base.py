@@ -28,7 +28,8 @@ class AbstractPlant(eqx.Module):
     never `state[..., 0]`, `@` or a full reduction, also runs on batch-trailing arrays (shape
     `(n_state, N)`, leaves `(*shape, N)` or `(*shape, 1)`) and may set `batch_trailing = True`:
     `jaxmrac.sim.simulate_batch` then runs its batches in that layout, the fast one on CPU
-    (docs/performance.md).
+    (docs/performance.md), after checking the methods on two states at once against one at a
+    time (a clear error if they differ).
     """
 
     #: The methods work on batch-trailing arrays (see above); False: batches use `vmap`.

@@ -104,6 +104,8 @@ def simulate_batch(
     if chunk_size is not None and not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
     trailing = _use_trailing(probe, layout)
+    if trailing:
+        _check_trailing_plant(make, shared, batched)
     if chunk_size is None:
         chunk_size = 64 if trailing else 256
     devices = list(jax.devices() if devices is None else devices)
@@ -173,6 +175,50 @@ def _use_trailing(probe: ClosedLoop, layout: str) -> bool:
     if layout == "trailing" and why:
         raise ValueError(f"layout='trailing' is not available: {'; '.join(why)}; use 'vmap'")
     return not why
+
+
+def _check_trailing_plant(make, shared, batched):
+    """A plant class of the user's that declares `batch_trailing` must treat trailing axes as a
+    batch: check its methods on two states at once against one at a time (eagerly, a few ms;
+    skipped for the library's own plants, which the tests cover, and under a transform)."""
+    from ..plants.spacecraft import Spacecraft
+    from ..plants.wing_rock import WingRock
+
+    try:
+        system = make(shared, _first(batched))
+        if type(system.plant) in (WingRock, Spacecraft):
+            return
+        plant = system.plant
+        x0 = np.asarray(system.x0, dtype=float)
+        m = plant.n_u
+        s2 = np.stack([x0, x0 + 0.01 * (1.0 + np.arange(x0.shape[0]))], axis=-1)
+        u2 = np.stack([np.full(m, 0.1), np.full(m, -0.2)], axis=-1)
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return
+    wide = jax.tree_util.tree_map(lambda x: x[..., None] if eqx.is_array(x) else x, plant)
+    name = type(plant).__name__
+    checks = {
+        "vector_field": (lambda p, s, u: p.vector_field(0.0, s, u)),
+        "output": (lambda p, s, u: p.output(s)),
+        "regulated_output": (lambda p, s, u: p.regulated_output(s)),
+        "modeled_state": (lambda p, s, u: p.modeled_state(s)),
+    }
+    for method, f in checks.items():
+        one = [np.asarray(f(plant, jnp.asarray(s2[:, i]), jnp.asarray(u2[:, i]))) for i in (0, 1)]
+        try:
+            both = np.asarray(f(wide, jnp.asarray(s2), jnp.asarray(u2)))
+            same = both.shape == one[0].shape + (2,) and np.allclose(
+                both, np.stack(one, axis=-1), rtol=1e-6, atol=1e-9, equal_nan=True
+            )
+        except Exception:  # e.g. a shape error from indexing the last axis
+            same = False
+        if not same:
+            raise ValueError(
+                f"the plant {name} declares batch_trailing = True, but {name}.{method} does "
+                f"not treat trailing axes as a batch (two states at once differ from one at a "
+                f"time): index and reduce the leading axes only (see AbstractPlant), or pass "
+                f"layout='vmap' (or set batch_trailing = False)"
+            )
 
 
 def _trailing_chunk(make, shared, b, keys, opts):
