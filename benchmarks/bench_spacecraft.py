@@ -1,6 +1,6 @@
 """Benchmark: a 256-run flexible-spacecraft batch against the wing-rock batch, same script.
 
-    python benchmarks/bench_spacecraft.py [--runs 256] [--t-final 60] [--repeat 3] [--no-flag]
+    python benchmarks/bench_spacecraft.py [--runs 256] [--t-final 60] [--repeat 10] [--no-flag]
 
 Spacecraft: the Chapter 4 closed loop of Fig. 24 (13-state nonlinear flexible plant, model
 inversion, three-channel law (4.10)/(4.18)–(4.20) with 49 + 3 + 3 basis functions, attitude
@@ -35,7 +35,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=256)
     p.add_argument("--t-final", type=float, default=60.0)
-    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--repeat", type=int, default=10)
     p.add_argument("--no-flag", action="store_true", help="do not set the single-kernel flag")
     args = p.parse_args(argv)
     if not args.no_flag:
