@@ -405,3 +405,12 @@ def test_legacy_raw_keys_work_like_typed_keys():
     raw = jm.sim.simulate_batch(noisy, 0.5, jax.random.split(jax.random.PRNGKey(3), 3))
     typed = jm.sim.simulate_batch(noisy, 0.5, jax.random.split(jax.random.key(3), 3))
     np.testing.assert_array_equal(np.asarray(raw.ise), np.asarray(typed.ise))
+
+
+def test_simulate_inside_a_users_jit_with_closed_over_system(stable):
+    """A top-level `simulate` compiles with its single-run options; inside a user's trace it
+    must fall back to a plain nested jit (JAX refuses compiler options there), also when the
+    system's arrays are concrete constants of that trace."""
+    want = jm.simulate(stable, 0.5, save=False).ise
+    got = jax.jit(lambda: jm.simulate(stable, 0.5, save=False).ise)()
+    np.testing.assert_allclose(got, want, rtol=1e-12)

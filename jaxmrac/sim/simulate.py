@@ -196,10 +196,27 @@ def _dispatch(system, key, n_steps, save, save_every, checkpoint):
     except TypeError:  # an unhashable non-array leaf: let filter_jit deal with it
         key = jax.random.key(0) if key is None else key
         return _simulate(system, key, n_steps, save, save_every, checkpoint)
-    return _simulate_leaves(arrays, key, static, n_steps, save, save_every, checkpoint)
+    args = (arrays, key, static, n_steps, save, save_every, checkpoint)
+    if not any(isinstance(x, jax.core.Tracer) for x in [*arrays, key]):
+        try:  # a top-level call: its own executable, with the single-run compiler options
+            return _simulate_leaves_top(*args)
+        except ValueError as err:  # inside a user's trace after all (closed-over arrays)
+            if "top-level" not in str(err):
+                raise
+    return _simulate_leaves(*args)
 
 
-@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6))
+#: XLA options of a single run's executable. A single run has no batch to vectorise, and
+#: XLA:CPU's 512-bit vectors (`jaxmrac.configure_cpu`, right for batches) cost its one- to
+#: seven-element loops: with 128-bit vectors the wing-rock run took 0.92–0.95 ms with
+#: histories and 0.76–0.83 ms without, against 1.11–1.27 and 0.98–1.01 ms (3 interleaved
+#: pairs of 60 calls each); the spacecraft's run was unchanged (9.6–10.2 vs 10.2–12.1 ms).
+#: Ignored by other backends; not used when `simulate` runs inside a user's `jit`, `vmap` or
+#: `grad` (JAX takes compiler options on top-level calls only; the loop is then compiled with
+#: the user's computation).
+SINGLE_RUN_COMPILER_OPTIONS = {"xla_cpu_prefer_vector_width": 128}
+
+
 def _simulate_leaves(arrays, key, static, n_steps, save, save_every, checkpoint):
     treedef, others = static
     it = iter(arrays)
@@ -208,6 +225,12 @@ def _simulate_leaves(arrays, key, static, n_steps, save, save_every, checkpoint)
     if key is None:  # made here, a constant of the trace, not a computation of its own per call
         key = jax.random.key(0)
     return _simulate_impl(system, key, n_steps, save, save_every, checkpoint)
+
+
+_simulate_leaves_top = jax.jit(
+    _simulate_leaves, static_argnums=(2, 3, 4, 5, 6), compiler_options=SINGLE_RUN_COMPILER_OPTIONS
+)
+_simulate_leaves = jax.jit(_simulate_leaves, static_argnums=(2, 3, 4, 5, 6))
 
 
 def _simulate_impl(
