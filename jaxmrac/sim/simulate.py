@@ -31,7 +31,6 @@ record of the ring. Batches go through `jaxmrac.sim.simulate_batch`; a CPU proce
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import NamedTuple
 
