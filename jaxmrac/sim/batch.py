@@ -6,9 +6,9 @@ axis), computed the fast way on XLA:CPU (DESIGN.md §6):
 - the batch is split evenly over all devices with `jax.shard_map` (on a CPU configured by
   `jaxmrac.configure_cpu`, one device per core: the full 2× from two cores, where the default
   runtime gains ~1.4×); the same code runs on a multi-host mesh under `jax.distributed`;
-- on each device, `lax.map` runs chunks of `chunk_size` runs one after the other, each chunk a
-  `vmap` of the scan over time: a chunk's carry stays in cache (one 8192-wide vmap was ~1.7×
-  slower than chunks of 256);
+- on each device, `lax.map` runs chunks of `chunk_size` runs one after the other (64 in the
+  trailing layout, 256 with vmap by default): a chunk's carry stays in cache (one 8192-wide
+  vmap was ~1.7× slower than chunks of 256);
 - the batch is padded to a whole number of chunks per device by repeating its last run; the
   padding is dropped from the result;
 - inside a chunk the time loop runs in the **batch-trailing layout** (``layout="trailing"``,

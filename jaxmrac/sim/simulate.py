@@ -24,9 +24,12 @@ state, estimate or weights become non-finite is frozen at its last good carry (i
 stop accumulating), so it cannot poison a vmapped batch or its gradient.
 
 Performance (XLA:CPU, measured in `docs/performance.md`): small matrix products are written out
-(`jaxmrac._ops`) and the delay line is read before it is written, so that a step writes one
-record of the ring. Batches go through `jaxmrac.sim.simulate_batch`; a CPU process should call
-`jaxmrac.configure_cpu` before anything else.
+(`jaxmrac._ops`), the delay line is read before it is written (a step writes one record of the
+ring) and stores activations when the basis allows it, the noise of the next sample is drawn
+into the carry, and every function of the step also runs on batch-trailing arrays, the layout
+`jaxmrac.sim.simulate_batch` uses. A top-level single run compiles with
+`SINGLE_RUN_COMPILER_OPTIONS`. A CPU process should call `jaxmrac.configure_cpu` before
+anything else.
 """
 
 from __future__ import annotations
