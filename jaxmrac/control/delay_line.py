@@ -57,8 +57,11 @@ class DelayLine(eqx.Module):
 
     def init(self, y0: Float[Array, " n_y"], u_prev0: Float[Array, " n_u"]) -> Array:
         """A buffer holding the initial record $(y_0, u_{-1})$ in every slot."""
-        rec = jnp.concatenate([y0, u_prev0])
-        return jnp.broadcast_to(rec, (self.n_buf, rec.shape[0]))
+        return self.fill(self.record(y0, u_prev0))
+
+    def fill(self, rec: Array) -> Array:
+        """A buffer holding the record `rec` in every slot."""
+        return jnp.broadcast_to(rec, (self.n_buf,) + rec.shape)
 
     def record(self, y: Float[Array, " n_y"], u_prev: Float[Array, " n_u"]) -> Array:
         """The record $(y_k, u_{k-1})$ that sample `k` stores."""

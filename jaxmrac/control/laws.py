@@ -274,14 +274,16 @@ class AdaptiveElement(eqx.Module):
 
     def weight_derivative(self, W, zetas, e) -> tuple[Array, ...]:
         r"""$\dot{\hat W}_b$ of (2.23) / (3.1) / (4.18)–(4.20) for every channel."""
-        out = []
-        for c, Wb, z in zip(self.channels, W, zetas):
-            v = vecmat(z, Wb)  # ζᵀW, so ζζᵀW = ζ vᵀ (written out, see `output`)
-            dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
-            if c.diagonal:
-                dW = dW * eye_like(dW)
-            out.append(dW)
-        return tuple(out)
+        return tuple(
+            self._derivative(c, Wb, z, e, vecmat(z, Wb))
+            for c, Wb, z in zip(self.channels, W, zetas)
+        )
+
+    def _derivative(self, c: Channel, Wb, z, e, v):
+        r"""$\dot{\hat W}_b = \gamma[\zeta(e - v/(c_\mu\mu))^T - \sigma\hat W_b]$ with
+        $v = \hat W_b^T\zeta$ given (so ζζᵀW = ζ vᵀ), masked to the diagonal if need be."""
+        dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
+        return dW * eye_like(dW) if c.diagonal else dW
 
     def step_weights(self, W, zetas, e, dt) -> tuple[Array, ...]:
         r"""$\hat W_{k+1}$ from $\hat W_k$ by the `weight_rule` (module docstring)."""
@@ -309,9 +311,7 @@ class AdaptiveElement(eqx.Module):
             b = c.gamma * self._inv_mu(c)
             if c.diagonal:
                 if self.weight_rule == "euler":
-                    v = vecmat(z, Wb)
-                    dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
-                    new = Wb + dt * (dW * eye_like(dW))
+                    new = Wb + dt * self._derivative(c, Wb, z, e, vecmat(z, Wb))
                 else:
                     lam = a + b * z**2
                     d = jnp.exp(-lam * dt) * diagonal(Wb) + c.gamma * dt * _phi1(lam * dt) * z * e
@@ -321,9 +321,8 @@ class AdaptiveElement(eqx.Module):
                 continue
             v = vecmat(z, Wb)  # ζᵀW, so ζζᵀW = ζ vᵀ
             if self.weight_rule == "euler":
+                out.append(Wb + dt * self._derivative(c, Wb, z, e, v))
                 q = e - self._inv_mu(c) * v
-                dW = c.gamma * (z[:, None] * q[None, :] - c.sigma * Wb)
-                out.append(Wb + dt * dW)
                 # every intermediate of W + dt γ(ζqᵀ − σW) (σW, ζqᵀ, their γ- and dt-multiples)
                 # is bounded entrywise by (1 + σ + γσ + dtγσ)|W| + (1 + γ + dtγ)|ζ||q|
                 g = jnp.abs(c.gamma)

@@ -303,8 +303,7 @@ def _init(system: ClosedLoop, key):
     y0 = system.plant.output(system.x0)
     u_prev0 = jnp.zeros((m,), dtype)
     if a is not None and a.delay_line is not None:
-        rec0 = a.ring_record(y0, u_prev0)
-        buf = jnp.broadcast_to(rec0, (a.delay_line.n_buf, rec0.shape[0]))
+        buf = a.delay_line.fill(a.ring_record(y0, u_prev0))
     else:
         buf = jnp.zeros((0, 0), dtype)
     W = a.init_weights(dtype) if a is not None else ()
@@ -444,8 +443,8 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     # (the ring is frozen separately, below)
     v = _noise(system, key, k + 1, y)
     new = _Carry(s=s, xhat=xhat, W=W, yf=yf, buf=c.buf, u_prev=u, xm=xm, v=v, metrics=new_metrics)
-    # (reductions over the leading axes only, written out: trailing axes are a batch,
-    # `jaxmrac._ops`). max|s| < bound is False for a NaN or an infinity in s too.
+    # (reductions over the leading axes only: trailing axes are a batch, `jaxmrac._ops`).
+    # max|s| < bound is False for a NaN or an infinity in s too.
     ok = max0(jnp.abs(s)) < system.divergence_bound
     ok = ok & all_finite(xhat) & all_finite(u)
     # the tracking error belongs to sample k (t_k), the state bound to the new state (t_k + dt)
@@ -483,8 +482,7 @@ def _step(system: ClosedLoop, consts: _Consts, key, k, c: _Carry):
     )
     # one row per run in a batch-trailing layout, also for what all runs share (t, a shared r)
     batch = mt.ise.shape
-    if batch:
-        nb = len(batch)
-        rec = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, x.shape[: x.ndim - nb] + batch)
-                                     if x.ndim >= nb else jnp.broadcast_to(x, batch), rec)  # fmt: skip
+    if batch:  # every leaf is (*event, *batch or 1s) but t, a scalar
+        event = lambda x: x.shape[: x.ndim - len(batch)] if x.ndim else ()
+        rec = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, event(x) + batch), rec)
     return out, rec
