@@ -235,8 +235,14 @@ C2 = np.array([[1.0, 0.0]])
         (lambda: place(A2, [[1.0], [0.0]], [-1.0, -1.0]), r"not controllable"),
         (lambda: observer_gain(A2, [[0.0, 1.0]], [-1.0, -1.0]), r"\(C, A\) is not observable"),
         (lambda: observer_gain(A2, np.ones((1, 3)), [-1.0, -2.0]), r"C must have 2 columns"),
-        (lambda: observer_gain_kappa(A2, B2, C2, [[2.0, 2.0]], 0.0), r"kappa must be positive"),
-        (lambda: observer_gain_kappa(A2, B2, C2, [[2.0, 2.0]], np.nan), r"kappa must be positive"),
+        (
+            lambda: observer_gain_kappa(A2, B2, C2, [[2.0, 2.0]], 0.0),
+            r"kappa must be a finite number > 0",
+        ),
+        (
+            lambda: observer_gain_kappa(A2, B2, C2, [[2.0, 2.0]], np.nan),
+            r"kappa must be a finite number > 0",
+        ),
         (lambda: observer_gain_kappa(A2, B2, C2, [[2.0, 2.0, 1.0]], 2.0), r"Kx must have shape"),
         (lambda: observer_gain_kappa(A2, B2, C2, [[-2.0, 2.0]], 2.0), r"A - B Kx .* Hurwitz"),
         (lambda: lyap(A2, np.eye(3)), r"Q must have shape \(2, 2\)"),

@@ -13,7 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._linear import _as_matrix, _check_positive_scalar, _check_psd, _check_square
+from .. import _validate
+from ._linear import _as_matrix, _check_positive_scalar, _check_psd, _system
 
 __all__ = ["UltimateBounds", "ultimate_bounds", "theorem_431_c"]
 
@@ -49,13 +50,7 @@ class UltimateBounds(NamedTuple):
 
 
 def _nonneg(x, name: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real scalar, got {x!r}") from None
-    if not math.isfinite(v) or v < 0.0:
-        raise ValueError(f"{name} must be non-negative and finite, got {v}")
-    return v
+    return _validate.number(name, x, "nonnegative")
 
 
 def ultimate_bounds(
@@ -112,12 +107,8 @@ def ultimate_bounds(
     Returns:
         `UltimateBounds` (a NamedTuple of floats).
     """
-    P = _as_matrix(P, "P")
-    n = _check_square(P, "P")
+    n, P, B = _system("P", P, rows=[("B", B)])
     P = _check_psd(P, "P", strict=True)
-    B = _as_matrix(B, "B")
-    if B.shape[0] != n:
-        raise ValueError(f"B must have {n} rows (as P), got shape {B.shape}")
     Q0 = _as_matrix(Q0, "Q0")
     if Q0.shape != (n, n):
         raise ValueError(f"Q0 must have shape {(n, n)} (as P), got {Q0.shape}")
@@ -183,12 +174,8 @@ def theorem_431_c(Q0, N, Lambda, mu, *, tight=False) -> float:
     Returns:
         c as a float; Theorem 4.3.1 needs c > 0.
     """
-    Q0 = _as_matrix(Q0, "Q0")
-    n = _check_square(Q0, "Q0")
+    n, Q0, N = _system("Q0", Q0, rows=[("N", N)])
     Q0 = _check_psd(Q0, "Q0", strict=True)
-    N = _as_matrix(N, "N")
-    if N.shape[0] != n:
-        raise ValueError(f"N must have {n} rows (as Q0), got shape {N.shape}")
     m = N.shape[1]
     lam = np.asarray(Lambda, dtype=np.float64)
     if lam.ndim == 0:

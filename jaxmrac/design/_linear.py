@@ -14,6 +14,8 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from .. import _validate
+
 __all__ = ["lqr", "lqe", "place", "observer_gain", "observer_gain_kappa", "lyap"]
 
 # Relative tolerance of the symmetry and definiteness checks. Matrices built by hand or from
@@ -58,6 +60,34 @@ def _check_square(a: np.ndarray, name: str) -> int:
     return a.shape[0]
 
 
+def _system(name: str, A, *, rows=(), cols=()):
+    """The prologue of every design function: `A` as a finite square float64 matrix and the
+    matrices that must have as many rows (`rows`, e.g. B, G) or columns (`cols`, e.g. C) as it.
+
+    Arguments:
+        name: `A`'s name in the caller ("A", "Ae", "P", ...), for the messages.
+        A: the square matrix.
+        rows, cols: `(name, matrix)` pairs.
+
+    Returns:
+        `(n, A, *rows, *cols)` as float64 arrays, in the order given.
+    """
+    A = _as_matrix(A, name)
+    n = _check_square(A, name)
+    out = [A]
+    for other, x in rows:
+        a = _as_matrix(x, other)
+        if a.shape[0] != n:
+            raise ValueError(f"{other} must have {n} rows (as {name}), got shape {a.shape}")
+        out.append(a)
+    for other, x in cols:
+        a = _as_matrix(x, other)
+        if a.ndim != 2 or a.shape[1] != n:
+            raise ValueError(f"{other} must have {n} columns (as {name}), got shape {a.shape}")
+        out.append(a)
+    return (n, *out)
+
+
 def _check_shape(a: np.ndarray, shape: tuple[int, int], name: str, hint: str = "") -> None:
     if a.shape != shape:
         extra = f" ({hint})" if hint else ""
@@ -99,13 +129,7 @@ def _check_hurwitz(a: np.ndarray, name: str, what: str = "") -> None:
 
 
 def _check_positive_scalar(x, name: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real scalar, got {x!r}") from None
-    if not np.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be positive and finite, got {v}")
-    return v
+    return _validate.number(name, x)
 
 
 def _as_poles(poles, n: int, name: str = "poles") -> np.ndarray:
@@ -163,11 +187,7 @@ def lqr(A, B, Q, R, N=None):
             stabilising solution ((A, B) not stabilisable / (Q, A) has unobservable modes on the
             imaginary axis).
     """
-    A = _as_matrix(A, "A")
-    n = _check_square(A, "A")
-    B = _as_matrix(B, "B")
-    if B.shape[0] != n:
-        raise ValueError(f"B must have {n} rows (as A), got shape {B.shape}")
+    n, A, B = _system("A", A, rows=[("B", B)])
     m = B.shape[1]
     Q = _as_matrix(Q, "Q")
     _check_shape(Q, (n, n), "Q", "as A")
@@ -219,16 +239,8 @@ def lqe(A, G, C, QN, RN, NN=None):
     Raises:
         ValueError: bad shapes or entries, or no stabilising solution ((C, A) not detectable).
     """
-    A = _as_matrix(A, "A")
-    n = _check_square(A, "A")
-    G = _as_matrix(G, "G")
-    if G.shape[0] != n:
-        raise ValueError(f"G must have {n} rows (as A), got shape {G.shape}")
-    k = G.shape[1]
-    C = _as_matrix(C, "C")
-    if C.shape[1] != n:
-        raise ValueError(f"C must have {n} columns (as A), got shape {C.shape}")
-    p = C.shape[0]
+    n, A, G, C = _system("A", A, rows=[("G", G)], cols=[("C", C)])
+    k, p = G.shape[1], C.shape[0]
     QN = _as_matrix(QN, "QN")
     _check_shape(QN, (k, k), "QN", "k x k, k = number of columns of G")
     QN = _check_psd(QN, "QN", strict=False)
@@ -302,11 +314,7 @@ def place(A, B, poles):
         ValueError: bad shapes or entries, poles not closed under conjugation, (A, B) not
             controllable, or a pole repeated more than rank(B) times.
     """
-    A = _as_matrix(A, "A")
-    n = _check_square(A, "A")
-    B = _as_matrix(B, "B")
-    if B.shape[0] != n:
-        raise ValueError(f"B must have {n} rows (as A), got shape {B.shape}")
+    n, A, B = _system("A", A, rows=[("B", B)])
     p = _as_poles(poles, n)
     p = np.where(np.abs(p.imag) <= 1e-10 * max(1.0, float(np.max(np.abs(p)))), p.real, p)
     repeated = len(np.unique(np.round(p, 10))) < n
@@ -333,11 +341,7 @@ def observer_gain(A, C, poles):
     Returns:
         L: observer gain, (n, p).
     """
-    A = _as_matrix(A, "A")
-    n = _check_square(A, "A")
-    C = _as_matrix(C, "C")
-    if C.shape[1] != n:
-        raise ValueError(f"C must have {n} columns (as A), got shape {C.shape}")
+    _, A, C = _system("A", A, cols=[("C", C)])
     try:
         return place(A.T, C.T, poles).T
     except ValueError as err:
@@ -364,11 +368,7 @@ def observer_gain_kappa(A, B, C, Kx, kappa):
     Returns:
         L: observer gain, (n, p), with $\mathrm{eig}(A - L C) = \kappa\,\mathrm{eig}(A - B K_x)$.
     """
-    A = _as_matrix(A, "A")
-    n = _check_square(A, "A")
-    B = _as_matrix(B, "B")
-    if B.shape[0] != n:
-        raise ValueError(f"B must have {n} rows (as A), got shape {B.shape}")
+    n, A, B = _system("A", A, rows=[("B", B)])
     Kx = _as_matrix(Kx, "Kx")
     _check_shape(Kx, (B.shape[1], n), "Kx", "m x n")
     kappa = _check_positive_scalar(kappa, "kappa")
@@ -399,8 +399,7 @@ def lyap(A, Q):
     Raises:
         ValueError: bad shapes or entries, Q not symmetric, or the equation singular.
     """
-    A = _as_matrix(A, "A")
-    n = _check_square(A, "A")
+    n, A = _system("A", A)
     Q = _as_matrix(Q, "Q")
     _check_shape(Q, (n, n), "Q", "as A")
     Q = _check_symmetric(Q, "Q")

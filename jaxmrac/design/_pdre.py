@@ -47,7 +47,7 @@ from ._linear import (
     _check_positive_scalar,
     _check_psd,
     _check_shape,
-    _check_square,
+    _system,
     lyap,
 )
 
@@ -63,11 +63,7 @@ _X1_COND_MAX = 1e12
 
 
 def _validate(Ae, B, Ce, Q0):
-    Ae = _as_matrix(Ae, "Ae")
-    n = _check_square(Ae, "Ae")
-    B = _as_matrix(B, "B")
-    if B.shape[0] != n:
-        raise ValueError(f"B must have {n} rows (as Ae), got shape {B.shape}")
+    n, Ae, B = _system("Ae", Ae, rows=[("B", B)])
     m = B.shape[1]
     Ce = _as_matrix(Ce, "Ce")
     _check_shape(Ce, (m, n), "Ce", "m x n with Ce = M C, m = number of columns of B")
@@ -358,14 +354,7 @@ def optimal_output_map(C, B, Ae, Q0):
     Returns:
         M0: (m, p); use $C_e = M_0 C$.
     """
-    Ae = _as_matrix(Ae, "Ae")
-    n = _check_square(Ae, "Ae")
-    C = _as_matrix(C, "C")
-    if C.shape[1] != n:
-        raise ValueError(f"C must have {n} columns (as Ae), got shape {C.shape}")
-    B = _as_matrix(B, "B")
-    if B.shape[0] != n:
-        raise ValueError(f"B must have {n} rows (as Ae), got shape {B.shape}")
+    n, Ae, B, C = _system("Ae", Ae, rows=[("B", B)], cols=[("C", C)])
     Q0 = _as_matrix(Q0, "Q0")
     _check_shape(Q0, (n, n), "Q0", "as Ae")
     Q0 = _check_psd(Q0, "Q0", strict=True)

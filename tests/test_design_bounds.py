@@ -81,12 +81,12 @@ def test_ultimate_bounds_grow_as_mu_shrinks():
 @pytest.mark.parametrize(
     "override, match",
     [
-        ({"sigma": 0.0}, r"sigma must be positive"),
-        ({"gamma_w": -1.0}, r"gamma_w must be positive"),
-        ({"mu": np.nan}, r"mu must be positive and finite"),
-        ({"W_bar": -1.0}, r"W_bar must be non-negative"),
-        ({"c3": 0.0}, r"c3 must be positive"),
-        ({"b_d": np.inf}, r"b_d must be non-negative and finite"),
+        ({"sigma": 0.0}, r"sigma must be a finite number > 0"),
+        ({"gamma_w": -1.0}, r"gamma_w must be a finite number > 0"),
+        ({"mu": np.nan}, r"mu must be a finite number > 0"),
+        ({"W_bar": -1.0}, r"W_bar must be a finite number >= 0"),
+        ({"c3": 0.0}, r"c3 must be a finite number > 0"),
+        ({"b_d": np.inf}, r"b_d must be a finite number >= 0"),
     ],
 )
 def test_ultimate_bounds_bad_scalars(override, match):
@@ -158,7 +158,7 @@ def test_c_lambda_forms_agree_and_worst_case_is_upper_bound():
         ((np.eye(2), np.ones((2, 2)), [1.0, 1.0, 1.0], 1.0), r"Lambda must be a scalar"),
         ((np.eye(2), np.ones((2, 2)), np.eye(3), 1.0), r"Lambda must have shape \(2, 2\)"),
         ((np.eye(2), np.ones((2, 1)), -1.0, 1.0), r"Lambda entries must be positive"),
-        ((np.eye(2), np.ones((2, 1)), 1.5, 0.0), r"mu must be positive"),
+        ((np.eye(2), np.ones((2, 1)), 1.5, 0.0), r"mu must be a finite number > 0"),
         ((-np.eye(2), np.ones((2, 1)), 1.5, 1.0), r"Q0 must be symmetric positive definite"),
     ],
 )

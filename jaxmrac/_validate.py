@@ -1,0 +1,64 @@
+"""One checker for the ranges of numbers given to jaxmrac (gains, time constants, PSDs, Λ).
+
+Values are checked where they are concrete; under a transform (`jit`, `vmap`, `grad`) they are
+tracers and the check is skipped: the simulation then flags and freezes what goes wrong.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: the ranges `check` knows, as (test, words for the message)
+RANGES = {
+    "positive": (lambda v: v > 0, "> 0"),
+    "nonnegative": (lambda v: v >= 0, ">= 0"),
+    "real": (lambda v: np.ones_like(v, dtype=bool), "real"),
+}
+
+
+def concrete(x) -> np.ndarray | None:
+    """`x` as a float64 NumPy array, or None if it is a tracer (or not numeric)."""
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except Exception:  # a tracer, or something that is not a number
+        return None
+
+
+def check(name: str, x, range_: str = "positive", *, finite: bool = True, what: str = ""):
+    """Raise a `ValueError` naming `name` if a concrete `x` (scalar or array) is out of range.
+
+    Arguments:
+        name: the argument's name, as the user wrote it.
+        x: the value (a tracer is not checked).
+        range_: ``"positive"`` (> 0), ``"nonnegative"`` (>= 0) or ``"real"``.
+        finite: also require every entry to be finite (``mu = inf`` switches a term off, so
+            some arguments allow it).
+        what: what the number is, for the message (e.g. "the filter time constant of (3.2)").
+
+    Returns:
+        `x` as a NumPy array, or None for a tracer.
+    """
+    v = concrete(x)
+    if v is None:
+        return None
+    test, words = RANGES[range_]
+    ok = test(v) & (np.isfinite(v) if finite else ~np.isnan(v))
+    if not np.all(ok):
+        need = ("a finite number " if finite else "a number ") + words
+        if range_ == "real":
+            need = "finite" if finite else "not NaN"
+        extra = f" ({what})" if what else ""
+        got = v.item() if v.ndim == 0 else v.tolist()
+        raise ValueError(f"{name} must be {need}{extra}, got {got!r}")
+    return v
+
+
+def number(name: str, x, range_: str = "positive", *, finite: bool = True, what: str = ""):
+    """`x` as a Python float, checked as by `check` (and required to be a concrete scalar)."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        extra = f" ({what})" if what else ""
+        raise ValueError(f"{name} must be a real number{extra}, got {x!r}") from None
+    check(name, v, range_, finite=finite, what=what)
+    return v
