@@ -1,8 +1,8 @@
 """Plain-loop baselines of the wing-rock closed loop (thesis §2.4), independent of jaxmrac.
 
-The same sampled-data semantics as `jaxmrac.simulate` (DESIGN.md §3), written out by hand:
+The same sampled-data semantics as `jaxmrac.simulate` (docs/architecture.md), written out by hand:
 delay-line adaptive law (2.23) with the basis (2.72), forward-Euler observer and weights, RK4
-plant with `u` held. Used (1) by `tests/test_reference_loop.py` as an independent reference for
+plant with `u` held. Used (1) by `tests/test_sim_reference_loop.py` as an independent reference for
 the trajectory and (2) by `benchmarks/bench_wing_rock.py` as the NumPy and Numba speed baselines.
 
 All gains are taken as arguments so the loops do not import jaxmrac.

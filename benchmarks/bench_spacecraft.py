@@ -19,7 +19,7 @@ Rows, all in this one process:
   that the time ratio can be read against the arithmetic ratio.
 
 By default the XLA:CPU flag that compiles the scan as one kernel is set through
-`jaxmrac.configure_cpu` (DESIGN.md §6; one host device per core, the batch sharded over
+`jaxmrac.configure_cpu` (docs/performance.md; one host device per core, the batch sharded over
 them); `--no-flag` measures without it.
 """
 
@@ -183,7 +183,7 @@ def parts(jm, sc, wr, make_wr, scales, make_sc, lams, keys, T, timed, repeat, B=
 
     def zeta_w(c, W):  # ζᵀW, ζ changing so that nothing is hoisted
         z, acc = c
-        return z * 0.9999, acc + jm._ops.vecmat(z, W)
+        return z * 0.9999, acc + jm.ops.vecmat(z, W)
 
     def update(c, z):  # αW + ζcᵀ with c changing (not read from W: that would copy W)
         W, col = c
@@ -227,12 +227,12 @@ def step_work(system):
     """(flops, transcendentals) of one compiled closed-loop step of `system` (one run)."""
     import jax
 
-    from jaxmrac.sim import simulate as _  # noqa: F401  (the module, for its step)
+    from jaxmrac.sim import _kernel  # (private: the step itself, for XLA's cost analysis)
 
-    sim = sys.modules["jaxmrac.sim.simulate"]
     key = jax.random.key(0)
-    carry, consts = sim._init(system, key)
-    step = jax.jit(lambda c, k: sim._step(system, consts, key, k, c)[0])
+    metrics = _kernel.all_metrics({})
+    carry, consts = _kernel.init(system, key, metrics)
+    step = jax.jit(lambda c, k: _kernel.step(system, consts, key, k, c, metrics)[0])
     cost = step.lower(carry, 1).compile().cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     return float(cost.get("flops", 0.0)), float(cost.get("transcendentals", 0.0))

@@ -11,6 +11,7 @@ an adaptive element whose basis takes a tapped delay line of past outputs and in
 
 from . import control as control
 from . import design as design
+from . import ops as ops
 from . import plants as plants
 from . import scenarios as scenarios
 from . import sim as sim
@@ -18,6 +19,7 @@ from ._errors import NoSolutionError as NoSolutionError
 from ._xla import configure_cpu as configure_cpu
 from .sim import ClosedLoop as ClosedLoop
 from .sim import SimulationResult as SimulationResult
+from .sim import compile_batch as compile_batch
 from .sim import simulate as simulate
 from .sim import simulate_batch as simulate_batch
 
@@ -26,11 +28,13 @@ __version__ = "0.1.0"
 __all__ = [
     "control",
     "design",
+    "ops",
     "plants",
     "scenarios",
     "sim",
     "simulate",
     "simulate_batch",
+    "compile_batch",
     "configure_cpu",
     "ClosedLoop",
     "SimulationResult",

@@ -1,4 +1,4 @@
-"""XLA:CPU settings for fast closed-loop simulation (DESIGN.md §6).
+"""XLA:CPU settings for fast closed-loop simulation (measured in `docs/performance.md`).
 
 XLA reads `XLA_FLAGS` once, when JAX first creates its backend, so these settings must be made
 before any computation (or `jax.devices()`) runs: call `configure_cpu` at the top of a script or
@@ -23,21 +23,22 @@ def configure_cpu(
     Arguments:
         n_devices: number of host devices XLA:CPU exposes
             (``--xla_force_host_platform_device_count``). `jaxmrac.sim.simulate_batch` shards a
-            batch over all devices, one per core: the default runtime gains only ~1.4× from a
-            second core, sharding over two host devices gives the full 2× (DESIGN.md §6).
-            Default: the number of CPU cores (`os.cpu_count()`).
+            batch over all devices, one per core: the default runtime uses a second core only
+            in part, sharding over host devices uses it fully. Default: the number of CPU cores
+            (`os.cpu_count()`).
         vector_width: preferred SIMD width in bits (``--xla_cpu_prefer_vector_width``); 512 lets
-            AVX-512 machines use their full width (~1.5× on batched float64 runs). None leaves
-            XLA's default.
+            AVX-512 machines use their full width on batched runs. None leaves XLA's default.
         single_kernel_loops: compile each `lax.scan` over time into one kernel
             (``xla_cpu_small_while_loop_byte_threshold``). Without it XLA:CPU dispatches every
-            fusion of the loop body separately on every step (~2 µs per step), which dominates a
-            single run (16× slower) and small batches.
+            fusion of the loop body separately on every step, which dominates a single run and
+            small batches.
         library_fusions: let XLA:CPU hand dots and reductions to YNNPACK
             (``--xla_cpu_experimental_ynn_fusion_type``). Off by default: in a batched
             simulation the plants' small matrix products and the divergence check's reductions
-            became YNNPACK calls, which cannot be part of a single-kernel loop (1.7× slower at
-            N = 256). Large dense products, which YNNPACK speeds up, do not occur in the loop.
+            became YNNPACK calls, which cannot be part of a single-kernel loop. Large dense
+            products, which YNNPACK speeds up, do not occur in the loop.
+
+    The measured effect of each setting is in `docs/performance.md`.
 
     Flags already in `XLA_FLAGS` are kept; those set here replace earlier values of the same
     flag.

@@ -25,7 +25,7 @@ def _parser():
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    # Entry points that reproduce the thesis run in float64 (DESIGN.md §3); the library itself
+    # Entry points that reproduce the thesis run in float64 (docs/architecture.md); the library itself
     # never flips the precision.
     import jax
 

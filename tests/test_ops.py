@@ -1,4 +1,4 @@
-"""The written-out products of `jaxmrac._ops` against the plain formulas (NumPy), for single runs
+"""The written-out products of `jaxmrac.ops` against the plain formulas (NumPy), for single runs
 and batch-trailing shapes, including empty and long (> UNROLL_MAX) inner dimensions."""
 
 import jax
@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxmrac import _ops
+from jaxmrac import ops as _ops
 
 jax.config.update("jax_enable_x64", True)
 

@@ -70,7 +70,7 @@ class Activation(eqx.Module):
 
     def __call__(self, xi: Float[Array, " n"]) -> Float[Array, " s"]:
         r"""$\zeta = [1, \phi(a \odot \xi / s)]$ (also for batch-trailing arrays,
-        `jaxmrac._ops`: ξ `(n, *B)`, leaves `(n, 1)`)."""
+        `jaxmrac.ops`: ξ `(n, *B)`, leaves `(n, 1)`)."""
         return self.with_bias(self.activate(xi))
 
     def activate(self, xi: Float[Array, " n"]) -> Float[Array, " n"]:

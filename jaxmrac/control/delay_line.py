@@ -13,19 +13,33 @@ Storage is one ring buffer of records $(y_k, u_{k-1})$, time-major with shape
 $D$ back from the newest record, so one write and one gather per step suffice and the buffer is
 updated in place inside `lax.scan`. Before $t = 0$ the buffer holds the initial values
 $(y_0, u_{-1})$.
+
+A step **reads before it writes**: `read(state, k, rec)` gives $\xi_k$ from the buffer and the
+new record (tap 0 *is* the new record, every other tap lies a whole multiple of $D$ back, in a
+slot the write does not touch), and `write` stores the record afterwards. The simulation kernel
+writes once per step, after its divergence check, so that freezing a diverged run selects one
+record instead of the whole ring.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from .._ops import compute_once
+from ..ops import compute_once
+
+
+class DelayLineState(NamedTuple):
+    """The ring buffer of records $(y_k, u_{k-1})$, time-major: shape `(n_buf, n_y + n_u)`."""
+
+    buf: Array
 
 
 class DelayLine(eqx.Module):
-    """Static description of a tapped delay line; its buffer lives in the scan carry.
+    """A tapped delay line (2.9): a static description; its buffer is the `DelayLineState`.
 
     Arguments:
         n_y, n_u: output and input dimensions.
@@ -55,42 +69,17 @@ class DelayLine(eqx.Module):
     def n_regressors(self) -> int:
         return self.n_y * self.n_y_taps + self.n_u * self.n_u_taps
 
-    def init(self, y0: Float[Array, " n_y"], u_prev0: Float[Array, " n_u"]) -> Array:
-        """A buffer holding the initial record $(y_0, u_{-1})$ in every slot."""
-        return self.fill(self.record(y0, u_prev0))
-
-    def fill(self, rec: Array) -> Array:
-        """A buffer holding the record `rec` in every slot."""
-        return jnp.broadcast_to(rec, (self.n_buf,) + rec.shape)
-
     def record(self, y: Float[Array, " n_y"], u_prev: Float[Array, " n_u"]) -> Array:
         """The record $(y_k, u_{k-1})$ that sample `k` stores."""
         return jnp.concatenate([y, u_prev])
 
-    def push(self, buf: Array, k: Int[Array, ""], y, u_prev) -> Array:
-        """Write the record $(y_k, u_{k-1})$ of sample `k` into its slot `k mod n_buf`."""
-        return self.write(buf, k, self.record(y, u_prev))
+    def init(self, rec0: Array) -> DelayLineState:
+        """A buffer holding the record `rec0` (the initial $(y_0, u_{-1})$) in every slot."""
+        return DelayLineState(jnp.broadcast_to(rec0, (self.n_buf,) + rec0.shape))
 
-    def write(self, buf: Array, k: Int[Array, ""], rec: Array) -> Array:
-        """Write the record `rec` of sample `k` into its slot `k mod n_buf`."""
-        return buf.at[k % self.n_buf].set(rec.astype(buf.dtype))
-
-    def slot(self, buf: Array, k: Int[Array, ""]) -> Array:
-        """The record held in the slot that sample `k` writes (before it writes)."""
-        return buf[k % self.n_buf]
-
-    def taps(self, buf: Array, k: Int[Array, ""]) -> Float[Array, " n_xi"]:
-        """The regressor $\\xi_k$ of (2.9) read from the buffer after `push` of sample `k`."""
-        return self.regressor(buf, k, self.slot(buf, k))
-
-    def regressor(self, buf: Array, k: Int[Array, ""], rec: Array) -> Float[Array, " n_xi"]:
-        """$\\xi_k$ of (2.9) from the buffer *before* the push of sample `k`, given its record.
-
-        Equal to ``taps(write(buf, k, rec), k)``: tap 0 is the new record itself and every
-        other tap lies a whole multiple of $D$ back, in a slot the write does not touch. Reading
-        first lets `simulate` write the buffer once per step, after its divergence check, so
-        that freezing a diverged run selects one record instead of copying the whole ring.
-        """
+    def read(self, state: DelayLineState, k: Int[Array, ""], rec: Array) -> Float[Array, " n_xi"]:
+        """$\\xi_k$ of (2.9), read *before* the record `rec` of sample `k` is written."""
+        buf = state.buf
         n_taps = max(self.n_y_taps, self.n_u_taps)
         lags = jnp.arange(1, n_taps) * self.delay_samples
         slots = (k - lags) % self.n_buf
@@ -98,7 +87,15 @@ class DelayLine(eqx.Module):
             slots = compute_once(slots)
         older = buf[slots]  # (n_taps - 1, n_y + n_u), newest first
         recs = jnp.concatenate([rec.astype(buf.dtype)[None], older])
-        batch = recs.shape[2:]  # trailing batch axes (`jaxmrac._ops`), () for one run
+        batch = recs.shape[2:]  # trailing batch axes (`jaxmrac.ops`), () for one run
         ys = recs[: self.n_y_taps, : self.n_y].reshape((-1,) + batch)
         us = recs[: self.n_u_taps, self.n_y :].reshape((-1,) + batch)
         return jnp.concatenate([ys, us])
+
+    def write(self, state: DelayLineState, k: Int[Array, ""], rec: Array) -> DelayLineState:
+        """Store the record `rec` of sample `k` in its slot `k mod n_buf`."""
+        return DelayLineState(state.buf.at[k % self.n_buf].set(rec.astype(state.buf.dtype)))
+
+    def slot(self, state: DelayLineState, k: Int[Array, ""]) -> Array:
+        """The record held in the slot that sample `k` writes (before it writes)."""
+        return state.buf[k % self.n_buf]

@@ -27,10 +27,16 @@ Forward Euler is unstable once $\Delta t\,(a + bs) > 2$: the $\hat d_i$ law (4.2
 thesis' spacecraft numbers has $\Delta t\,\gamma_d u_{r_i}^2/\mu = 10$; "zoh" is stable for
 every $\Delta t$ and equals Euler to first order.
 
-The error signal $e$ is either the output error $\tilde y = M(y - C\hat x)$ (2.17), optionally
-filtered by $\tau\dot{\tilde y}_f = -\tilde y_f + \tilde y$ (3.2) (a cascade of `filter_order`
-identical first-order sections), or, for the classical state-feedback MRAC used as a comparison,
-$e = B^T P_m (x - x_m)$ with the full plant state $x$ and reference-model state $x_m$.
+The error signal $e$ comes from `jaxmrac.control.error`: the output error
+$\tilde y = M(y - C\hat x)$ (2.17), optionally filtered (3.2), or, for the classical
+state-feedback MRAC used as a comparison, $e = B^T P_m (x - x_m)$.
+
+The element is an `init`/`step` pair: `step(d, state, inputs, dt)` takes the weights and the
+error filter's state in, and returns them advanced to the next sample together with
+$u_{ad}$ and a status (whether every new weight is finite). Each weight block has a name
+(`Channel.name`: ``"W1"``, ``"W2"``, ``"D"``), which also names its gains as parameters
+(``gamma_W1``, ``sigma_W2``; a one-letter name is lower-cased, ``gamma_d`` for $\hat D$ as
+the thesis writes $\gamma_d$).
 
 Regressor sources of a channel:
   ``"delay_line"``      — $\xi$ of (2.9) (the thesis' method);
@@ -42,30 +48,51 @@ Regressor sources of a channel:
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._ops import abs_sum0, all_finite, diagonal, dot0, eye_like, materialize, vecmat
+from .. import _validate
+from .._params import Parameter, within
+from ..ops import abs_sum0, all_finite, diagonal, dot0, eye_like, materialize, vecmat
 from .basis import Activation
 from .delay_line import DelayLine
+from .error import FilteredError, OutputError, StateError
 
 SOURCES = ("delay_line", "observer_state", "u_x", "u_r", "state")
-ERRORS = ("output", "state")
 WEIGHT_RULES = ("euler", "zoh")
 
 
-class Regressors(NamedTuple):
-    """Everything a basis may read at sample k."""
+class AdaptiveInputs(NamedTuple):
+    """Everything the adaptive element may read at sample k (a channel's `source` names the
+    field its basis reads; the error signal reads `y`, `y_hat`, `state`, `x_m`)."""
 
     delay_line: Array  # ξ of (2.9), or an empty array
-    observer_state: Array
-    u_x: Array
-    u_r: Array
-    state: Array
+    observer_state: Array  # x̂
+    u_x: Array  # K_x x̂
+    u_r: Array  # K_r r
+    state: Array  # the plant's modeled state x
+    y: Array  # the measurement the observer sees
+    y_hat: Array  # C x̂
+    x_m: Array  # the reference model's state
+
+
+class AdaptiveState(NamedTuple):
+    """The weights (one block per channel, in channel order) and the error filter's state."""
+
+    W: tuple
+    error: NamedTuple
+
+
+class AdaptiveOutput(NamedTuple):
+    r"""$u_{ad,k}$, the error $e_k$ as measured (before any filter) and the status: whether
+    every weight of $\hat W_{k+1}$ is finite (`AdaptiveElement.advance`)."""
+
+    u_ad: Array
+    e: Array
+    ok: Array
 
 
 class Channel(eqx.Module):
@@ -73,12 +100,13 @@ class Channel(eqx.Module):
 
     Arguments:
         basis: the `Activation` applied to the regressors of `source`.
-        source: where the regressors come from (see the module docstring).
         gamma: adaptation gain $\gamma_b \ge 0$ (0 switches the block's adaptation off).
         sigma: σ-modification gain $\sigma_b \ge 0$.
+        source: where the regressors come from (see the module docstring).
         diagonal: keep $\hat W_b$ diagonal (the $\hat d_i$ of (4.20)); needs a square block.
         mu_divisor: this channel's $c_\mu$ (None: the element's `mu_divisor`), for laws that mix
             divisors such as (4.59)–(4.61) (2, 2, 1).
+        name: the block's name (default ``"W1"``, ``"W2"``, … by position).
     """
 
     basis: Activation
@@ -87,118 +115,90 @@ class Channel(eqx.Module):
     mu_divisor: Float[Array, ""] | None
     source: str = eqx.field(static=True, default="delay_line")
     diagonal: bool = eqx.field(static=True, default=False)
+    name: str | None = eqx.field(static=True, default=None)
 
-    def __init__(self, basis, gamma, sigma, source="delay_line", diagonal=False, mu_divisor=None):
+    def __init__(
+        self,
+        basis,
+        gamma,
+        sigma,
+        source="delay_line",
+        diagonal=False,
+        mu_divisor=None,
+        name=None,
+    ):
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
-        for name, v in (("gamma", gamma), ("sigma", sigma)):
-            _check_nonnegative(name, v)
+        for arg, v in (("gamma", gamma), ("sigma", sigma)):
+            _validate.check(arg, v, "nonnegative")
         self.basis = basis
         self.gamma = jnp.asarray(gamma, dtype=float)
         self.sigma = jnp.asarray(sigma, dtype=float)
         self.source = source
         self.diagonal = diagonal
         if mu_divisor is not None:
-            _check_positive("mu_divisor", mu_divisor)
+            _validate.check("mu_divisor", mu_divisor)
             mu_divisor = jnp.asarray(mu_divisor, dtype=float)
         self.mu_divisor = mu_divisor
+        if name is not None and not (isinstance(name, str) and name.isidentifier()):
+            raise ValueError(f"name must be an identifier such as 'W1', got {name!r}")
+        self.name = name
 
-    def regressor(self, reg: Regressors) -> Array:
-        return getattr(reg, self.source)
+    def regressor(self, inputs: AdaptiveInputs) -> Array:
+        return getattr(inputs, self.source)
+
+    @property
+    def gain_suffix(self) -> str:
+        """The suffix of this block's gain names: its name, lower-cased if one letter."""
+        return self.name.lower() if len(self.name) == 1 else self.name
 
 
 class AdaptiveElement(eqx.Module):
     r"""The adaptive augmentation: channels, error signal and the μ-term shared by all laws.
 
     Arguments:
-        channels: tuple of `Channel`.
-        M: output map $M$ of (2.17), shape `(m, p)` (used when ``error="output"``).
+        channels: tuple of `Channel`; unnamed ones are named ``"W1"``, ``"W2"``, … by position.
+        error: the error signal (`jaxmrac.control.error`): `OutputError(M)`, `StateError(E)`
+            or a `FilteredError`; an array is read as the output map $M$ of `OutputError`.
         mu: the μ of (2.23)/(2.24), $0 < \mu < \bar\mu$; ``jnp.inf`` removes the μ-term.
         mu_divisor: $c_\mu$ in $\zeta\zeta^T/(c_\mu\mu)$: 2 for (2.23), (3.1), (4.59)–(4.60);
             1 for (4.18)–(4.20) as printed.
-        tau: filter time constant τ of (3.2) (only used when ``filter_order > 0``).
-        filter_order: 0 for the unfiltered law (2.23); n ≥ 1 for n cascaded first-order filters.
         delay_line: the `DelayLine` feeding ``"delay_line"`` channels (None if none uses it).
-        error: ``"output"`` for $\tilde y = M(y - C\hat x)$; ``"state"`` for $B^TP_m(x - x_m)$.
-        error_map: $B^TP_m$, shape `(m, n_x)`, for ``error="state"``.
         adapt: False freezes all weights at zero (the nominal controller alone).
         weight_rule: ``"euler"`` or ``"zoh"`` (module docstring).
     """
 
     channels: tuple[Channel, ...]
-    M: Float[Array, "m p"]
+    error: OutputError | StateError | FilteredError
     mu: Float[Array, ""]
     mu_divisor: Float[Array, ""]
-    tau: Float[Array, ""]
-    error_map: Float[Array, "m n_x"] | None
-    filter_order: int = eqx.field(static=True)
     delay_line: DelayLine | None = eqx.field(default=None)
-    error: str = eqx.field(static=True, default="output")
     adapt: bool = eqx.field(static=True, default=True)
     weight_rule: str = eqx.field(static=True, default="euler")
 
     def __init__(
         self,
         channels,
-        M,
+        error,
         mu,
         *,
         mu_divisor=2.0,
-        tau=0.0,
-        filter_order=0,
         delay_line=None,
-        error="output",
-        error_map=None,
         adapt=True,
         weight_rule="euler",
     ):
-        self.channels = tuple(channels)
-        if not self.channels:
+        channels = tuple(channels)
+        if not channels:
             raise ValueError("channels must hold at least one Channel")
-        self.M = jnp.atleast_2d(jnp.asarray(M, dtype=float))
-        mu_ = float(mu) if _concrete(mu) else None
-        if mu_ is not None and not mu_ > 0:
-            raise ValueError(f"mu must be > 0 (0 < mu < mu_bar of Lemma 2.2.1), got {mu_}")
-        _check_positive("mu_divisor", mu_divisor)
+        self.channels = _named(channels)
+        if not isinstance(error, (OutputError, StateError, FilteredError)):
+            error = OutputError(error)
+        self.error = error
+        _validate.check("mu", mu, finite=False, what="0 < mu < mu_bar of Lemma 2.2.1")
+        _validate.check("mu_divisor", mu_divisor)
         self.mu = jnp.asarray(mu, dtype=float)
         self.mu_divisor = jnp.asarray(mu_divisor, dtype=float)
-        if filter_order < 0 or int(filter_order) != filter_order:
-            raise ValueError(f"filter_order must be a non-negative int, got {filter_order!r}")
-        if filter_order > 0 and _concrete(tau) and not float(tau) > 0:
-            raise ValueError(f"tau must be > 0 for the filtered law (3.1)-(3.2), got {tau}")
-        self.tau = jnp.asarray(tau, dtype=float)
-        self.filter_order = int(filter_order)
-        if error not in ERRORS:
-            raise ValueError(f"error must be one of {ERRORS}, got {error!r}")
-        if error == "state" and error_map is None:
-            raise ValueError("error='state' needs error_map = B^T P_m of shape (m, n_x)")
-        self.error = error
-        self.error_map = None if error_map is None else jnp.asarray(error_map, dtype=float)
-        uses_dl = any(c.source == "delay_line" for c in self.channels)
-        if uses_dl and delay_line is None:
-            raise ValueError("a 'delay_line' channel needs delay_line=DelayLine(...)")
-        if delay_line is not None and uses_dl:
-            n_sig = delay_line.n_y + delay_line.n_u
-            dl_channels = [c for c in self.channels if c.source == "delay_line"]
-            for c in dl_channels:
-                if c.basis.n_inputs not in (delay_line.n_regressors, n_sig):
-                    raise ValueError(
-                        f"delay-line basis has {c.basis.n_inputs} inputs but the delay line "
-                        f"gives {delay_line.n_regressors} regressors "
-                        f"(n_y*n_y_taps + n_u*n_u_taps) from {n_sig} signals (n_y + n_u); "
-                        f"give one potential per regressor, or one per signal"
-                    )
-            per_signal = n_sig != delay_line.n_regressors
-            if (
-                len(dl_channels) > 1
-                and per_signal
-                and any(c.basis.n_inputs == n_sig for c in dl_channels)
-            ):
-                raise ValueError(
-                    "only a single delay-line channel may give one potential per signal (its "
-                    "activations are what the delay line stores); give the others one per "
-                    "regressor"
-                )
+        _check_delay_line(self.channels, delay_line)
         self.delay_line = delay_line
         self.adapt = adapt
         if weight_rule not in WEIGHT_RULES:
@@ -207,7 +207,34 @@ class AdaptiveElement(eqx.Module):
 
     @property
     def m(self) -> int:
-        return self.M.shape[0]
+        return self.error.m
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The weight blocks' names, in channel order."""
+        return tuple(c.name for c in self.channels)
+
+    def parameters(self) -> dict[str, Parameter]:
+        """μ, each block's γ and σ (``gamma_W1``, …; ``gamma``/``sigma`` name the first block),
+        the output map ``M`` and the filter's ``tau`` where there is one."""
+        out = {"mu": Parameter(lambda a: a.mu, "positive", "μ of (2.23)-(2.24)", finite=False)}
+        for j, c in enumerate(self.channels):
+            ch = lambda a, j=j: a.channels[j]
+            s = c.gain_suffix
+            out[f"gamma_{s}"] = Parameter(lambda a, ch=ch: ch(a).gamma, "nonnegative",
+                                          f"adaptation gain of block {c.name}")  # fmt: skip
+            out[f"sigma_{s}"] = Parameter(lambda a, ch=ch: ch(a).sigma, "nonnegative",
+                                          f"σ-modification gain of block {c.name}")  # fmt: skip
+        s0 = self.channels[0].gain_suffix
+        out["gamma"] = out[f"gamma_{s0}"]._replace(doc=f"γ (block {self.channels[0].name})")
+        out["sigma"] = out[f"sigma_{s0}"]._replace(doc=f"σ (block {self.channels[0].name})")
+        err, get = self.error, (lambda a: a.error)
+        if isinstance(err, FilteredError):
+            out["tau"] = Parameter(lambda a: a.error.tau, "positive", "filter time constant (3.2)")
+            err, get = err.error, (lambda a: a.error.error)
+        if isinstance(err, OutputError):
+            out.update(within({"M": Parameter(lambda e: e.M, "real", "output map M (2.17)")}, get))
+        return out
 
     @property
     def cached_channel(self) -> int | None:
@@ -235,7 +262,7 @@ class AdaptiveElement(eqx.Module):
                 return i
         return None
 
-    def ring_record(self, y, u_prev):
+    def record(self, y, u_prev):
         r"""What the delay line stores for sample k: $(y_k, u_{k-1})$, activated if a channel
         gives one potential per signal (`cached_channel`)."""
         rec = self.delay_line.record(y, u_prev)
@@ -245,6 +272,14 @@ class AdaptiveElement(eqx.Module):
     def init_weights(self, dtype=float) -> tuple[Array, ...]:
         return tuple(jnp.zeros((self.n_basis(j), self.m), dtype) for j in range(len(self.channels)))
 
+    def init(self, dtype=float) -> AdaptiveState:
+        """Zero weights, and the error filter at rest."""
+        return AdaptiveState(self.init_weights(dtype), self.error.init(dtype))
+
+    def discretise(self, dt: float):
+        """What the step needs of the sample period: the error filter's pole, if any."""
+        return self.error.discretise(dt)
+
     def n_basis(self, j: int) -> int:
         r"""The number of basis functions of channel `j` (rows of $\hat W_j$)."""
         c = self.channels[j]
@@ -252,21 +287,40 @@ class AdaptiveElement(eqx.Module):
             return self.delay_line.n_regressors + int(c.basis.bias)
         return c.basis.n_basis
 
-    def bases(self, reg: Regressors) -> tuple[Array, ...]:
-        r"""$\zeta_b$ of every channel; ``reg.delay_line`` holds activated taps for the
-        `cached_channel` (read from a delay line of `ring_record`s)."""
+    def bases(self, inputs: AdaptiveInputs) -> tuple[Array, ...]:
+        r"""$\zeta_b$ of every channel; ``inputs.delay_line`` holds activated taps for the
+        `cached_channel` (read from a delay line of `record`s)."""
         i = self.cached_channel
         return tuple(
-            c.basis.with_bias(reg.delay_line) if j == i else c.basis(c.regressor(reg))
+            c.basis.with_bias(inputs.delay_line) if j == i else c.basis(c.regressor(inputs))
             for j, c in enumerate(self.channels)
         )
 
     def output(self, W, zetas) -> Array:
         r"""$u_{ad} = \sum_b \hat W_b^T\zeta_b$ (2.15), (4.10)."""
-        # ζᵀW written out as multiply-adds (`jaxmrac._ops`): a dot or a multiply-reduce is a
-        # separate, unvectorised operation in the batched loop on XLA:CPU (DESIGN.md §6).
-        # (`advance` computes the same products; XLA computes them once.)
+        # ζᵀW written out as multiply-adds (`jaxmrac.ops`); `advance` computes the same
+        # products, and XLA computes them once
         return sum(vecmat(z, Wb) for Wb, z in zip(W, zetas))
+
+    def step(self, d, state: AdaptiveState, inputs: AdaptiveInputs, dt: float):
+        r"""`(state, AdaptiveOutput)` of sample k: $u_{ad,k}$ from $\hat W_k$, the error (and
+        its filter) advanced, and $\hat W_{k+1}$ by the `weight_rule`.
+
+        Arguments:
+            d: `discretise(dt)`, computed once.
+            state: the `AdaptiveState` of sample k.
+            inputs: the `AdaptiveInputs` of sample k.
+            dt: the sample period (static).
+        """
+        # the bases and the law's error are computed once per step in a batch-trailing layout
+        zetas = tuple(materialize(z, 1) for z in self.bases(inputs))
+        u_ad = self.output(state.W, zetas)
+        err, e, e_law = self.error.step(d, state.error, inputs)
+        e_law = materialize(e_law, 1)
+        if not self.adapt:
+            return AdaptiveState(state.W, err), AdaptiveOutput(jnp.zeros_like(u_ad), e, True)
+        W, ok = self.advance(state.W, zetas, e_law, dt)
+        return AdaptiveState(W, err), AdaptiveOutput(u_ad, e, ok)
 
     def _inv_mu(self, c: Channel):
         r"""$1/(c_\mu\mu)$ for channel `c`."""
@@ -301,10 +355,9 @@ class AdaptiveElement(eqx.Module):
         same bound with $\alpha = 1 + \sigma(1 + \gamma + \Delta t\gamma)$,
         $c = (1 + \gamma + \Delta t\gamma)q$ covers each of its intermediates. `ok` is the
         bound below `finfo.max / 2**16` (False for a NaN anywhere): it needs the old weights,
-        which were finite, and small vectors, not a second pass over the new weights (that pass
-        and the select on it made the spacecraft's 49 × 3 step 2.2× slower batched). So
-        weights within 2¹⁶ of the largest float count as diverged. Diagonal channels are
-        checked entry by entry.
+        which were finite, and small vectors, not a second pass over the new weights (which
+        would cost a pass and a select over every weight per step). So weights within 2¹⁶ of
+        the largest float count as diverged. Diagonal channels are checked entry by entry.
         """
         out, ok = [], True
         for c, Wb, z in zip(self.channels, W, zetas):
@@ -338,12 +391,53 @@ class AdaptiveElement(eqx.Module):
                 alpha = materialize(decay, 0)
                 out.append(alpha * Wb + z[:, None] * col[None, :])
             bound = jnp.abs(alpha) * abs_sum0(Wb) + abs_sum0(z) * jnp.abs(col)
-            # (row by row, not max0: a reduce over the rows became the loop the chains above
-            # ran in, unvectorised: 1.5x slower batched)
+            # (row by row, not max0: a reduce over the rows would become the loop that the
+            # chains above run in, unvectorised)
             below = bound < jnp.finfo(Wb.dtype).max / 2**16
             for j in range(below.shape[0]):
                 ok = ok & below[j]
         return tuple(out), ok
+
+
+def _named(channels):
+    """`channels` with the unnamed ones named ``"W1"``, ``"W2"``, … by position; names unique."""
+    import dataclasses
+
+    out = tuple(
+        c if c.name is not None else dataclasses.replace(c, name=f"W{j + 1}")
+        for j, c in enumerate(channels)
+    )
+    names = [c.name for c in out]
+    if len(set(names)) != len(names):
+        raise ValueError(f"channel names must be unique, got {names}")
+    suffixes = [c.gain_suffix for c in out]
+    if len(set(suffixes)) != len(suffixes):
+        raise ValueError(f"channel names must differ in more than case, got {names}")
+    return out
+
+
+def _check_delay_line(channels, delay_line):
+    uses_dl = any(c.source == "delay_line" for c in channels)
+    if uses_dl and delay_line is None:
+        raise ValueError("a 'delay_line' channel needs delay_line=DelayLine(...)")
+    if delay_line is None or not uses_dl:
+        return
+    n_sig = delay_line.n_y + delay_line.n_u
+    dl_channels = [c for c in channels if c.source == "delay_line"]
+    for c in dl_channels:
+        if c.basis.n_inputs not in (delay_line.n_regressors, n_sig):
+            raise ValueError(
+                f"delay-line basis has {c.basis.n_inputs} inputs but the delay line "
+                f"gives {delay_line.n_regressors} regressors "
+                f"(n_y*n_y_taps + n_u*n_u_taps) from {n_sig} signals (n_y + n_u); "
+                f"give one potential per regressor, or one per signal"
+            )
+    per_signal = n_sig != delay_line.n_regressors
+    if len(dl_channels) > 1 and per_signal and any(c.basis.n_inputs == n_sig for c in dl_channels):
+        raise ValueError(
+            "only a single delay-line channel may give one potential per signal (its "
+            "activations are what the delay line stores); give the others one per regressor"
+        )
 
 
 def _phi1(z):
@@ -353,21 +447,3 @@ def _phi1(z):
     return jnp.where(small, 1.0 - 0.5 * z + z**2 / 6.0, -jnp.expm1(-zs) / zs)
 
 
-def _concrete(x) -> bool:
-    try:
-        float(x)
-        return True
-    except Exception:
-        return False
-
-
-def _check_nonnegative(name, v):
-    if _concrete(v):
-        fv = float(v)
-        if not (fv >= 0 and math.isfinite(fv)):
-            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-
-
-def _check_positive(name, v):
-    if _concrete(v) and not (float(v) > 0 and float(v) != float("inf")):
-        raise ValueError(f"{name} must be a finite number > 0, got {v!r}")

@@ -1,18 +1,26 @@
-"""Shared plotting helpers for the figure reproductions (matplotlib, Agg backend)."""
+"""Shared plotting helpers of the figure reproductions.
+
+Figures are made with matplotlib's object-oriented API (`matplotlib.figure.Figure`), not
+`pyplot`: nothing here selects or switches a backend, so importing `jaxmrac.figures` leaves a
+notebook's or a user's matplotlib setup as it was.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+
+def figure(nrows: int = 1, ncols: int = 1, *, figsize=(7.0, 4.0), **kw):
+    """`(fig, axes)` of a new constrained-layout figure (`Figure.subplots` arguments)."""
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.subplots(nrows, ncols, **kw)
 
 
 def new_axes(title: str, xlabel: str, ylabel: str, *, figsize=(7.0, 4.0)):
-    fig, ax = plt.subplots(figsize=figsize, constrained_layout=True)
+    fig, ax = figure(figsize=figsize)
     ax.set_title(title)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -44,10 +52,9 @@ def mark_divergence(ax, t_div, label, color):
         )
 
 
-def save(fig, out_dir, name) -> Path:
+def save(fig, out_dir, name, dpi: int = 120) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / name
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    fig.savefig(path, dpi=dpi)
     return path

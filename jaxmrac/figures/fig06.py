@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design import lqr, mu_bar, observer_gain_kappa
+from ._plot import figure, save
 from ._report import Claim, FigureReport
 
 __all__ = ["WING_ROCK_A", "WING_ROCK_B", "WING_ROCK_C", "mu_bar_vs_kappa", "reproduce"]
@@ -69,13 +70,7 @@ def reproduce(out_dir) -> FigureReport:
         `FigureReport` with the saved path and the claims: μ̄ at κ = 8 against 87.59, and the
         printed observer gain [20.9762, 200] against the gains for κ = 8 and κ = 10.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
 
     kappas = np.linspace(1.0, 20.0, 77)  # includes κ = 8 and κ = 10 exactly
     mubars = mu_bar_vs_kappa(kappas)
@@ -84,7 +79,7 @@ def reproduce(out_dir) -> FigureReport:
     L8 = observer_gain_kappa(WING_ROCK_A, WING_ROCK_B, WING_ROCK_C, Kx, 8.0).ravel()
     L10 = observer_gain_kappa(WING_ROCK_A, WING_ROCK_B, WING_ROCK_C, Kx, 10.0).ravel()
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    fig, ax = figure(figsize=(6.4, 4.4))
     ax.semilogy(kappas, mubars, "-", color="C0", lw=2, label=r"$\bar\mu(\kappa)$, jaxmrac")
     ax.fill_between(kappas, 1e-3, mubars, color="C0", alpha=0.12, label=r"$\mu<\bar\mu$: PD $P$")
     ax.plot(
@@ -113,9 +108,7 @@ def reproduce(out_dir) -> FigureReport:
     ax.set_ylim(0.5 * float(mubars.min()), 2.0 * float(mubars.max()))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="lower right")
-    path = out_dir / "fig06_mu_bar_vs_kappa.png"
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
+    path = save(fig, out_dir, "fig06_mu_bar_vs_kappa.png", dpi=150)
 
     claims = [
         Claim(

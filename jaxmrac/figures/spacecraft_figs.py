@@ -24,19 +24,14 @@ quaternion vector part $q$ (dimensionless; the command is $r = [-0.5, -0.2, 0.8]
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
-import matplotlib
 import numpy as np
 import scipy.signal
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
 from .. import design
-from ..scenarios.spacecraft import LAMBDA_FIG22, spacecraft, spacecraft_design
-from ..sim.simulate import simulate
-from ._plot import save
+from ..scenarios import LAMBDA_FIG22, spacecraft, spacecraft_design
+from ..sim import simulate, simulate_batch
+from ._plot import figure, save
 from ._report import Claim, FigureReport
 
 T_CH2 = 200.0
@@ -79,9 +74,9 @@ def _unpack(res, i=None):
 
 
 def _seeds(system, T):
-    """`N_SEEDS` noisy runs (keys 0 … N_SEEDS-1), full-rate histories, one vmapped call."""
+    """`N_SEEDS` noisy runs (keys 0 … N_SEEDS-1), full-rate histories, one batch."""
     keys = jax.vmap(jax.random.key)(np.arange(N_SEEDS))
-    res = eqx.filter_jit(jax.vmap(lambda k: simulate(system, T, key=k)))(keys)
+    res = simulate_batch(system, T, keys, save=True)
     return [_unpack(res, i) for i in range(N_SEEDS)]
 
 
@@ -130,7 +125,7 @@ def _noise_stats(runs, dt):
 def _plot_response(
     run, title, out_dir, name, *, ref=None, ref_label="reference model", u_label="torque u"
 ):
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.0), layout="constrained")
+    fig, (ax1, ax2) = figure(2, 1, sharex=True, figsize=(8.0, 6.0))
     ref_y = run["y_m"] if ref is None else ref
     for i, c in enumerate(("C0", "C1", "C2")):
         ax1.plot(run["t"], run["y"][:, i], color=c, label=AXES[i])
@@ -147,7 +142,7 @@ def _plot_response(
 
 
 def _plot_noise(run, title, out_dir, name):
-    fig, axs = plt.subplots(4, 1, sharex=True, figsize=(8.0, 8.0), layout="constrained")
+    fig, axs = figure(4, 1, sharex=True, figsize=(8.0, 8.0))
     for i, c in enumerate(("C0", "C1", "C2")):
         axs[0].plot(run["t"], run["y"][:, i], color=c, label=AXES[i])
         axs[0].plot(run["t"], run["y_m"][:, i], color=c, ls="--", lw=1)
@@ -319,19 +314,18 @@ def reproduce_fig17_18(out_dir) -> FigureReport:
 # ------------------------------------------------------------------------------------------
 
 
-def theorem_431_c(mu=3.0, lam_max=1.5, Q0=None):
-    r"""$c$ of (4.32) for the Ch. 4 design, $\Lambda = \bar\lambda I$: returns
-    `(c_minus, c_printed)` with $c_- = \lambda_{min}(Q_0) - \mu\|N(\Lambda - I)N^T\|$ (the
-    sign (4.31) needs) and the printed $\lambda_{min}(Q_0) + \mu\|N(I - \Lambda)N^T\|$."""
+def _c_431(mu=3.0, lam_max=1.5):
+    r"""$c$ of (4.32) for the Ch. 4 design, $\Lambda = \bar\lambda I$, $Q_0 = I_6$: returns
+    `(c, c_printed)`, `design.theorem_431_c` (the sign (4.31) needs) and the printed
+    $\lambda_{min}(Q_0) + \mu\|N(I - \Lambda)N^T\|$."""
     d = spacecraft_design(4)
-    Q0 = np.eye(6) if Q0 is None else Q0
+    Q0 = np.eye(6)
     M0 = design.optimal_output_map(d["C"], d["B"], d["Ae"], Q0)
     P = design.solve_pdre(d["Ae"], d["B"], M0 @ d["C"], Q0, mu)
     N = (M0 @ d["C"]).T - P @ d["B"]
-    D = (lam_max - 1.0) * np.eye(3)
-    lmin = float(np.min(np.linalg.eigvalsh(Q0)))
-    nrm = float(np.linalg.norm(N @ D @ N.T, 2))
-    return lmin - mu * nrm, lmin + mu * nrm
+    c = design.theorem_431_c(Q0, N, lam_max, mu)
+    lmin = 1.0
+    return c, 2.0 * lmin - c  # c = lmin - mu ||N (Lambda - I) N^T||
 
 
 def reproduce_fig19_23(out_dir) -> FigureReport:
@@ -372,7 +366,7 @@ def reproduce_fig19_23(out_dir) -> FigureReport:
     d = spacecraft_design(4)
     M0 = design.optimal_output_map(d["C"], d["B"], d["Ae"], np.eye(6))
     mb = design.mu_bar(d["Ae"], d["B"], M0 @ d["C"], np.eye(6))
-    c_minus, c_printed = theorem_431_c(3.0, 1.5)
+    c_minus, c_printed = _c_431(3.0, 1.5)
     uad23 = float(np.abs(f23["u_ad"]).max())
     lin_dev = {
         k: _err(v, ref=y19, t0=T / 2) for k, v in dict(l20=l20, l21=l21, l22=l22, l23=l23).items()
@@ -483,12 +477,3 @@ def reproduce_fig24_25(out_dir) -> FigureReport:
         ),
     ]
     return FigureReport("24-25", paths, claims)
-
-
-#: thesis figure -> reproduction function (for `jaxmrac.figures.FIGURES`)
-FIGURE_FUNCTIONS = {
-    **{n: "reproduce_fig13_16" for n in (13, 14, 15, 16)},
-    **{n: "reproduce_fig17_18" for n in (17, 18)},
-    **{n: "reproduce_fig19_23" for n in (19, 20, 21, 22, 23)},
-    **{n: "reproduce_fig24_25" for n in (24, 25)},
-}

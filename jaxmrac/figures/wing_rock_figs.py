@@ -18,14 +18,12 @@ from __future__ import annotations
 
 import math
 
-import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import design, scenarios
 from ..plants.wing_rock import WingRock
-from ..sim.simulate import simulate
+from ..sim import simulate, simulate_batch
 from ._plot import mark_divergence, new_axes, save, until_divergence
 from ._report import Claim, FigureReport
 
@@ -235,8 +233,9 @@ def reproduce_fig11_12(out_dir) -> FigureReport:
 def stability_map(kappas, mus, T=T_MAP):
     r"""Divergence time of the delay-line adaptive wing rock over a (κ, μ) grid.
 
-    One vmapped batch over the observer gain $L(\kappa)$ and μ (both array leaves); μ ≥ μ̄
-    points are simulated too (the μ̄ check is overridden) so that the map shows the whole plane.
+    One `simulate_batch` over the observer gain $L(\kappa)$ and μ (both named parameters);
+    μ ≥ μ̄ points are simulated too (the μ̄ check is overridden) so that the map shows the whole
+    plane.
 
     Returns:
         (t_div, mu_bar): divergence times, shape `(len(kappas), len(mus))` (inf = bounded over
@@ -247,14 +246,12 @@ def stability_map(kappas, mus, T=T_MAP):
     Ls = np.stack([design.observer_gain_kappa(A, B, C, Kx, k) for k in kappas])
     mub = np.array([design.mu_bar(A - L @ C, B, C, np.eye(2)) for L in Ls])
     base = scenarios.wing_rock(allow_mu_above_mu_bar=True)
-
-    def run(L, mu):
-        s = eqx.tree_at(lambda s: s.observer.L, base, L)
-        s = eqx.tree_at(lambda s: s.adaptive.mu, s, mu)
-        return simulate(s, T, save=False, save_every=100).metrics.t_diverged
-
-    f = jax.jit(jax.vmap(jax.vmap(run, in_axes=(None, 0)), in_axes=(0, None)))
-    return np.asarray(f(jnp.asarray(Ls), jnp.asarray(mus, dtype=float))), mub
+    grid = dict(
+        L=jnp.asarray(np.repeat(Ls, len(mus), axis=0)),
+        mu=jnp.asarray(np.tile(np.asarray(mus, dtype=float), len(kappas))),
+    )
+    res = simulate_batch(lambda p: base.replace(**p), T, params=grid, save_every=100)
+    return np.asarray(res.t_diverged).reshape(len(kappas), len(mus)), mub
 
 
 def reproduce_stability_map(out_dir) -> FigureReport:

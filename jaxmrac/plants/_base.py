@@ -24,12 +24,14 @@ class AbstractPlant(eqx.Module):
     and set the static sizes `n_state`, `n_x`, `n_y`, `n_u`.
 
     A plant whose methods index and reduce only the *leading* axes of `state` and `u` (and of
-    its own leaves), e.g. `state[0]`, `jnp.sum(v, axis=0)`, the helpers of `jaxmrac._ops`,
+    its own leaves), e.g. `state[0]`, `jnp.sum(v, axis=0)`, the helpers of `jaxmrac.ops`,
     never `state[..., 0]`, `@` or a full reduction, also runs on batch-trailing arrays (shape
     `(n_state, N)`, leaves `(*shape, N)` or `(*shape, 1)`) and may set `batch_trailing = True`:
     `jaxmrac.sim.simulate_batch` then runs its batches in that layout, the fast one on CPU
     (docs/performance.md), after checking the methods on two states at once against one at a
     time (a clear error if they differ).
+
+    `parameters()` names the leaves a study may sample or tune (`ClosedLoop.parameters`).
     """
 
     #: The methods work on batch-trailing arrays (see above); False: batches use `vmap`.
@@ -40,6 +42,10 @@ class AbstractPlant(eqx.Module):
     n_x: eqx.AbstractVar[int]
     n_y: eqx.AbstractVar[int]
     n_u: eqx.AbstractVar[int]
+
+    def parameters(self) -> dict:
+        """Named leaves, ``{name: jaxmrac._params.Parameter}`` (none by default)."""
+        return {}
 
     @abc.abstractmethod
     def vector_field(

@@ -56,7 +56,7 @@ $[q; \omega]$. With the rigid body ($\delta = 0$) it is exactly the design model
 $\dot x = Ax + B\Lambda u$ of (2.84)–(2.85) / (4.52)–(4.53) (see `nominal_model`).
 
 The quaternion norm is not renormalised: RK4 keeps $q_0^2 + |q|^2 = 1$ to round-off-level
-drift at $\Delta t = 0.005$ (measured in `tests/test_spacecraft.py`).
+drift at $\Delta t = 0.005$ (measured in `tests/test_plants_spacecraft.py`).
 """
 
 from __future__ import annotations
@@ -69,6 +69,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _validate
+from .._params import Parameter
 from ._base import AbstractPlant
 
 #: (2.77), kg m²
@@ -180,10 +182,20 @@ class Spacecraft(AbstractPlant):
                 "definite, i.e. J - delta^T delta > 0; got eigenvalues "
                 f"{np.linalg.eigvalsh(0.5 * (Jmb + Jmb.T)).round(4).tolist()} (delta too large)"
             )
-        if np.any(~(freqs > 0)):
-            raise ValueError(f"mode_frequencies must be > 0 (rad/s), got {freqs.tolist()}")
-        if np.any(~(damp >= 0)):
-            raise ValueError(f"mode_damping must be >= 0, got {damp.tolist()}")
+        _validate.check("mode_frequencies", freqs, what="rad/s")
+        _validate.check("mode_damping", damp, "nonnegative")
+
+    def parameters(self) -> dict[str, Parameter]:
+        """``J``, ``delta``, ``mode_frequencies``, ``mode_damping``, ``Lambda``."""
+        return {
+            "J": Parameter(lambda p: p.J, "real", "moment of inertia (2.77)"),
+            "delta": Parameter(lambda p: p.delta, "real", "rigid-flexible coupling (2.78)/(4.56)"),
+            "mode_frequencies": Parameter(
+                lambda p: p.mode_frequencies, "positive", "modal frequencies (rad/s)"
+            ),
+            "mode_damping": Parameter(lambda p: p.mode_damping, "nonnegative", "modal damping"),
+            "Lambda": Parameter(lambda p: p.Lambda, "positive", "input uncertainty (4.55)"),
+        }
 
     # ----------------------------------------------------------------------------------------
     # state layout
@@ -249,7 +261,7 @@ class Spacecraft(AbstractPlant):
         return jnp.concatenate([dq0[None], dq, dw, deta, ddeta])
 
     def _check_call_shapes(self, state, u):
-        # only the leading (event) axis: trailing axes are a batch (`jaxmrac._ops`)
+        # only the leading (event) axis: trailing axes are a batch (`jaxmrac.ops`)
         if jnp.shape(u)[:1] != (3,) or jnp.ndim(u) != jnp.ndim(state):
             raise ValueError(
                 f"the spacecraft input (torque, or pseudo-control u1 = Qbar J^-1 u) must have "
@@ -324,15 +336,7 @@ def input_uncertainty(Lambda) -> Array:
             f"Lambda must have shape (3,) (its diagonal lambda_i) or be a diagonal (3, 3) "
             f"matrix, got shape {lam.shape}"
         )
-    try:
-        vals = np.asarray(lam)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return lam
-    if not np.all(vals > 0) or not np.all(np.isfinite(vals)):
-        raise ValueError(
-            f"Lambda entries must be finite and > 0 (4.1: 0 < lambda_min < lambda_i), got "
-            f"{vals.tolist()}"
-        )
+    _validate.check("Lambda entries", lam, what="4.1: 0 < lambda_min < lambda_i")
     return lam
 
 
@@ -363,8 +367,8 @@ def attitude_quaternion(attitude) -> Array:
 
 # --------------------------------------------------------------------------------------------
 # small fixed-size linear algebra, written out: a dot or LAPACK call per step would block the
-# single-kernel while loop on XLA:CPU (DESIGN.md §6). All of it indexes and reduces the leading
-# axes only, so it also runs on batch-trailing arrays (`jaxmrac._ops`).
+# single-kernel while loop on XLA:CPU (`jaxmrac.ops`). All of it indexes and reduces the leading
+# axes only, so it also runs on batch-trailing arrays (`jaxmrac.ops`).
 # --------------------------------------------------------------------------------------------
 
 

@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._ops import matvec
+from .._params import Parameter
+from ..ops import matvec
 from ._base import AbstractPlant
 
 #: (2.68): b0 … b5
@@ -66,6 +67,20 @@ class WingRock(AbstractPlant):
             got = np.shape(getattr(self, name))
             if got != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {got}")
+
+    def parameters(self) -> dict[str, Parameter]:
+        """``b``, ``d0`` (also ``Lambda``, the control effectiveness), ``F``, ``G``,
+        ``delta_gain``, ``xd_gain``."""
+        d0 = Parameter(lambda p: p.d0, "positive", "control effectiveness d0 (2.67)")
+        return {
+            "b": Parameter(lambda p: p.b, "real", "Δ-coefficients b0..b5 (2.68)"),
+            "d0": d0,
+            "Lambda": d0,
+            "F": Parameter(lambda p: p.F, "real", "unmodeled dynamics F (2.70)"),
+            "G": Parameter(lambda p: p.G, "real", "unmodeled coupling G (2.70)"),
+            "delta_gain": Parameter(lambda p: p.delta_gain, "real", "scale of Δ(x)"),
+            "xd_gain": Parameter(lambda p: p.xd_gain, "real", "scale of the x_d coupling"),
+        }
 
     def delta(self, x):
         """$\\Delta(x)$ of (2.68)."""

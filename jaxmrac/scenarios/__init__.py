@@ -1,8 +1,24 @@
-"""The thesis' examples with the thesis' numbers as defaults."""
+"""The thesis' examples with the thesis' numbers as defaults.
 
-from .spacecraft import spacecraft as spacecraft
-from .spacecraft import spacecraft_design as spacecraft_design
-from .wing_rock import wing_rock as wing_rock
-from .wing_rock import wing_rock_design as wing_rock_design
+Every number a study varies is reachable by name on the system they return
+(`ClosedLoop.parameters()`, `ClosedLoop.replace(...)`), with the same names as the keyword
+arguments here where there is one (``gamma``, ``mu``, ``Lambda``, ``tau``, ...).
+"""
 
-__all__ = ["spacecraft", "spacecraft_design", "wing_rock", "wing_rock_design"]
+from ._spacecraft import COMMAND as COMMAND
+from ._spacecraft import LAMBDA_FIG22 as LAMBDA_FIG22
+from ._spacecraft import NOISE_PSD as NOISE_PSD
+from ._spacecraft import spacecraft as spacecraft
+from ._spacecraft import spacecraft_design as spacecraft_design
+from ._wing_rock import wing_rock as wing_rock
+from ._wing_rock import wing_rock_design as wing_rock_design
+
+__all__ = [
+    "spacecraft",
+    "spacecraft_design",
+    "wing_rock",
+    "wing_rock_design",
+    "COMMAND",
+    "LAMBDA_FIG22",
+    "NOISE_PSD",
+]

@@ -1,7 +1,7 @@
 r"""Integration of the plant over one controller sample with the input held (ZOH).
 
 Default: classical fixed-step RK4 with `n_substeps` substeps of $\Delta t / n$ (4th order; see
-`tests/test_simulate.py` for the measured order against `expm` on a linear plant). Any
+`tests/test_sim_simulate.py` for the measured order against `expm` on a linear plant). Any
 diffrax solver can be chosen instead; it then takes the same `n_substeps` constant steps.
 
 `integrate` evaluates the vector field at the state clipped to the divergence bound. For a
@@ -16,7 +16,7 @@ import diffrax
 import jax
 import jax.numpy as jnp
 
-from .._ops import materialize
+from ..ops import materialize
 
 
 def rk4_step(f, t, s, u, dt, n_substeps: int):
@@ -58,9 +58,9 @@ def integrate(integrator, f, t, s, u, dt, n_substeps: int, bound=None):
     """One controller sample of the plant; `bound` clips the state the vector field sees."""
     f_raw = f
     clip = (lambda s: s) if bound is None else (lambda s: jnp.clip(s, -bound, bound))
-    # The stage's state is computed once on batch-trailing arrays (`jaxmrac._ops.materialize`):
+    # The stage's state is computed once on batch-trailing arrays (`jaxmrac.ops.materialize`):
     # XLA:CPU otherwise recomputes s + h k (and its clip) in every fusion that reads a
-    # component of it: the spacecraft's RK4 alone 88 -> 53 ns per run-step (64 runs, 1 core).
+    # component of it (`docs/performance.md`, session 3).
     f = lambda t, s, u: f_raw(t, materialize(clip(s), 1), u)
     if integrator == "rk4":
         return rk4_step(f, t, s, u, dt, n_substeps)

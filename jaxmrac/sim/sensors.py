@@ -10,19 +10,23 @@ threefry hash `fold_in(fold_in(key, k), i)` (JAX's counter-based generator, 32 o
 used), a uniform $u \in (-1, 1)$ on the $2^{23}$ odd multiples of $2^{-23}$ (symmetric, mean
 exactly 0), and $z = \sqrt2\,\mathrm{erf}^{-1}(u)$ in float32, then scaled in the run's dtype.
 That is what `jax.random.normal(key, shape, jnp.float32)` does, to float32 rounding: its tails
-stop at $|z| = 5.33$ (probability $1\cdot10^{-7}$ per sample). It costs ~15 ns per run-step
-for three outputs on XLA:CPU, where `jax.random.normal` in float64 costs ~120 ns (one core,
-`docs/performance.md`): the float64 inverse error function and its logarithm are not
-vectorised there. ``draw="float64"`` uses `jax.random.normal(fold_in(key, k), (p,), float64)`.
+stop at $|z| = 5.33$ (probability $1\cdot10^{-7}$ per sample). On XLA:CPU it is several times
+cheaper than `jax.random.normal` in float64, whose inverse error function and logarithm are not
+vectorised there (`docs/performance.md`). ``draw="float64"`` uses
+`jax.random.normal(fold_in(key, k), (p,), float64)`.
 """
 
 from __future__ import annotations
+
+from typing import ClassVar
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Float
+
+from .. import _validate
 
 DRAWS = ("float32", "float64")
 
@@ -40,21 +44,19 @@ class BandLimitedWhiteNoise(eqx.Module):
     psd: Float[Array, " p"]
     draw: str = eqx.field(static=True, default="float32")
 
+    #: one key per run or a batch of keys (`sample`): runs in the batch-trailing layout
+    batch_trailing: ClassVar[bool] = True
+
     def __init__(self, psd, *, draw="float32"):
         psd_ = jnp.atleast_1d(jnp.asarray(psd, dtype=float))
-        try:
-            bad = bool(jnp.any(psd_ < 0) | ~jnp.all(jnp.isfinite(psd_)))
-        except jax.errors.ConcretizationTypeError:
-            bad = False
-        if bad:
-            raise ValueError(f"psd must be finite and >= 0, got {psd}")
+        _validate.check("psd", psd_, "nonnegative", what="band-limited white noise PSD")
         if draw not in DRAWS:
             raise ValueError(f"draw must be one of {DRAWS}, got {draw!r}")
         self.psd = psd_
         self.draw = draw
 
     def sample(self, key, k, dt):
-        """$v_k$ for one run, or for a batch-trailing layout (`jaxmrac._ops`): with a batch of
+        """$v_k$ for one run, or for a batch-trailing layout (`jaxmrac.ops`): with a batch of
         keys, shape `(N,)`, the samples come as `(p, N)`, each run's from its own key."""
         std = jnp.sqrt(self.psd / dt)
         p = self.psd.shape[0]

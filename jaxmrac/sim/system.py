@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
-import math
-
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _validate
+from .._params import Parameter, within
 from ..control.laws import AdaptiveElement
-from ..control.nominal import NominalController, Observer
+from ..control.nominal import IntegralController, NominalController, Observer
 from ..plants._base import AbstractPlant
 from .integrators import _check_integrator
 from .sensors import BandLimitedWhiteNoise
@@ -22,11 +23,11 @@ class ClosedLoop(eqx.Module):
 
     Arguments:
         plant: an `AbstractPlant`.
-        nominal: the `NominalController` $(K_x, K_r)$.
+        nominal: the `NominalController` $(K_x, K_r)$ or an `IntegralController` (5.8).
         observer: the `Observer` $(A, B, C, L)$ of the nominal design.
         reference: the command $r(t)$ (`Step`, `PiecewiseConstant`, or any Module
-            ``r(t) -> (m,)``).
-        Cr: regulated-output matrix $C_r$ of the reference model (2.13), shape `(m, n_x)`.
+            ``r(t) -> (n_r,)``).
+        Cr: regulated-output matrix $C_r$ of the reference model (2.13), shape `(n_r, n_x)`.
         x0: initial plant state, shape `(plant.n_state,)`.
         xhat0: initial observer state, shape `(n_x,)`.
         dt: controller sample period $\Delta t$ (static).
@@ -39,13 +40,16 @@ class ClosedLoop(eqx.Module):
         error_bound: a run whose tracking error $\|y_r - y_m\|_\infty$ exceeds this bound is
             flagged and frozen too (default inf). This catches runs that lose the command while
             their state stays bounded, e.g. a tumbling spacecraft ($|q| \le 1$).
+
+    Every number a study may sample or tune has a name: `parameters()` lists them with their
+    values and `replace(**values)` sets them, also under `jit`, `vmap` and `grad`.
     """
 
     plant: AbstractPlant
-    nominal: NominalController
+    nominal: NominalController | IntegralController
     observer: Observer
     reference: eqx.Module
-    Cr: Float[Array, "m n_x"]
+    Cr: Float[Array, "n_r n_x"]
     x0: Float[Array, " n_state"]
     xhat0: Float[Array, " n_x"]
     adaptive: AdaptiveElement | None
@@ -85,9 +89,7 @@ class ClosedLoop(eqx.Module):
         self.noise = noise
         self.divergence_bound = jnp.asarray(divergence_bound, dtype=float)
         self.error_bound = jnp.asarray(error_bound, dtype=float)
-        if not (isinstance(dt, (int, float)) and dt > 0 and math.isfinite(dt)):
-            raise ValueError(f"dt must be a positive float (the controller period), got {dt!r}")
-        self.dt = float(dt)
+        self.dt = _validate.number("dt", dt, what="the controller period (s)")
         if not (isinstance(n_substeps, int) and n_substeps >= 1):
             raise ValueError(f"n_substeps must be an int >= 1, got {n_substeps!r}")
         self.n_substeps = n_substeps
@@ -96,59 +98,148 @@ class ClosedLoop(eqx.Module):
         self._check_shapes()
 
     def _check_shapes(self):
-        p = self.plant
-        n_x, n_y, m = p.n_x, p.n_y, p.n_u
+        p, ob, nom = self.plant, self.observer, self.nominal
+        n_y, m = p.n_y, p.n_u
+        n_x = np.shape(ob.A)[0]  # the observer's design model (the plant's n_x, or augmented)
+        n_r = jax.eval_shape(p.regulated_output, self.x0).shape[0]
+        r = self.reference(jnp.asarray(0.0))
+        if np.shape(r) != (n_r,):
+            raise ValueError(
+                f"reference must return shape ({n_r},) (one command per regulated output of "
+                f"{type(p).__name__}), got {np.shape(r)}"
+            )
+        n_meas = n_y
         expect = {
             "x0": (self.x0, (p.n_state,)),
+            "observer.A": (ob.A, (n_x, n_x)),
             "xhat0": (self.xhat0, (n_x,)),
-            "nominal.Kx": (self.nominal.Kx, (m, n_x)),
-            "nominal.Kr": (self.nominal.Kr, (m, m)),
-            "observer.A": (self.observer.A, (n_x, n_x)),
-            "observer.B": (self.observer.B, (n_x, m)),
-            "observer.C": (self.observer.C, (n_y, n_x)),
-            "observer.L": (self.observer.L, (n_x, n_y)),
-            "Cr": (self.Cr, (m, n_x)),
+            "nominal.Kx": (nom.Kx, (m, n_x)),
+            "nominal.Kr": (nom.Kr, (m, n_r)),
+            "Cr": (self.Cr, (n_r, n_x)),
         }
+        if isinstance(nom, IntegralController):
+            expect["nominal.Ki"] = (nom.Ki, (m, n_r))
+            expect["nominal.Ci"] = (nom.Ci, (n_r, n_y))
+            n_meas = n_y + (n_r if nom.observed else 0)
+        expect["observer.B"] = (ob.B, (n_x, m))
+        expect["observer.C"] = (ob.C, (n_meas, n_x))
+        expect["observer.L"] = (ob.L, (n_x, n_meas))
+        if ob.Br is not None:
+            expect["observer.Br"] = (ob.Br, (n_x, n_r))
         for name, (arr, shape) in expect.items():
             if np.shape(arr) != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {np.shape(arr)}")
-        r = self.reference(jnp.asarray(0.0))
-        if np.shape(r) != (m,):
-            raise ValueError(
-                f"reference must return shape ({m},) (one command per control input), "
-                f"got {np.shape(r)}"
-            )
         if self.noise is not None and np.shape(self.noise.psd) not in ((n_y,), (1,)):
             raise ValueError(
                 f"noise.psd must have shape ({n_y},) (one PSD per measured output), "
                 f"got {np.shape(self.noise.psd)}"
             )
-        a = self.adaptive
-        if a is not None:
-            if np.shape(a.M) != (m, n_y):
-                raise ValueError(f"adaptive.M must have shape ({m}, {n_y}), got {np.shape(a.M)}")
-            dl = a.delay_line
-            if dl is not None and (dl.n_y, dl.n_u) != (n_y, m):
+        if self.adaptive is not None:
+            _check_adaptive(self.adaptive, n_x, p.n_x, n_y, n_meas, m)
+
+    # ------------------------------------------------------------------ named parameters
+
+    def parameter_specs(self) -> dict[str, Parameter]:
+        """Every named number of the loop with its getter, range and meaning."""
+        specs = within(self.plant.parameters(), lambda s: s.plant)
+        nom = self.nominal
+        specs["Kx"] = Parameter(lambda s: s.nominal.Kx, "real", "state feedback K_x (2.11)")
+        specs["Kr"] = Parameter(lambda s: s.nominal.Kr, "real", "feedforward K_r (2.11)")
+        if isinstance(nom, IntegralController):
+            specs["Ki"] = Parameter(lambda s: s.nominal.Ki, "real", "integrator gain K_i (5.8)")
+        specs["L"] = Parameter(lambda s: s.observer.L, "real", "observer gain L (2.12)")
+        if self.adaptive is not None:
+            specs.update(within(self.adaptive.parameters(), lambda s: s.adaptive))
+        if self.noise is not None:
+            specs["noise_psd"] = Parameter(
+                lambda s: s.noise.psd, "nonnegative", "sensor noise PSD (band-limited white)"
+            )
+        if hasattr(self.reference, "parameters"):
+            specs.update(within(self.reference.parameters(), lambda s: s.reference))
+        specs["x0"] = Parameter(lambda s: s.x0, "real", "initial plant state")
+        specs["xhat0"] = Parameter(lambda s: s.xhat0, "real", "initial observer state")
+        specs["divergence_bound"] = Parameter(
+            lambda s: s.divergence_bound, "positive", "state bound of the divergence flag",
+            finite=False,
+        )  # fmt: skip
+        specs["error_bound"] = Parameter(
+            lambda s: s.error_bound, "positive", "tracking-error bound of the divergence flag",
+            finite=False,
+        )  # fmt: skip
+        return specs
+
+    def parameters(self) -> dict[str, Array]:
+        """The names of everything a study may sample or tune, mapped to their values.
+
+        Several names may reach one leaf: ``gamma`` and ``gamma_W1`` (the first weight block's
+        gain), and the wing rock's ``Lambda`` and ``d0``. `parameter_specs()` gives each
+        name's range and meaning.
+        """
+        return {name: p.get(self) for name, p in self.parameter_specs().items()}
+
+    def replace(self, **values) -> ClosedLoop:
+        """A copy with the named parameters set (`parameters()` lists the names).
+
+        Works under `jit`, `vmap` and `grad`: the values become the leaves, in the leaves'
+        dtype. A value must have the leaf's shape; a concrete value outside the parameter's
+        range (a negative gain, Λ ≤ 0) is an error.
+        """
+        specs = self.parameter_specs()
+        unknown = [n for n in values if n not in specs]
+        if unknown:
+            raise ValueError(
+                f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}"
+            )
+        names = list(values)
+        leaves = [specs[n].get(self) for n in names]
+        for i in range(len(names)):
+            for j in range(i):
+                if leaves[i] is leaves[j]:
+                    raise ValueError(f"{names[j]} and {names[i]} name the same leaf; give one")
+        new = []
+        for name, leaf in zip(names, leaves):
+            v = jnp.asarray(values[name], dtype=leaf.dtype)
+            if v.shape != leaf.shape:
                 raise ValueError(
-                    f"adaptive.delay_line must have n_y={n_y}, n_u={m}, got {dl.n_y}, {dl.n_u}"
+                    f"{name} must have shape {leaf.shape} (as the system's), got {v.shape}"
                 )
-            sizes = {"observer_state": n_x, "u_x": m, "u_r": m, "state": n_x}
-            for i, c in enumerate(a.channels):
-                want = sizes.get(c.source)
-                if want is not None and c.basis.n_inputs != want:
-                    raise ValueError(
-                        f"adaptive.channels[{i}] (source {c.source!r}) needs {want} basis "
-                        f"inputs, its basis has {c.basis.n_inputs}"
-                    )
-                if c.diagonal and c.basis.n_basis != m:
-                    raise ValueError(
-                        f"adaptive.channels[{i}] is diagonal, so its basis must have {m} "
-                        f"functions, got {c.basis.n_basis}"
-                    )
-            if a.error == "state" and np.shape(a.error_map) != (m, n_x):
-                raise ValueError(
-                    f"adaptive.error_map must have shape ({m}, {n_x}), got {np.shape(a.error_map)}"
-                )
+            spec = specs[name]
+            _validate.check(name, v, spec.range, finite=spec.finite, what=spec.doc)
+            new.append(v)
+        return eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
+
+
+def _check_adaptive(a, n_x, n_mod, n_y, n_meas, m):
+    """The adaptive element's sizes against the loop's: `n_x` the observer's state, `n_mod`
+    the plant's modeled state, `n_meas` what the observer measures."""
+    inner = getattr(a.error, "error", a.error)
+    if hasattr(inner, "M") and np.shape(inner.M) != (m, n_meas):
+        raise ValueError(
+            f"the output map M of adaptive.error must have shape ({m}, {n_meas}), got "
+            f"{np.shape(inner.M)}"
+        )
+    if hasattr(inner, "error_map") and np.shape(inner.error_map) != (m, n_mod):
+        raise ValueError(
+            f"adaptive error_map must have shape ({m}, {n_mod}), got {np.shape(inner.error_map)}"
+        )
+    dl = a.delay_line
+    if dl is not None and (dl.n_y, dl.n_u) != (n_y, m):
+        raise ValueError(
+            f"adaptive.delay_line must have n_y={n_y}, n_u={m}, got {dl.n_y}, {dl.n_u}"
+        )
+    sizes = {"observer_state": n_x, "u_x": m, "u_r": m, "state": n_mod}
+    for i, c in enumerate(a.channels):
+        want = sizes.get(c.source)
+        if want is not None and c.basis.n_inputs != want:
+            raise ValueError(
+                f"adaptive.channels[{i}] (source {c.source!r}) needs {want} basis "
+                f"inputs, its basis has {c.basis.n_inputs}"
+            )
+        if c.diagonal and c.basis.n_basis != m:
+            raise ValueError(
+                f"adaptive.channels[{i}] is diagonal, so its basis must have {m} "
+                f"functions, got {c.basis.n_basis}"
+            )
 
 
 def astype(system: ClosedLoop, dtype) -> ClosedLoop:
@@ -157,7 +248,6 @@ def astype(system: ClosedLoop, dtype) -> ClosedLoop:
     The library follows the dtypes it is given; this is the way to run a scenario built under
     float64 in float32 (or back).
     """
-    import jax
 
     def cast(x):
         if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating):

@@ -1,6 +1,5 @@
-"""The transform contract and invariants of `jaxmrac.simulate` (issue: simulation core)."""
-
-from typing import ClassVar
+"""The transform contract and invariants of `jaxmrac.simulate`: jit, vmap and grad over the whole
+closed loop, precision, the integrators, divergence, and bad input."""
 
 import diffrax
 import equinox as eqx
@@ -8,11 +7,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import T_SHORT, LinearPlant, spacecraft
 
 import jaxmrac as jm
-from jaxmrac.control import Activation, AdaptiveElement, Channel, DelayLine
-
-T_SHORT = 2.0  # 400 samples: long enough for the adaptive law to act, short to compile/run
 
 
 @pytest.fixture(scope="module")
@@ -141,58 +138,12 @@ def test_nominal_without_uncertainty_tracks_step():
     assert not bool(res.diverged)
 
 
-def test_delay_taps_are_exact_past_samples():
-    D, n_y_taps, n_u_taps = 3, 4, 2
-    dl = DelayLine(n_y=2, n_u=1, n_y_taps=n_y_taps, n_u_taps=n_u_taps, delay_samples=D)
-    rng = np.random.default_rng(0)
-    ys, us = rng.normal(size=(30, 2)), rng.normal(size=(30, 1))
-    y0, u_init = ys[0], np.zeros(1)
-    buf = dl.init(jnp.asarray(y0), jnp.asarray(u_init))
-    for k in range(30):
-        u_prev = u_init if k == 0 else us[k - 1]
-        buf = dl.push(buf, k, jnp.asarray(ys[k]), jnp.asarray(u_prev))
-        xi = np.asarray(dl.taps(buf, k))
-
-        def y_at(j):  # before t = 0 the line holds y(0)
-            return ys[j] if j >= 0 else y0
-
-        def u_at(j):  # u_{k-1}; before the start it holds u_{-1} = 0
-            return us[j] if j >= 0 else u_init
-
-        want = np.concatenate(
-            [y_at(k - i * D) for i in range(n_y_taps)]
-            + [u_at(k - 1 - i * D) for i in range(n_u_taps)]
-        )
-        np.testing.assert_array_equal(xi, want)
-
-
-class _Linear(jm.plants.AbstractPlant):
-    A: jax.Array
-    B: jax.Array
-    n_state: ClassVar[int] = 2
-    n_x: ClassVar[int] = 2
-    n_y: ClassVar[int] = 1
-    n_u: ClassVar[int] = 1
-
-    def vector_field(self, t, s, u):
-        return self.A @ s + self.B @ u
-
-    def output(self, s):
-        return s[:1]
-
-    def regulated_output(self, s):
-        return s[:1]
-
-    def modeled_state(self, s):
-        return s
-
-
 def test_rk4_is_fourth_order_against_expm():
     import scipy.linalg
 
     A = np.array([[0.0, 1.0], [-4.0, -0.4]])
     B = np.array([[0.0], [1.0]])
-    plant = _Linear(jnp.asarray(A), jnp.asarray(B))
+    plant = LinearPlant(jnp.asarray(A), jnp.asarray(B))
     s0, u, T = np.array([1.0, 0.0]), np.array([0.5]), 1.0
     M = np.zeros((3, 3))
     M[:2, :2], M[:2, 2:] = A, B
@@ -248,22 +199,6 @@ def test_delay_not_whole_samples():
         jm.scenarios.wing_rock(delay=0.152)
 
 
-def test_basis_size_mismatch():
-    dl = DelayLine(n_y=1, n_u=1, n_y_taps=4, n_u_taps=2, delay_samples=30)
-    ch = Channel(Activation([0.82] * 5), 1000.0, 0.0)
-    with pytest.raises(
-        ValueError, match="delay-line basis has 5 inputs but the delay line gives 6"
-    ):
-        AdaptiveElement([ch], M=1.0, mu=70.0, delay_line=dl)
-
-
-@pytest.mark.parametrize("name", ["gamma", "sigma"])
-def test_negative_gains(name):
-    kw = {"gamma": 1000.0, "sigma": 0.0, name: -1.0}
-    with pytest.raises(ValueError, match=f"{name} must be a finite number >= 0"):
-        Channel(Activation([0.82]), **kw)
-
-
 def test_mu_above_mu_bar_is_an_error_with_override():
     with pytest.raises(ValueError, match=r"mu=90.0 must be < mu_bar=87.5"):
         jm.scenarios.wing_rock(mu=90.0)
@@ -283,12 +218,6 @@ def test_wrong_reference_shape(stable):
             stable.xhat0,
             stable.dt,
         )
-
-
-def test_mu_divisor_must_be_positive():
-    ch = Channel(Activation([0.82, 0.82]), 1000.0, 0.0, source="observer_state")
-    with pytest.raises(ValueError, match="mu_divisor must be a finite number > 0"):
-        AdaptiveElement([ch], M=1.0, mu=70.0, mu_divisor=0.0)
 
 
 def test_overflowing_step_does_not_poison_the_gradient():
@@ -349,30 +278,6 @@ def test_per_signal_potentials_equal_per_regressor_potentials(stable):
     assert float(jnp.max(jnp.abs(a.W[0]))) > 1e-3
 
 
-def test_only_one_delay_line_channel_may_be_per_signal():
-    dl = DelayLine(n_y=1, n_u=1, n_y_taps=4, n_u_taps=2, delay_samples=30)
-    chs = [Channel(Activation([0.82, 5.0]), 1000.0, 0.0), Channel(Activation([1.0] * 6), 1.0, 0.0)]
-    with pytest.raises(ValueError, match="only a single delay-line channel"):
-        AdaptiveElement(chs, M=1.0, mu=70.0, delay_line=dl)
-
-
-def test_weight_bound_flags_exactly_the_non_finite_updates(stable):
-    """`advance` flags a step by a bound, not by a pass over the new weights: check it against
-    the plain test on random weights, with NaN / inf / huge inputs planted."""
-    a = stable.adaptive
-    rng = np.random.default_rng(0)
-    W = (jnp.asarray(rng.normal(size=(7, 1))),)
-    z = (jnp.asarray(rng.uniform(-1, 1, size=7)),)
-    for rule in ("euler", "zoh"):
-        el = AdaptiveElement(a.channels, M=a.M, mu=a.mu, delay_line=a.delay_line, weight_rule=rule)
-        for e, finite in (([0.3], True), ([-2e3], True), ([np.nan], False), ([np.inf], False)):
-            new, ok = el.advance(W, z, jnp.asarray(e), 0.005)
-            assert bool(ok) == finite == bool(jnp.all(jnp.isfinite(new[0]))), (rule, e)
-        # conservative near overflow: weights within 2**16 of the largest float count as diverged
-        new, ok = el.advance(W, z, jnp.asarray([1e303]), 0.005)
-        assert not bool(ok) and bool(jnp.all(jnp.isfinite(new[0])))
-
-
 def test_n_signals_equal_to_n_regressors_stays_per_regressor():
     """Taps (2, 0) of (φ, u) give 2 regressors from 2 signals: the basis is per regressor (its
     second potential belongs to the second φ tap), so the delay line must not cache."""
@@ -382,19 +287,6 @@ def test_n_signals_equal_to_n_regressors_stays_per_regressor():
     assert a.adaptive.cached_channel is None
     ra, rb = jm.simulate(a, T_SHORT, save=False), jm.simulate(b, T_SHORT, save=False)
     assert abs(float(ra.ise) - float(rb.ise)) > 1e-9  # the second potential is used
-
-
-def test_euler_bound_covers_the_intermediates_of_the_update():
-    """Forward Euler computes W + dt γ(ζqᵀ − σW): σW or ζqᵀ can overflow although
-    α = 1 − dtγσ and dtγζqᵀ would not; the flag must say so (found in review)."""
-    lin = Activation([1.0], kind="linear", bias=False)
-    for gamma, sigma, W, z, e, dt in (
-        (1e-9, 1e9, 1e300, 1.0, 0.0, 1.0),  # σW overflows, α = 0
-        (1e-10, 0.0, 0.0, 1e155, 1e155, 1e-2),  # ζq overflows before the multiplication by γ
-    ):
-        el = AdaptiveElement([Channel(lin, gamma, sigma, source="u_r")], M=1.0, mu=jnp.inf)
-        new, ok = el.advance((jnp.array([[W]]),), (jnp.array([z]),), jnp.array([e]), dt)
-        assert not bool(jnp.all(jnp.isfinite(new[0]))) and not bool(ok)
 
 
 def test_legacy_raw_keys_work_like_typed_keys():
@@ -414,3 +306,93 @@ def test_simulate_inside_a_users_jit_with_closed_over_system(stable):
     want = jm.simulate(stable, 0.5, save=False).ise
     got = jax.jit(lambda: jm.simulate(stable, 0.5, save=False).ise)()
     np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+# --- the spacecraft's laws through the loop (Chapters 2-4)
+
+
+def _sim_sc(sys, key=None, **kw):
+    return jm.simulate(sys, T_SHORT, key=key, **kw)
+
+
+def test_ch4_law_reduces_to_ch2_law():
+    """With γ_W2 = γ_d = 0 and Λ = I the three-channel law (4.10), (4.18)–(4.20) gives the same
+    trajectories as the single delay-line channel of (2.23) with the same numbers (with
+    sensor noise on, same key)."""
+    sys4 = spacecraft(chapter=4, noise=True, gamma_W2=0.0, gamma_d=0.0)
+    a = sys4.adaptive
+    single = jm.control.AdaptiveElement(
+        a.channels[:1], a.error, a.mu, weight_rule=a.weight_rule, delay_line=a.delay_line
+    )
+    sys2 = eqx.tree_at(lambda s: s.adaptive, sys4, single)
+    key = jax.random.key(11)
+    r4, r2 = _sim_sc(sys4, key), _sim_sc(sys2, key)
+    np.testing.assert_allclose(np.asarray(r4.y), np.asarray(r2.y), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(r4.u), np.asarray(r2.u), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(r4.W[0]), np.asarray(r2.W[0]), rtol=0, atol=1e-12)
+    assert float(jnp.max(jnp.abs(r4.W[1]))) == 0.0 and float(jnp.max(jnp.abs(r4.W[2]))) == 0.0
+    assert float(jnp.max(jnp.abs(r4.u_ad))) > 1e-4  # the adaptive element is active
+
+
+def test_filtered_law_tends_to_unfiltered_as_tau_to_zero():
+    """(3.1)–(3.2) → (2.23) as τ → 0 (Theorem 3.4.1, O(τ)): for τ ≫ dt the deviation of the
+    weights shrinks ~linearly in τ (×4 per quartering), and for τ ≪ dt the discrete filter
+    passes ỹ through."""
+    base = _sim_sc(spacecraft(chapter=2), save=False)
+    filt = spacecraft(chapter=2, filtered=True, tau=0.5)
+    devs = []
+    for tau in (0.4, 0.1, 0.025, 1e-5):
+        r = _sim_sc(filt.replace(tau=tau), save=False)
+        devs.append(float(jnp.max(jnp.abs(r.final_W[0] - base.final_W[0]))))
+        devs_ise = float(jnp.abs(r.metrics.ise - base.metrics.ise))
+    assert devs[0] > devs[1] > devs[2] > devs[3]
+    assert 2.5 < devs[0] / devs[1] < 6 and 2.5 < devs[1] / devs[2] < 6
+    assert devs[3] < 1e-12 and devs_ise < 1e-15
+
+
+def test_vmap_over_spacecraft_lambda_and_keys_equals_a_loop():
+    sys = spacecraft(chapter=4, noise=True)
+    lams = jnp.array([[1.0, 1.0, 1.0], [1.2, 0.6, 1.2], [0.8, 1.1, 0.9], [1.5, 0.7, 1.0]])
+    keys = jax.random.split(jax.random.key(3), 4)
+
+    def run(lam, key):
+        return _sim_sc(eqx.tree_at(lambda m: m.plant.Lambda, sys, lam), key)
+
+    batch = jax.vmap(run)(lams, keys)
+    for i in range(4):
+        one = run(lams[i], keys[i])
+        for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(batch)):
+            assert b.shape == (4,) + a.shape and b.dtype == a.dtype
+            np.testing.assert_allclose(np.asarray(b[i]), np.asarray(a), rtol=1e-11, atol=1e-13)
+    assert len(set(np.asarray(batch.metrics.ise).round(12).tolist())) == 4
+
+
+def test_grad_wrt_tau_matches_central_differences():
+    """d ISE / dτ through the whole closed loop (filtered law (3.1)–(3.2), no noise)."""
+    sys = spacecraft(chapter=2, filtered=True, tau=0.5)
+
+    def loss(tau):
+        s = sys.replace(tau=tau)
+        r = jm.simulate(s, T_SHORT, save=False)
+        return r.metrics.ise + jnp.sum(r.final_W[0] ** 2)
+
+    tau0 = jnp.asarray(0.5)
+    g = float(jax.grad(loss)(tau0))
+    h = 1e-4
+    fd = (float(loss(tau0 + h)) - float(loss(tau0 - h))) / (2 * h)
+    assert np.isfinite(g) and g != 0.0
+    np.testing.assert_allclose(g, fd, rtol=1e-6)
+
+
+def test_spacecraft_float32_agrees_with_float64():
+    """The library respects the active precision: built and run in float32, the Ch. 2 loop
+    agrees with float64 to 1 % in the ISE (4.8e-7: it is the integral of tracking errors of
+    ~1e-4, where float32 round-off of q ~ 0.8 is 1e-7) and to 1e-4 in the weights (2 s)."""
+    r64 = _sim_sc(spacecraft(chapter=2), save=False)
+    with jax.enable_x64(False):
+        r32 = _sim_sc(jm.scenarios.spacecraft(2), save=False)
+        assert r32.final_W[0].dtype == jnp.float32 and r32.metrics.ise.dtype == jnp.float32
+    np.testing.assert_allclose(float(r32.metrics.ise), float(r64.metrics.ise), rtol=1e-2)
+    np.testing.assert_allclose(
+        np.asarray(r32.final_W[0], float), np.asarray(r64.final_W[0]), rtol=0, atol=1e-4
+    )

@@ -4,7 +4,7 @@ Nominal design (all on the linear model $\Delta = 0$, $x_d = 0$, $d_0 = 1$):
 $K_x$ = LQR with $\bar Q = \mathrm{diag}(20, 2)$, $R = 5$ ($[2.0000, 2.0976]$);
 $K_r = -(C_r A_m^{-1} B)^{-1} = 2$ (zero steady-state error);
 observer poles κ times those of $A_m = A - BK_x$ (κ = 8 gives $L = [16.78, 128]$; the thesis
-prints $[20.9762, 200]$, which is κ = 10 — see DESIGN.md §1).
+prints $[20.9762, 200]$, which is κ = 10 — see `docs/wing_rock.md`).
 
 Adaptive element (2.23) with the delay-line basis (2.72): bias + 6 bipolar sigmoids of
 $\xi = [\phi_n(t), \phi_n(t-d), \phi_n(t-2d), \phi_n(t-3d), u(t-dt), u(t-d-dt)]$,
@@ -23,9 +23,10 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from .. import design
+from .. import _validate, design
 from ..control.basis import Activation
 from ..control.delay_line import DelayLine
+from ..control.error import OutputError, StateError
 from ..control.laws import AdaptiveElement, Channel
 from ..control.nominal import NominalController, Observer
 from ..plants.wing_rock import B_COEFFS, F_MATRIX, G_MATRIX, WingRock
@@ -111,11 +112,9 @@ def wing_rock(
     """
     if basis not in BASES:
         raise ValueError(f"basis must be one of {BASES}, got {basis!r}")
-    if mu <= 0:
-        raise ValueError(f"mu must be > 0, got {mu}")
-    for name, v in (("gamma", gamma), ("kappa", kappa)):
-        if not v > 0:
-            raise ValueError(f"{name} must be > 0, got {v}")
+    _validate.number("mu", mu, what="0 < mu < mu_bar (Lemma 2.2.1)")
+    _validate.number("gamma", gamma, what="the adaptation gain")
+    _validate.number("kappa", kappa, what="the observer speed-up")
     d = wing_rock_design(kappa)
     A, B, C = d["A"], d["B"], d["C"]
     plant = WingRock(
@@ -149,7 +148,7 @@ def wing_rock(
             else:  # one per regressor
                 a, scale = potentials, [normalisation] * n_y_taps + [1.0] * n_u_taps
             ch = Channel(Activation(a, scale), gamma, 0.05 / gamma if sigma is None else sigma)
-            element = AdaptiveElement([ch], M=Mm, mu=mu, delay_line=dl)
+            element = AdaptiveElement([ch], OutputError(Mm), mu, delay_line=dl)
         elif basis == "observer-states":
             a = [0.82, 0.82] if potentials is None else potentials
             ch = Channel(
@@ -158,7 +157,7 @@ def wing_rock(
                 0.005 if sigma is None else sigma,
                 source="observer_state",
             )
-            element = AdaptiveElement([ch], M=Mm, mu=mu)
+            element = AdaptiveElement([ch], OutputError(Mm), mu)
         else:
             Am = d["Am"]
             Pm = design.lyap(Am.T, np.eye(2))
@@ -169,7 +168,7 @@ def wing_rock(
                 0.05 / gamma if sigma is None else sigma,
                 source="state",
             )
-            element = AdaptiveElement([ch], M=Mm, mu=jnp.inf, error="state", error_map=B.T @ Pm)
+            element = AdaptiveElement([ch], StateError(B.T @ Pm), jnp.inf)
     return ClosedLoop(
         plant=plant,
         nominal=nominal,

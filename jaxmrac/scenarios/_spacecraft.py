@@ -58,9 +58,10 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from .. import design
+from .. import _validate, design
 from ..control.basis import Activation
 from ..control.delay_line import DelayLine
+from ..control.error import FilteredError, OutputError
 from ..control.laws import WEIGHT_RULES, AdaptiveElement, Channel
 from ..control.nominal import NominalController, Observer
 from ..plants.spacecraft import (
@@ -77,7 +78,7 @@ from ..plants.spacecraft import (
 from ..sim.reference import Step
 from ..sim.sensors import BandLimitedWhiteNoise
 from ..sim.system import ClosedLoop
-from .wing_rock import whole_samples
+from ._wing_rock import whole_samples
 
 CHAPTERS = (2, 3, 4)
 BASES = ("delay-line", "observer-states")
@@ -233,7 +234,7 @@ def spacecraft(
     filtered = (chapter == 3) if filtered is None else bool(filtered)
     if tau is None:
         tau = 0.3 if ch4 else 0.5
-    _positive("tau", tau, "the filter time constant of (3.2)/(4.62)")
+    _validate.number("tau", tau, what="the filter time constant of (3.2)/(4.62)")
     if not (isinstance(filter_order, int) and filter_order >= 1):
         raise ValueError(f"filter_order must be an int >= 1, got {filter_order!r}")
 
@@ -350,7 +351,7 @@ def _adaptive_element(
     gamma_d = 10.0 if gamma_d is None else gamma_d
     delay = (0.005 if ch4 else 0.015) if delay is None else delay
     n_u_taps = (5 if ch4 else 3) if n_u_taps is None else n_u_taps
-    _positive("mu", mu, "0 < mu < mu_bar (Lemma 2.2.1)")
+    _validate.number("mu", mu, what="0 < mu < mu_bar (Lemma 2.2.1)")
     for name, v in (
         ("gamma", gamma),
         ("sigma", sigma),
@@ -359,8 +360,7 @@ def _adaptive_element(
         ("gamma_d", gamma_d),
         ("sigma_d", sigma_d),
     ):
-        if not (np.isfinite(v) and v >= 0):
-            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        _validate.number(name, v, "nonnegative")
     for name, v in (("n_y_taps", n_y_taps), ("n_u_taps", n_u_taps)):
         if not (isinstance(v, int) and v >= 0):
             raise ValueError(f"{name} must be an int >= 0, got {v!r}")
@@ -385,23 +385,16 @@ def _adaptive_element(
         dl = DelayLine(n_y=3, n_u=3, n_y_taps=n_y_taps, n_u_taps=n_u_taps, delay_samples=D)
         # one potential per signal: the delay line stores the activations (`cached_channel`)
         pots = [y_potential] * 3 + [u_potential] * 3
-        channels.append(Channel(Activation(pots), gamma, sigma, source="delay_line"))
+        channels.append(dict(basis=Activation(pots), gamma=gamma, sigma=sigma))
     else:
-        channels.append(
-            Channel(Activation([observer_potential] * 6), gamma, sigma, source="observer_state")
-        )
+        obs = Activation([observer_potential] * 6)
+        channels.append(dict(basis=obs, gamma=gamma, sigma=sigma, source="observer_state"))
     if ch4:
+        ux = Activation([ux_potential] * 3, ux_scale, bias=False)
+        ur = Activation([1.0] * 3, kind="linear", bias=False)
+        channels.append(dict(basis=ux, gamma=gamma_W2, sigma=sigma_W2, source="u_x"))
         channels.append(
-            Channel(Activation([ux_potential] * 3, ux_scale, bias=False), gamma_W2, sigma_W2, "u_x")
-        )
-        channels.append(
-            Channel(
-                Activation([1.0] * 3, kind="linear", bias=False),
-                gamma_d,
-                sigma_d,
-                "u_r",
-                diagonal=True,
-            )
+            dict(basis=ur, gamma=gamma_d, sigma=sigma_d, source="u_r", diagonal=True, name="D")
         )
     if mu_divisor is None:
         if ch4:
@@ -409,35 +402,20 @@ def _adaptive_element(
         else:
             divs = (2.0,)  # (2.23), (3.1)
     else:
-        _positive("mu_divisor", mu_divisor, "the c in zeta zeta^T / (c mu)")
+        _validate.number("mu_divisor", mu_divisor, what="the c in zeta zeta^T / (c mu)")
         divs = (float(mu_divisor),) * len(channels)
-    channels = [
-        Channel(c.basis, c.gamma, c.sigma, c.source, c.diagonal, mu_divisor=dv)
-        for c, dv in zip(channels, divs)
-    ]
+    channels = [Channel(**c, mu_divisor=dv) for c, dv in zip(channels, divs)]
+    error = OutputError(Mm)
+    if filtered:
+        error = FilteredError(error, tau, filter_order)
     return AdaptiveElement(
-        channels,
-        M=Mm,
-        mu=mu,
-        weight_rule=weight_rule,
-        tau=tau,
-        filter_order=filter_order if filtered else 0,
-        delay_line=dl,
+        channels, error, mu, weight_rule=weight_rule, delay_line=dl
     )
 
 
 def _check_chapter(chapter):
     if chapter not in CHAPTERS:
         raise ValueError(f"chapter must be one of {CHAPTERS}, got {chapter!r}")
-
-
-def _positive(name, v, what):
-    try:
-        fv = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number > 0 ({what}), got {v!r}") from None
-    if not (fv > 0 and np.isfinite(fv)):
-        raise ValueError(f"{name} must be a finite number > 0 ({what}), got {v!r}")
 
 
 def _command(r):
@@ -467,9 +445,5 @@ def _noise_psd(noise, chapter):
             f"noise must be a bool or the PSD per attitude axis, a scalar or shape (3,), "
             f"got shape {psd.shape}"
         )
-    if not (np.all(np.isfinite(psd)) and np.all(psd >= 0)):
-        raise ValueError(
-            f"noise PSD must be finite and >= 0 (band-limited white noise, §3.5), got "
-            f"{psd.tolist()}"
-        )
+    _validate.check("noise PSD", psd, "nonnegative", what="band-limited white noise, §3.5")
     return psd

@@ -1,18 +1,21 @@
-"""Small dense products written out as multiply-adds (performance helpers of the hot loop).
+r"""Small array operations of the closed loop's hot path, and the batch-trailing convention.
 
-Why: on XLA:CPU every `dot`, even 2×2, is emitted as its own operation (under `vmap`, a
-YNNPACK custom fusion by default). Inside the simulation's `lax.scan` that is one more thing
-dispatched per step and it keeps the loop from compiling into one kernel (DESIGN.md §6); with
-YNNPACK off it is still a separate, unvectorised loop. Written out as a short sum of elementwise
-products, a small product fuses with its neighbours: the batched wing-rock step became 1.45×
-faster (116 → 80 ns per run-step, N = 512, one core).
+**The batch-trailing convention.** Every function here indexes and reduces the *leading*
+(event) axes of its arguments only, so that it works unchanged on arrays with extra *trailing*
+batch axes, which broadcast: `matvec(A, x)` takes `A` of shape `(n, k, *B)` and `x` of shape
+`(k, *B)` and returns `(n, *B)`; an operand that all runs share has batch shape `(1,)`. A
+single run has no batch axes and sees the plain products. `jaxmrac.sim.simulate_batch` runs the
+closed loop in this layout (the batch on the last, contiguous axis), so a plant, reference,
+noise model or metric that follows the same rule (index `x[0]`, reduce with `sum0`/`max0`,
+multiply with `matvec`/`vecmat`; never `x[..., 0]`, `@` or a full reduction) may declare
+`batch_trailing = True` and run in it too.
 
-**Batch-trailing convention.** Every helper here indexes the *leading* (event) axes only, so
-that it also works on arrays with extra *trailing* batch axes, which broadcast: `matvec(A, x)`
-takes `A` of shape `(n, k, *B)` and `x` of shape `(k, *B)` and returns `(n, *B)`, where a
-shared operand has batch shape `(1,)`. `jaxmrac.sim.simulate_batch` runs the closed loop in
-this layout (the batch on the last, contiguous axis: docs/performance.md); a single run has
-no batch axes and sees the plain products.
+**Why the products are written out.** On XLA:CPU a `dot`, even 2 × 2, is its own operation;
+inside the simulation's `lax.scan` it is dispatched on its own every step and keeps the loop
+from compiling into one kernel. Written out as a short sum of elementwise products, a small
+product fuses with its neighbours. Long sums and values read by many consumers are made the
+result of a `reduce` (`compute_once`), which XLA computes once instead of fusing them into
+every consumer. The measurements behind each choice are in `docs/performance.md`.
 """
 
 from __future__ import annotations
@@ -27,11 +30,9 @@ UNROLL_MAX = 16
 def sum0(x):
     """The sum over the leading axis (the event axis of a batch-trailing array).
 
-    A `reduce`, not a chain of adds: a chain is cheap enough that XLA:CPU fuses it into
-    every consumer, and the freeze of a run selects every carry leaf on its result (a
-    147-term finiteness sum recomputed in each: the spacecraft step 30× slower). A reduce is
-    computed once. (Splitting long sums into reduces of ≤ 32 terms, which XLA:CPU does not
-    rewrite into a reduce-window, measured slower: 169 vs 157 ns per run-step.)
+    A `reduce`, not a chain of adds: a chain is cheap enough that XLA:CPU fuses it into every
+    consumer (the freeze selects every carry leaf on the finiteness sums); a reduce is computed
+    once.
     """
     return jnp.sum(x, axis=0)
 
@@ -99,12 +100,10 @@ def _sum_terms(terms):
     sum), written out; with more than `UNROLL_MAX` terms (the callers take a dot or a reduce
     instead for single-run vectors), computed once (`compute_once`).
 
-    Why slices: written as a sum over the leading axis of a broadcast product, `sum0(x[:, None]
-    * A)`, XLA:CPU writes the whole product to memory and reduces it in a separate, slower
-    loop (over 32 terms it rewrites the reduce into a reduce-window); the written-out sum of
-    sliced products is one vectorised loop over the outputs (the spacecraft's 49 × 3 ζᵀW: 54
-    → 27 ns per run-step in a 64-run chunk). Why once: a written-out sum is elementwise, so
-    XLA fuses it into every consumer; `compute_once` makes it the result of a `reduce`.
+    Why slices: as a sum over the leading axis of a broadcast product, `sum0(x[:, None] * A)`,
+    XLA:CPU writes the whole product to memory and reduces it in a separate loop; the
+    written-out sum of sliced products is one vectorised loop over the outputs. Why once: a
+    written-out sum is elementwise, so XLA would fuse it into every consumer.
     """
     out = terms[0]
     for t in terms[1:]:
@@ -118,10 +117,9 @@ def materialize(x, n_event: int):
     """`x`, computed once per step in a batch-trailing layout (identity without batch axes).
 
     Why: XLA:CPU fuses cheap elementwise producers into every consumer, and into a consumer
-    that broadcasts them (the rank-one update of a 49 × 3 weight block) it recomputes them
-    for every element: the per-run gains, error and freeze predicate were evaluated 147
-    times per run and step. A `reduce` is not fused into its consumers, so `x` goes through
-    a sum over a pair `(x, -0.0)`: the same value (a -0.0 turns into +0.0), computed once.
+    that broadcasts them (the rank-one update of a weight block) it recomputes them for every
+    element. A `reduce` is not fused into its consumers, so `x` goes through a sum over a pair
+    `(x, -0.0)`: the same value (a -0.0 turns into +0.0), computed once.
     (`lax.optimization_barrier` does not do this on XLA:CPU: it is removed before fusion.)
     """
     if x.ndim <= n_event:

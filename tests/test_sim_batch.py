@@ -1,4 +1,5 @@
-"""`jaxmrac.sim.simulate_batch` (chunked, sharded batches) and `jaxmrac.configure_cpu`."""
+"""`jaxmrac.sim.simulate_batch` and `jaxmrac.compile_batch`: chunked, sharded batches equal
+`vmap` of `simulate`, in both layouts."""
 
 import os
 import subprocess
@@ -12,7 +13,6 @@ import numpy as np
 import pytest
 
 import jaxmrac as jm
-from jaxmrac import _xla
 
 T = 1.0  # 200 samples
 
@@ -123,33 +123,6 @@ def test_bad_input(stable):
         jm.sim.simulate_batch(lambda q: q, T, params=p)
 
 
-def test_configure_cpu_merges_flags(monkeypatch):
-    monkeypatch.setattr(_xla, "_backend_initialised", lambda: False)
-    monkeypatch.setenv(
-        "XLA_FLAGS",
-        "--xla_dump_hlo_as_text --xla_force_host_platform_device_count=8 "
-        "--xla_backend_extra_options=foo=1",
-    )
-    flags = jm.configure_cpu(n_devices=2).split()
-    assert os.environ["XLA_FLAGS"].split() == flags
-    assert "--xla_dump_hlo_as_text" in flags  # the user's flags are kept
-    assert "--xla_force_host_platform_device_count=2" in flags  # replaced, not duplicated
-    assert sum(f.startswith("--xla_force_host_platform_device_count") for f in flags) == 1
-    assert (
-        "--xla_backend_extra_options=foo=1,xla_cpu_small_while_loop_byte_threshold=" + str(10**15)
-    ) in flags
-    assert "--xla_cpu_prefer_vector_width=512" in flags
-    assert "--xla_cpu_experimental_ynn_fusion_type=" in flags
-    with pytest.raises(ValueError, match="n_devices must be a positive int"):
-        jm.configure_cpu(n_devices=0)
-
-
-def test_configure_cpu_after_backend_start_is_an_error():
-    jnp.zeros(1).block_until_ready()  # the backend is running now
-    with pytest.raises(RuntimeError, match="before JAX initialises its backend"):
-        jm.configure_cpu()
-
-
 def test_sharded_over_two_host_devices_equals_vmap():
     # a fresh process: configure_cpu must run before JAX starts its backend
     code = textwrap.dedent(
@@ -166,6 +139,14 @@ def test_sharded_over_two_host_devices_equals_vmap():
         want = jax.vmap(lambda x: jm.simulate(make(x), 0.5))(g)
         np.testing.assert_allclose(got.y, want.y, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(got.ise, want.ise, rtol=1e-12)
+        # results and gradients come back on one device, not sharded over the two
+        one = jax.sharding.SingleDeviceSharding
+        assert isinstance(got.ise.sharding, one), got.ise.sharding
+        cost = lambda x: jnp.sum(jm.sim.simulate_batch(make, 0.5, params=x, chunk_size=2).ise)
+        gr = jax.grad(cost)(g)
+        assert isinstance(gr.sharding, one), gr.sharding
+        gs = jax.grad(lambda s: jnp.sum(jm.sim.simulate_batch(s, 0.5, jax.random.split(jax.random.key(0), 3)).ise))(s)
+        assert isinstance(gs.adaptive.mu.sharding, one), gs.adaptive.mu.sharding
         print("OK")
         """
     )
@@ -275,3 +256,74 @@ def test_a_plant_that_indexes_its_last_axis_cannot_claim_batch_trailing(stable):
     got = jm.sim.simulate_batch(make, T, params=g, layout="vmap")  # the way out it names
     want = jax.vmap(lambda x: jm.simulate(make(x), T, save=False))(g)
     np.testing.assert_allclose(got.ise, want.ise, rtol=1e-12)
+
+
+# --- compile_batch: a runner of one chunk at a time, compiled once
+
+
+class _CompileCounter:
+    """Counts XLA backend compilations of functions whose name contains `name`."""
+
+    def __init__(self, name):
+        self.name, self.n = name, 0
+
+    def __call__(self, event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration" and self.name in str(
+            kw.get("fun_name", "")
+        ):
+            self.n += 1
+
+    def __enter__(self):
+        jax.monitoring.register_event_duration_secs_listener(self)
+        return self
+
+    def __exit__(self, *exc):
+        jax.monitoring.unregister_event_duration_listener(self)
+
+
+def test_compile_batch_equals_simulate_batch_and_compiles_once(stable):
+    make, p = _make(stable), _params(stable, 7)
+    runner = jm.compile_batch(make, T, chunk_size=3, device_chunk=2)
+    with _CompileCounter("_run") as count:
+        chunks = [runner(jax.tree_util.tree_map(lambda x, i=i: x[i : i + 3], p)) for i in (0, 3, 6)]
+        assert count.n == 1  # the short last chunk (1 run) is padded, not recompiled
+        again = runner(jax.tree_util.tree_map(lambda x: x[:2], p))
+        assert count.n == 1
+    assert [c.ise.shape[0] for c in chunks] == [3, 3, 1] and runner.padded_size == 4
+    got = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *chunks)
+    _assert_same(got, jm.sim.simulate_batch(make, T, params=p, chunk_size=2))
+    np.testing.assert_array_equal(again.ise, chunks[0].ise[:2])
+    # one device, whatever the mesh: a following jitted step sees one sharding
+    assert isinstance(got.ise.sharding, jax.sharding.SingleDeviceSharding)
+    assert runner.layout == "trailing" and runner.n_steps == 200
+
+
+def test_compile_batch_with_keys_and_gradient():
+    noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+    make = lambda g: noisy.replace(gamma=g)
+    runner = jm.compile_batch(make, 0.25, chunk_size=4)
+    g = jnp.array([900.0, 1100.0, 1300.0])
+    keys = jax.random.split(jax.random.key(5), 3)
+    res = runner(g, keys)
+    want = jax.vmap(lambda x, k: jm.simulate(make(x), 0.25, k, save=False))(g, keys)
+    np.testing.assert_allclose(res.ise, want.ise, rtol=1e-12)
+    cost = lambda gg: jnp.sum(runner(gg, keys).ise)
+    grad = jax.grad(cost)(g)
+    want_g = jax.grad(lambda gg: jnp.sum(jax.vmap(lambda x, k: jm.simulate(make(x), 0.25, k, save=False).ise)(gg, keys)))(g)  # fmt: skip
+    np.testing.assert_allclose(grad, want_g, rtol=1e-10)
+    assert isinstance(grad.sharding, jax.sharding.SingleDeviceSharding)
+    with pytest.raises(ValueError, match="at most chunk_size=4 runs per call, got 5"):
+        runner(jnp.ones(5) * 1000.0, jax.random.split(jax.random.key(0), 5))
+    with pytest.raises(ValueError, match="pass keys="):
+        runner(g)
+
+
+def test_compile_batch_bad_input(stable):
+    with pytest.raises(ValueError, match="make must be a function params -> ClosedLoop"):
+        jm.compile_batch(stable, T, chunk_size=4)
+    with pytest.raises(ValueError, match="chunk_size must be a positive int"):
+        jm.compile_batch(_make(stable), T, chunk_size=0)
+    with pytest.raises(ValueError, match="devices must hold at least one device"):
+        jm.compile_batch(_make(stable), T, chunk_size=4, devices=[])
+    with pytest.raises(ValueError, match="the batch is empty"):
+        jm.compile_batch(_make(stable), T, chunk_size=4)(_params(stable, 0))

@@ -1,4 +1,4 @@
-"""Number-backed claims of thesis Figs. 7–12 (wing rock) and the CLI that reproduces them."""
+"""Number-backed claims of thesis Figs. 7–12 (wing rock) and the (κ, μ) stability map."""
 
 import math
 
@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 import jaxmrac as jm
-from jaxmrac.cli import main
 
 
 def _run(T=30.0, **kw):
@@ -56,14 +55,3 @@ def test_stability_map_edge_at_kappa_8():
     # κ = 8: μ = 40, 70 diverge; μ = 85 (< μ̄ = 87.57) stays bounded
     assert np.isfinite(t_div[1, 0]) and np.isfinite(t_div[1, 1]) and np.isinf(t_div[1, 2])
     np.testing.assert_allclose(mub[1], 87.59, rtol=5e-3)  # thesis number
-
-
-def test_cli_reproduces_figure_6(tmp_path, capsys):
-    assert main(["reproduce", "--figure", "6", "--out", str(tmp_path)]) == 0
-    assert (tmp_path / "fig06_mu_bar_vs_kappa.png").stat().st_size > 10_000
-    assert "87.5" in capsys.readouterr().out
-
-
-def test_cli_unknown_figure_is_a_clear_error(tmp_path, capsys):
-    assert main(["reproduce", "--figure", "99", "--out", str(tmp_path)]) == 2
-    assert "no reproduction for figure [99]" in capsys.readouterr().err

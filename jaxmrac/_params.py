@@ -1,0 +1,35 @@
+"""Named parameters: the names a study samples and a tuner tunes, mapped to array leaves.
+
+Each component that has such numbers lists them with `parameters() -> {name: Parameter}`, its
+getter relative to the component; `jaxmrac.sim.ClosedLoop.parameters()` and `.replace()` put
+the components' lists together.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+
+class Parameter(NamedTuple):
+    """One named number of a component.
+
+    Attributes:
+        get: the array leaf, from the component (``lambda plant: plant.Lambda``).
+        range: what values make sense: ``"positive"``, ``"nonnegative"`` or ``"real"``
+            (checked by `replace` where the value is concrete).
+        doc: what it is, with the thesis' equation.
+        finite: whether it must be finite (``mu = inf`` switches the μ-term off).
+    """
+
+    get: Callable[[Any], Any]
+    range: str
+    doc: str
+    finite: bool = True
+
+
+def within(params: dict[str, Parameter], get: Callable[[Any], Any]) -> dict[str, Parameter]:
+    """`params` of a sub-component reached by `get` from its owner."""
+    return {
+        name: p._replace(get=lambda owner, g=p.get: g(get(owner))) for name, p in params.items()
+    }

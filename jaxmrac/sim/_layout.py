@@ -1,0 +1,191 @@
+"""The batch-trailing layout: who may run in it, and one chunk of runs in it.
+
+Inside a chunk the time loop can run with each run's small vectors along the *last* axis
+(`jaxmrac.ops` states the convention), so that a state component, a weight or a delay-line tap
+of all the chunk's runs is one contiguous vector (SIMD), where ``vmap`` puts the batch first and
+walks every run's vectors with a stride. Eligibility is declared by the component classes that
+a user may write (plants, references, noise models, metrics: a `batch_trailing` class
+attribute) and checked here in one place.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _kernel
+
+LAYOUTS = ("auto", "trailing", "vmap")
+
+
+def trailing_reasons(system, metrics: dict) -> list[str]:
+    """Why `system` (with `metrics`) cannot run in the batch-trailing layout; [] if it can."""
+    why = []
+    parts = [("plant", system.plant), ("reference", system.reference)]
+    if system.noise is not None:
+        parts.append(("noise", system.noise))
+    parts += [(f"metric {name!r}", m) for name, m in metrics.items()]
+    for what, part in parts:
+        if not getattr(type(part), "batch_trailing", False):
+            why.append(f"the {what} ({type(part).__name__}) does not declare batch_trailing = True")
+    if system.integrator != "rk4":
+        why.append("the integrator is not 'rk4'")
+    return why
+
+
+def use_trailing(system, metrics: dict, layout: str) -> bool:
+    """Whether a batch of `system` runs in the trailing layout, for the `layout` asked for."""
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+    if layout == "vmap":
+        return False
+    why = trailing_reasons(system, metrics)
+    if layout == "trailing" and why:
+        raise ValueError(f"layout='trailing' is not available: {'; '.join(why)}; use 'vmap'")
+    return not why
+
+
+#: plant classes (with their leaves' shapes) whose methods passed `check_trailing_plant`
+_CHECKED: set = set()
+
+
+def check_trailing_plant(plant, x0):
+    """A plant class that declares `batch_trailing` must treat trailing axes as a batch: check
+    its methods on two states at once against one at a time (one small compiled program, once
+    per class and shapes per process; skipped under a transform)."""
+    try:
+        leaves = jax.tree_util.tree_leaves(plant)
+        key = (type(plant), tuple(np.shape(x) for x in leaves if eqx.is_array(x)))
+        if key in _CHECKED:
+            return
+        x0 = np.asarray(x0, dtype=float)
+        wide = jax.tree_util.tree_map(
+            lambda x: np.asarray(x)[..., None] if eqx.is_array(x) else x, plant
+        )
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return
+    m = plant.n_u
+    s2 = np.stack([x0, x0 + 0.01 * (1.0 + np.arange(x0.shape[0]))], axis=-1)
+    u2 = np.stack([np.full(m, 0.1), np.full(m, -0.2)], axis=-1)
+    name = type(plant).__name__
+    methods = {
+        "vector_field": (lambda p, s, u: p.vector_field(0.0, s, u)),
+        "output": (lambda p, s, u: p.output(s)),
+        "regulated_output": (lambda p, s, u: p.regulated_output(s)),
+        "modeled_state": (lambda p, s, u: p.modeled_state(s)),
+    }
+
+    def compare(method, f):
+        one = [f(plant, s2[:, i], u2[:, i]) for i in (0, 1)]
+        return one, f(wide, s2, u2)
+
+    def same(one, both):
+        one, both = np.asarray(one), np.asarray(both)
+        return both.shape == one[0].shape + (2,) and np.allclose(
+            both, np.stack(one, axis=-1), rtol=1e-6, atol=1e-9, equal_nan=True
+        )
+
+    try:  # all methods in one compiled program
+        outs = jax.jit(lambda: {k: compare(k, f) for k, f in methods.items()})()
+        bad = [k for k, (one, both) in outs.items() if not same(one, both)]
+    except Exception:  # e.g. a shape error from indexing the last axis: find which, eagerly
+        bad = []
+        for k, f in methods.items():
+            try:
+                if not same(*compare(k, f)):
+                    bad.append(k)
+            except Exception:
+                bad.append(k)
+    if bad:
+        raise ValueError(
+            f"the plant {name} declares batch_trailing = True, but {name}.{bad[0]} does "
+            f"not treat trailing axes as a batch (two states at once differ from one at a "
+            f"time): index and reduce the leading axes only (see AbstractPlant), or pass "
+            f"layout='vmap' (or set batch_trailing = False)"
+        )
+    _CHECKED.add(key)
+
+
+def trailing_chunk(make, shared, b, keys, opts, user):
+    """One chunk of runs (`b`: leaves with a leading chunk axis) in the batch-trailing layout.
+
+    The systems and the discretised constants are built by `vmap` (batch first, once per
+    chunk); every leaf is then moved to the last axis, or given a trailing axis of length 1
+    where it is the same for all runs (found from the jaxpr: it does not depend on `b`); the
+    time loop runs on that layout; the results get their batch axis back in front.
+    """
+    from ._simulate import result
+
+    n_steps, every, saved, checkpoint = opts
+    metrics = _kernel.all_metrics(user)
+    size = jax.tree_util.tree_leaves((b, keys))[0].shape[0]
+    b0 = first(b)
+    system0 = make(shared, b0)  # (traced once, only for the structure)
+    arrays0, static = eqx.partition(system0, eqx.is_array)
+    sys_dep = _depends(lambda bb: eqx.filter(make(shared, bb), eqx.is_array), b0)
+    sys_axes = _axes_tree(arrays0, sys_dep)
+    arrays = jax.vmap(
+        lambda bb: eqx.filter(make(shared, bb), eqx.is_array), out_axes=sys_axes, axis_size=size
+    )(b)
+    key0 = jax.random.key(0)  # (the constants do not depend on the key)
+
+    def init(arr, key):
+        return _kernel.init(eqx.combine(arr, static), key, metrics)
+
+    consts_dep = _depends(lambda arr: init(arr, key0)[1], arrays0, mask=sys_dep)
+    consts0 = init(arrays0, key0)[1]
+    carry0, consts = jax.vmap(
+        lambda arr, kk: init(arr, key0 if kk is None else kk),
+        in_axes=(sys_axes, None if keys is None else 0),
+        out_axes=(0, _axes_tree(consts0, consts_dep)),
+        axis_size=size,
+    )(arrays, keys)
+    system = eqx.combine(_to_trailing(arrays, sys_dep), static)
+    consts = _to_trailing(consts, consts_dep)
+    carry0 = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1), carry0)
+    key = jax.random.key(0) if keys is None else keys
+    carry, hist = _kernel.run(system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics)
+    res = result(carry, hist, metrics, system.dt, tuple(user))
+    return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), res)
+
+
+def _depends(fn, x, mask=None):
+    """For each array leaf of `fn(x)`: does it depend on the array leaves of `x` (those marked
+    True in `mask`, a list over `x`'s array leaves; default all)? A forward pass over the
+    jaxpr; calls with sub-jaxprs count as depending on all their inputs (conservative)."""
+    from jax.extend.core import Literal
+
+    leaves = [v for v in jax.tree_util.tree_leaves(x) if eqx.is_array(v)]
+    mask = [True] * len(leaves) if mask is None else list(mask)
+
+    def flat(*leaves_):
+        it = iter(leaves_)
+        x_ = jax.tree_util.tree_map(lambda v: next(it) if eqx.is_array(v) else v, x)
+        return jax.tree_util.tree_leaves(fn(x_))
+
+    closed = jax.make_jaxpr(flat)(*leaves)
+    jaxpr = closed.jaxpr
+    dep = {v for v, m in zip(jaxpr.invars, mask) if m}
+    for eqn in jaxpr.eqns:
+        if any(not isinstance(v, Literal) and v in dep for v in eqn.invars):
+            dep.update(eqn.outvars)
+    return [not isinstance(v, Literal) and v in dep for v in jaxpr.outvars]
+
+
+def _axes_tree(tree, dep):
+    """`tree` with its array leaves replaced by 0 (in `dep`) or None, for vmap's axes."""
+    it = iter(dep)
+    return jax.tree_util.tree_map(lambda v: 0 if next(it) else None, tree)
+
+
+def _to_trailing(tree, dep):
+    """Batched leaves (leading axis) to the last axis; shared ones get a trailing axis of 1."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    out = [jnp.moveaxis(v, 0, -1) if d else v[..., None] for v, d in zip(leaves, dep)]
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def first(tree):
+    return jax.tree_util.tree_map(lambda x: x[0], tree)

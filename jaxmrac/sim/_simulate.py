@@ -1,0 +1,216 @@
+r"""`simulate`: the sampled-data closed loop as one `lax.scan` over controller samples.
+
+The step itself, its carry and the freeze of diverged runs are the kernel's
+(`jaxmrac.sim._kernel`, pictured in `docs/architecture.md`); this module checks the arguments
+before anything is traced, compiles one run and returns a `SimulationResult`. A CPU process
+should call `jaxmrac.configure_cpu` before anything else (`docs/performance.md`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+from jaxtyping import Array
+
+from . import _kernel
+from .metrics import Metrics, check_user_metrics
+from .signals import DEFAULT_SIGNALS, SaveAt, Signals, _positive_int
+from .system import ClosedLoop
+
+
+class SimulationResult(eqx.Module):
+    """What `simulate` returns.
+
+    Histories (`t`, `y`, `y_r`, `y_m`, `u`, `u_ad`, `u_n`, `r`, `x`, `xhat`, `y_tilde`, `W`,
+    `u_prev`: the fields of `Signals`) hold one row per saved sample $t_k$ (every `every`-th
+    sample from 0); a signal that was not saved (`SaveAt`, or ``save=False``) is None. After
+    divergence a run is frozen: its state no longer advances, and its histories past
+    `t_diverged` are recomputed from the frozen state (noise and delay line stale) and carry no
+    meaning; plots should mask them.
+
+    Attributes:
+        histories: the `Signals` of the saved samples (None where not saved).
+        metrics: the streaming `Metrics` (and the user's, `metrics["name"]`).
+        final_W: the weights at the end (or at the freeze), one array per weight block.
+    """
+
+    histories: Signals
+    metrics: Metrics
+    final_W: tuple
+
+    @property
+    def diverged(self):
+        return self.metrics.diverged
+
+    @property
+    def t_diverged(self):
+        return self.metrics.t_diverged
+
+    @property
+    def status(self):
+        return self.metrics.status
+
+    @property
+    def ise(self):
+        return self.metrics.ise
+
+
+def _history(name):
+    return property(lambda self: getattr(self.histories, name), doc=f"history of `{name}`")
+
+
+for _name in Signals._fields:  # res.t, res.y, ...: the one list of signals is `Signals`
+    setattr(SimulationResult, _name, _history(_name))
+
+
+def simulate(
+    system: ClosedLoop,
+    t_final: float,
+    key: Array | None = None,
+    *,
+    save: bool | SaveAt = True,
+    save_every: int = 1,
+    checkpoint: bool = False,
+    metrics: dict | None = None,
+) -> SimulationResult:
+    r"""Simulate the closed loop from $t = 0$ to `t_final`.
+
+    Arguments:
+        system: the `ClosedLoop` (e.g. from `jaxmrac.scenarios.wing_rock()`).
+        t_final: horizon in seconds; must be a whole number of samples $\Delta t$.
+        key: `jax.random` key for the sensor noise (required when `system.noise` is set).
+        save: True records every signal but ``u_prev`` every `save_every`-th sample; a
+            `SaveAt` chooses the signals (and the interval); False records none (metrics only,
+            memory independent of the horizon).
+        save_every: record every `save_every`-th sample; it must divide the number of steps.
+            It is also the block length of the nested scan, which `checkpoint` rematerialises.
+        checkpoint: wrap each block of `save_every` steps in `jax.checkpoint`, so reverse-mode
+            memory scales with the number of blocks, not steps (use with ``save=False``).
+        metrics: extra streaming metrics by name, e.g.
+            ``{"ise_20": jm.sim.metrics.ISE(t0=20.0)}`` (`jaxmrac.sim.metrics`); their values
+            are ``res.metrics["ise_20"]``.
+
+    Returns:
+        A `SimulationResult`. `jit`, `vmap` and `grad` apply to this function as a whole.
+    """
+    if not isinstance(system, ClosedLoop):
+        raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
+    saved, every = _saving(save, save_every)
+    n_steps = _n_steps(t_final, system.dt, every)
+    if system.noise is not None and key is None:
+        raise ValueError("system has sensor noise: pass key=jax.random.key(seed)")
+    user = check_user_metrics(metrics)
+    return _dispatch(system, user, key, (n_steps, every, saved, bool(checkpoint)))
+
+
+def _saving(save, save_every) -> tuple[tuple[str, ...], int]:
+    """(the saved signals, the block length) of `save` and `save_every`, checked."""
+    every = _positive_int("save_every", save_every)
+    if isinstance(save, SaveAt):
+        if save.every is not None and every != 1 and every != save.every:
+            raise ValueError(
+                f"save=SaveAt(every={save.every}) and save_every={every} disagree; give one"
+            )
+        return save.signals, save.every or every
+    if not isinstance(save, bool):
+        raise ValueError(f"save must be True, False or a jaxmrac.sim.SaveAt, got {save!r}")
+    return (DEFAULT_SIGNALS if save else ()), every
+
+
+def _n_steps(t_final, dt, save_every=1):
+    """The number of samples in `t_final`, checked, and that `save_every` divides it."""
+    n = _whole_samples(t_final, dt)
+    if n % save_every:
+        raise ValueError(
+            f"save_every must be a positive int dividing the number of steps ({n}), "
+            f"got {save_every!r}"
+        )
+    return n
+
+
+def _whole_samples(t_final, dt):
+    try:
+        t_final = float(t_final)
+    except TypeError:
+        raise ValueError(f"t_final must be a Python float, got {type(t_final).__name__}") from None
+    if not (t_final > 0 and math.isfinite(t_final)):
+        raise ValueError(f"t_final must be > 0, got {t_final}")
+    n = round(t_final / dt)
+    if abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
+        raise ValueError(
+            f"t_final={t_final} is not a whole number of samples dt={dt}; use e.g. {n * dt:g}"
+        )
+    return n
+
+
+def _dispatch(system, user, key, opts):
+    """`_simulate` through a plain `jax.jit` of the system's (and metrics') array leaves.
+
+    Why: `eqx.filter_jit` re-partitions the whole PyTree on every call, a noticeable part of a
+    single run's millisecond. Here the static part (tree structure and non-array leaves, as
+    `filter_jit` would treat them) is a hashable static argument and the arrays go to `jax.jit`
+    as they are. Every array leaf stays a traced argument, so `vmap`/`grad`/`jit` over any of
+    them (Kx, Kr, L, A, B, ...) see the discretisation follow it.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten((system, user))
+    arrays = [x for x in leaves if eqx.is_array(x)]
+    static = (treedef, tuple(None if eqx.is_array(x) else x for x in leaves))
+    try:
+        hash(static)
+    except TypeError:  # an unhashable non-array leaf: let filter_jit deal with it
+        key = jax.random.key(0) if key is None else key
+        return _simulate(system, user, key, opts)
+    args = (arrays, key, static, opts)
+    if not any(isinstance(x, jax.core.Tracer) for x in [*arrays, key]):
+        try:  # a top-level call: its own executable, with the single-run compiler options
+            return _simulate_leaves_top(*args)
+        except ValueError as err:  # inside a user's trace after all (closed-over arrays)
+            if "top-level" not in str(err):
+                raise
+    return _simulate_leaves(*args)
+
+
+#: XLA options of a single run's executable. A single run has no batch to vectorise, and
+#: XLA:CPU's 512-bit vectors (`jaxmrac.configure_cpu`, right for batches) cost its short loops
+#: (`docs/performance.md`). Ignored by other backends; not used when `simulate` runs inside a
+#: user's `jit`, `vmap` or `grad` (JAX takes compiler options on top-level calls only; the loop
+#: is then compiled with the user's computation).
+SINGLE_RUN_COMPILER_OPTIONS = {"xla_cpu_prefer_vector_width": 128}
+
+
+def _simulate_leaves(arrays, key, static, opts):
+    treedef, others = static
+    it = iter(arrays)
+    leaves = [next(it) if x is None else x for x in others]
+    system, user = jax.tree_util.tree_unflatten(treedef, leaves)
+    if key is None:  # made here, a constant of the trace, not a computation of its own per call
+        key = jax.random.key(0)
+    return _simulate_impl(system, user, key, opts)
+
+
+_simulate_leaves_top = jax.jit(
+    _simulate_leaves, static_argnums=(2, 3), compiler_options=SINGLE_RUN_COMPILER_OPTIONS
+)
+_simulate_leaves = jax.jit(_simulate_leaves, static_argnums=(2, 3))
+
+
+def _simulate_impl(system: ClosedLoop, user: dict, key, opts) -> SimulationResult:
+    n_steps, every, saved, checkpoint = opts
+    metrics = _kernel.all_metrics(user)
+    carry0, consts = _kernel.init(system, key, metrics)
+    carry, hist = _kernel.run(
+        system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics
+    )
+    return result(carry, hist, metrics, system.dt, tuple(user))
+
+
+def result(carry, hist, metrics, dt, user) -> SimulationResult:
+    """The `SimulationResult` of a final carry and its histories."""
+    final_W = carry.adaptive.W if carry.adaptive else ()
+    return SimulationResult(hist, _kernel.finalize(carry, metrics, dt, user), final_W)
+
+
+# the same, for callers already inside a trace (`simulate_batch`) or with unhashable leaves
+_simulate = eqx.filter_jit(_simulate_impl)

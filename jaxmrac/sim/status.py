@@ -1,0 +1,45 @@
+"""`Status`: why a run was stopped (flagged and frozen), one code per run."""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+
+class Status(enum.IntEnum):
+    """Why a run stopped, carried per run as an int32 code (`res.metrics.status`).
+
+    Compare codes with the members, ``res.metrics.status == Status.error_bound``; they are plain
+    integers, so a study stores them as such. When several causes trip at the same sample the
+    first in this order is reported: the tracking error belongs to sample $t_k$, the state to
+    $t_{k+1}$, and a non-finite value is reported as such even if it also leaves the bound.
+    """
+
+    #: ran to the end without tripping anything
+    ok = 0
+    #: the tracking error $\\|y_r - y_m\\|_\\infty$ exceeded `error_bound` (at $t_k$)
+    error_bound = 1
+    #: a NaN or an infinity in the plant state, the estimate, the control, or the weights
+    #: (weights within $2^{16}$ of the largest float count: `AdaptiveElement.advance`)
+    non_finite = 2
+    #: the plant state left $\\|s\\|_\\infty <$ `divergence_bound` (at $t_{k+1}$)
+    state_bound = 3
+
+    @property
+    def message(self) -> str:
+        return _MESSAGES[self]
+
+    @classmethod
+    def names(cls, codes) -> np.ndarray:
+        """The member names of an array of codes (e.g. for a table of runs)."""
+        codes = np.asarray(codes)
+        return np.vectorize(lambda c: cls(int(c)).name, otypes=[object])(codes)
+
+
+_MESSAGES = {
+    Status.ok: "ran to the end",
+    Status.error_bound: "the tracking error |y_r - y_m| exceeded error_bound",
+    Status.non_finite: "a state, estimate, control or weight became non-finite",
+    Status.state_bound: "the plant state left divergence_bound",
+}

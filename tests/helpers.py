@@ -1,0 +1,75 @@
+"""Helpers shared by the tests (as diffrax's `test/helpers.py`): strict tree comparisons and the
+small systems several modules build."""
+
+from __future__ import annotations
+
+import functools
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxmrac as jm
+
+#: a short horizon: long enough for the adaptive law to act, short to compile and run
+T_SHORT = 2.0
+
+
+def assert_trees_close(a, b, rtol=1e-12, atol=1e-12):
+    """Same structure, same shapes and dtypes (no silent broadcasting), values close."""
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        assert np.shape(x) == np.shape(y) and jnp.result_type(x) == jnp.result_type(y), (
+            np.shape(x),
+            np.shape(y),
+        )
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
+
+
+def assert_trees_equal(a, b):
+    """Bitwise equal trees (NaN equals NaN)."""
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        assert np.shape(x) == np.shape(y) and jnp.result_type(x) == jnp.result_type(y)
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+class LinearPlant(jm.plants.AbstractPlant):
+    """$\\dot s = A s + B u$, $y = y_r = s_0$ (a user-written plant; not batch-trailing: `@`)."""
+
+    A: jax.Array
+    B: jax.Array
+    n_state: ClassVar[int] = 2
+    n_x: ClassVar[int] = 2
+    n_y: ClassVar[int] = 1
+    n_u: ClassVar[int] = 1
+
+    def vector_field(self, t, s, u):
+        return self.A @ s + self.B @ u
+
+    def output(self, s):
+        return s[:1]
+
+    def regulated_output(self, s):
+        return s[:1]
+
+    def modeled_state(self, s):
+        return s
+
+
+@functools.cache
+def _scenario(name, items):
+    return getattr(jm.scenarios, name)(**dict(items))
+
+
+def spacecraft(chapter=2, **kw):
+    """`jm.scenarios.spacecraft`, built once per set of arguments (design and μ̄ run once)."""
+    kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in kw.items()}
+    return _scenario("spacecraft", tuple(sorted(dict(chapter=chapter, **kw).items())))
+
+
+def wing_rock(**kw):
+    """`jm.scenarios.wing_rock`, built once per set of arguments."""
+    kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in kw.items()}
+    return _scenario("wing_rock", tuple(sorted(kw.items())))

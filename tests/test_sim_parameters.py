@@ -1,0 +1,92 @@
+"""Named parameters: `ClosedLoop.parameters()` and `.replace()`, under jit, vmap and grad, equal
+`eqx.tree_at` on the leaf they name."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import assert_trees_equal, spacecraft
+
+import jaxmrac as jm
+
+WING_ROCK_NAMES = {
+    "gamma", "sigma", "mu", "gamma_W1", "sigma_W1", "M", "b", "d0", "Lambda", "F", "G",
+    "delta_gain", "xd_gain", "Kx", "Kr", "L", "r", "x0", "xhat0", "divergence_bound",
+    "error_bound",
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def wr():
+    return jm.scenarios.wing_rock(mu=85.0)
+
+
+def test_names_and_values(wr):
+    p = wr.parameters()
+    assert set(p) == WING_ROCK_NAMES
+    assert p["gamma"] is wr.adaptive.channels[0].gamma and p["gamma_W1"] is p["gamma"]
+    assert p["Lambda"] is wr.plant.d0 is p["d0"]
+    assert float(p["mu"]) == 85.0 and p["b"].shape == (6,)
+    noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-5).parameters()
+    assert set(noisy) == WING_ROCK_NAMES | {"noise_psd"}
+    sc4 = spacecraft(4, noise=True, filtered=True).parameters()
+    for name in ("gamma_W1", "gamma_W2", "gamma_d", "sigma_W1", "sigma_W2", "sigma_d", "tau",
+                 "Lambda", "J", "delta", "mode_frequencies", "mode_damping", "noise_psd", "r"):  # fmt: skip
+        assert name in sc4, name
+    assert "tau" not in spacecraft(2).parameters()  # no filter: no time constant to set
+
+
+def test_replace_round_trip(wr):
+    p = wr.parameters()
+    same = wr.replace(**{k: v for k, v in p.items() if k not in ("gamma_W1", "sigma_W1", "d0")})
+    assert_trees_equal(same, wr)
+    new = wr.replace(gamma=500.0, Lambda=0.8, b=np.arange(6.0))
+    assert float(new.adaptive.channels[0].gamma) == 500.0 and float(new.plant.d0) == 0.8
+    np.testing.assert_array_equal(new.parameters()["b"], np.arange(6.0))
+    assert new.adaptive.channels[0].gamma.dtype == wr.adaptive.channels[0].gamma.dtype
+
+
+@pytest.mark.parametrize(
+    "name,where,values",
+    [
+        ("gamma", lambda s: s.adaptive.channels[0].gamma, [500.0, 1000.0, 1500.0]),
+        ("Lambda", lambda s: s.plant.d0, [0.6, 1.0, 1.4]),
+        ("mu", lambda s: s.adaptive.mu, [60.0, 70.0, 85.0]),
+    ],
+)
+def test_vmap_and_grad_by_name_equal_tree_at(wr, name, where, values):
+    v = jnp.asarray(values)
+    by_name = lambda x: jm.simulate(wr.replace(**{name: x}), 1.0, save=False).metrics
+    by_leaf = lambda x: jm.simulate(eqx.tree_at(where, wr, x), 1.0, save=False).metrics
+    assert_trees_equal(jax.vmap(by_name)(v), jax.vmap(by_leaf)(v))
+    g_name = jax.grad(lambda x: by_name(x).ise)(v[1])
+    g_leaf = jax.grad(lambda x: by_leaf(x).ise)(v[1])
+    assert np.isfinite(float(g_name)) and float(g_name) != 0.0
+    assert float(g_name) == float(g_leaf)
+    jitted = jax.jit(lambda x: by_name(x).ise)(v[0])
+    assert float(jitted) == float(jax.jit(lambda x: by_leaf(x).ise)(v[0]))
+
+
+def test_replace_in_a_batch_by_name(wr):
+    make = lambda p: wr.replace(gamma=p["gamma"], b=p["b"])
+    p = dict(gamma=jnp.array([800.0, 1200.0]), b=wr.plant.b * jnp.array([[0.9], [1.1]]))
+    got = jm.simulate_batch(make, 1.0, params=p)
+    want = jax.vmap(lambda q: jm.simulate(make(q), 1.0, save=False))(p)
+    np.testing.assert_allclose(got.ise, want.ise, rtol=1e-12)
+
+
+def test_replace_bad_input(wr):
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['gama'\]; this system has:"):
+        wr.replace(gama=1.0)
+    with pytest.raises(ValueError, match="gamma and gamma_W1 name the same leaf"):
+        wr.replace(gamma=1.0, gamma_W1=2.0)
+    with pytest.raises(ValueError, match=r"b must have shape \(6,\)"):
+        wr.replace(b=np.zeros(5))
+    with pytest.raises(ValueError, match="gamma must be a finite number >= 0"):
+        wr.replace(gamma=-3.0)
+    with pytest.raises(ValueError, match="Lambda must be a finite number > 0"):
+        wr.replace(Lambda=0.0)
+    with pytest.raises(ValueError, match="Lambda must be a finite number > 0"):
+        spacecraft(4).replace(Lambda=(1.0, -0.5, 1.0))
+    assert np.isinf(float(wr.replace(mu=np.inf).adaptive.mu))  # inf switches the μ-term off
