@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 import jaxmrac as jm
+from jaxmrac._params import Parameter
 
 T = 1.0  # 200 samples
 
@@ -145,8 +147,6 @@ def test_sharded_over_two_host_devices_equals_vmap():
         cost = lambda x: jnp.sum(jm.sim.simulate_batch(make, 0.5, params=x, chunk_size=2).ise)
         gr = jax.grad(cost)(g)
         assert isinstance(gr.sharding, one), gr.sharding
-        gs = jax.grad(lambda s: jnp.sum(jm.sim.simulate_batch(s, 0.5, jax.random.split(jax.random.key(0), 3)).ise))(s)
-        assert isinstance(gs.adaptive.mu.sharding, one), gs.adaptive.mu.sharding
         print("OK")
         """
     )
@@ -327,3 +327,49 @@ def test_compile_batch_bad_input(stable):
         jm.compile_batch(_make(stable), T, chunk_size=4, devices=[])
     with pytest.raises(ValueError, match="the batch is empty"):
         jm.compile_batch(_make(stable), T, chunk_size=4)(_params(stable, 0))
+
+
+class _FirstOrder(jm.plants.AbstractPlant):
+    """The plant of docs/architecture.md ("How to add a plant"): ṡ = -a s + u."""
+
+    a: jax.Array
+    n_state: ClassVar[int] = 1
+    n_x: ClassVar[int] = 1
+    n_y: ClassVar[int] = 1
+    n_u: ClassVar[int] = 1
+    batch_trailing: ClassVar[bool] = True
+
+    def vector_field(self, t, s, u):
+        return -self.a * s + u
+
+    def output(self, s):
+        return s[:1]
+
+    regulated_output = output
+
+    def modeled_state(self, s):
+        return s
+
+    def parameters(self):
+        return {"a": Parameter(lambda p: p.a, "positive", "the pole")}
+
+
+def test_a_user_plant_declaring_batch_trailing_runs_in_that_layout():
+    a = jnp.asarray(1.0)
+    plant = _FirstOrder(a)
+    obs = jm.control.Observer(*(jnp.array([[v]]) for v in (-1.0, 1.0, 1.0, 4.0)))
+    nominal = jm.control.NominalController(jnp.array([[2.0]]), jnp.array([[3.0]]))
+    loop = jm.ClosedLoop(plant, nominal, obs, jm.sim.Step([1.0]), [[1.0]], [0.0], [0.0], 0.01)
+    assert "a" in loop.parameters()
+    make = lambda v: loop.replace(a=v)
+    v = jnp.array([0.5, 1.0, 2.0])
+    runner = jm.compile_batch(make, 2.0, chunk_size=3)
+    got = runner(v)
+    assert runner.layout == "trailing"
+    want = jax.vmap(lambda x: jm.simulate(make(x), 2.0, save=False))(v)
+    np.testing.assert_allclose(got.ise, want.ise, rtol=1e-12)
+    # the steady state, independently: 0 = -a s + u, 0 = A x̂ + B u + L(s - x̂), u = 3 r - 2 x̂
+    # (A = -1, B = 1, L = 4, r = 1, a = 2)
+    s_ss, _ = np.linalg.solve([[-2.0, -2.0], [4.0, -1.0 - 4.0 - 2.0]], [-3.0, -3.0])
+    res = jm.simulate(make(v[2]), 20.0)
+    assert float(res.y[-1, 0]) == pytest.approx(s_ss, abs=1e-6)

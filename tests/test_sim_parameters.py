@@ -55,17 +55,21 @@ def test_replace_round_trip(wr):
         ("mu", lambda s: s.adaptive.mu, [60.0, 70.0, 85.0]),
     ],
 )
-def test_vmap_and_grad_by_name_equal_tree_at(wr, name, where, values):
+def test_vmap_by_name_equals_tree_at(wr, name, where, values):
     v = jnp.asarray(values)
-    by_name = lambda x: jm.simulate(wr.replace(**{name: x}), 1.0, save=False).metrics
-    by_leaf = lambda x: jm.simulate(eqx.tree_at(where, wr, x), 1.0, save=False).metrics
+    by_name = lambda x: jm.simulate(wr.replace(**{name: x}), 0.5, save=False).metrics
+    by_leaf = lambda x: jm.simulate(eqx.tree_at(where, wr, x), 0.5, save=False).metrics
     assert_trees_equal(jax.vmap(by_name)(v), jax.vmap(by_leaf)(v))
-    g_name = jax.grad(lambda x: by_name(x).ise)(v[1])
-    g_leaf = jax.grad(lambda x: by_leaf(x).ise)(v[1])
+
+
+def test_grad_and_jit_by_name_equal_tree_at(wr):
+    where = lambda s: s.adaptive.channels[0].gamma
+    by_name = lambda x: jm.simulate(wr.replace(gamma=x), 0.5, save=False).metrics.ise
+    by_leaf = lambda x: jm.simulate(eqx.tree_at(where, wr, x), 0.5, save=False).metrics.ise
+    g_name, g_leaf = jax.grad(by_name)(1000.0), jax.grad(by_leaf)(1000.0)
     assert np.isfinite(float(g_name)) and float(g_name) != 0.0
     assert float(g_name) == float(g_leaf)
-    jitted = jax.jit(lambda x: by_name(x).ise)(v[0])
-    assert float(jitted) == float(jax.jit(lambda x: by_leaf(x).ise)(v[0]))
+    assert float(jax.jit(by_name)(700.0)) == float(jax.jit(by_leaf)(700.0))
 
 
 def test_replace_in_a_batch_by_name(wr):

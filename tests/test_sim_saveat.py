@@ -26,8 +26,9 @@ def test_saveat_records_the_chosen_signals_only():
     for name in Signals._fields:
         assert (getattr(full, name) is None) == (name == "u_prev")
     # a single name, and the interval from save_every
-    one = jm.simulate(sys, 1.0, save=SaveAt(signals="W"), save_every=4)
-    assert len(one.W) == 3 and one.W[0].shape[0] == 50 and one.y is None
+    one = jm.simulate(sys, 1.0, save=SaveAt(signals="W"), save_every=10)
+    assert len(one.W) == 3 and one.W[0].shape[0] == 20 and one.y is None
+    np.testing.assert_array_equal(one.W[2], full.W[2][::10])
 
 
 def test_saveat_bad_input():

@@ -37,15 +37,15 @@ def test_each_cause():
 
 
 def test_non_finite_weights_are_reported_as_non_finite():
-    """A weight that overflows (the bound check of `AdaptiveElement.advance`) while the state
-    stays inside its bound: γ = 1e300 makes Ŵ overflow within the first samples in which the
-    output error is not 0."""
+    """A weight that turns non-finite (the bound check of `AdaptiveElement.advance`) while the
+    state stays well inside its bound: with γ = inf the first update is inf · 0 = NaN, while
+    u_0 still uses the finite Ŵ_0 = 0."""
     s = jm.scenarios.wing_rock(mu=85.0)
-    s = eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, s, jnp.asarray(1e300))
+    s = eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, s, jnp.asarray(jnp.inf))
     res = jm.simulate(s, 1.0)
     assert int(res.metrics.status) == Status.non_finite
-    assert float(res.metrics.t_diverged) <= 0.02
-    assert float(np.max(np.abs(res.x))) < 1.0  # the state was nowhere near its bound
+    assert float(res.metrics.t_diverged) == s.dt
+    assert float(np.max(np.abs(res.x))) < 1.0
 
 
 def test_causes_side_by_side_in_a_batch_in_both_layouts():

@@ -302,7 +302,7 @@ class AdaptiveElement(eqx.Module):
         # products, and XLA computes them once
         return sum(vecmat(z, Wb) for Wb, z in zip(W, zetas))
 
-    def step(self, d, state: AdaptiveState, inputs: AdaptiveInputs, dt: float):
+    def step(self, d, state: AdaptiveState, inputs: AdaptiveInputs, dt: float, update=True):
         r"""`(state, AdaptiveOutput)` of sample k: $u_{ad,k}$ from $\hat W_k$, the error (and
         its filter) advanced, and $\hat W_{k+1}$ by the `weight_rule`.
 
@@ -311,6 +311,7 @@ class AdaptiveElement(eqx.Module):
             state: the `AdaptiveState` of sample k.
             inputs: the `AdaptiveInputs` of sample k.
             dt: the sample period (static).
+            update: False leaves the weights as they are (ok stays True): $u_{ad,k}$ only.
         """
         # the bases and the law's error are computed once per step in a batch-trailing layout
         zetas = tuple(materialize(z, 1) for z in self.bases(inputs))
@@ -319,6 +320,8 @@ class AdaptiveElement(eqx.Module):
         e_law = materialize(e_law, 1)
         if not self.adapt:
             return AdaptiveState(state.W, err), AdaptiveOutput(jnp.zeros_like(u_ad), e, True)
+        if not update:
+            return AdaptiveState(state.W, err), AdaptiveOutput(u_ad, e, True)
         W, ok = self.advance(state.W, zetas, e_law, dt)
         return AdaptiveState(W, err), AdaptiveOutput(u_ad, e, ok)
 
@@ -445,5 +448,3 @@ def _phi1(z):
     small = jnp.abs(z) < 1e-6
     zs = jnp.where(small, 1.0, z)
     return jnp.where(small, 1.0 - 0.5 * z + z**2 / 6.0, -jnp.expm1(-zs) / zs)
-
-

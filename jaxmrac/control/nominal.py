@@ -30,7 +30,6 @@ class NominalState(NamedTuple):
     """The stateless controller (2.11) carries nothing."""
 
 
-
 class IntegralState(NamedTuple):
     """The integrator $x_{int}$ of (5.8)."""
 
@@ -188,7 +187,9 @@ class Observer(eqx.Module):
         if self.rule == "euler":
             F = self.A - self.L @ self.C
             Gr = None if self.Br is None else dt * self.Br
-            return DiscreteObserver(jnp.eye(n, dtype=F.dtype) + dt * F, dt * self.B, dt * self.L, Gr)
+            return DiscreteObserver(
+                jnp.eye(n, dtype=F.dtype) + dt * F, dt * self.B, dt * self.L, Gr
+            )
         parts = [self.B, self.L] + ([] if self.Br is None else [self.Br])
         E = _zoh(self.A, jnp.concatenate(parts, axis=1), dt)
         p = self.L.shape[1]

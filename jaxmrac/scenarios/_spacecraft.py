@@ -408,9 +408,7 @@ def _adaptive_element(
     error = OutputError(Mm)
     if filtered:
         error = FilteredError(error, tau, filter_order)
-    return AdaptiveElement(
-        channels, error, mu, weight_rule=weight_rule, delay_line=dl
-    )
+    return AdaptiveElement(channels, error, mu, weight_rule=weight_rule, delay_line=dl)
 
 
 def _check_chapter(chapter):

@@ -63,7 +63,9 @@ class BatchRunner:
         self._make = make
         self.t_final = t_final
         self.chunk_size = _positive("chunk_size", chunk_size)
-        self._device_chunk = None if device_chunk is None else _positive("device_chunk", device_chunk)
+        self._device_chunk = (
+            None if device_chunk is None else _positive("device_chunk", device_chunk)
+        )
         self._saved, self._every = _saving(save, save_every)
         self._checkpoint = bool(checkpoint)
         self._user = check_user_metrics(metrics)
@@ -326,7 +328,9 @@ def _batch_size(batched, keys) -> int:
         sizes.add(int(np.shape(keys)[0]))
     if len(sizes) != 1:
         got = sorted(sizes) if sizes else "no batched leaves and no keys"
-        raise ValueError(f"all batched leaves (and keys) must share one leading batch size, got {got}")
+        raise ValueError(
+            f"all batched leaves (and keys) must share one leading batch size, got {got}"
+        )
     n = sizes.pop()
     if n == 0:
         raise ValueError("the batch is empty (leading size 0): give at least one run")

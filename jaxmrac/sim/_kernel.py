@@ -12,9 +12,10 @@ At sample $k$ ($t_k = k\Delta t$), with $s_k$ the plant state (the picture: `doc
 6. the observer (2.12) and the reference model (2.13) advance to $k + 1$;
 7. the metrics take the `Signals` of sample $k$; the divergence check: a run whose tracking
    error exceeds `error_bound` (at $t_k$), whose new state leaves `divergence_bound` or whose
-   state, estimate, control or weights turn non-finite is flagged with its `Status` and frozen
-   at its last good carry (one select per leaf; the delay line's one written slot only), so it
-   cannot poison a vmapped batch or its gradient.
+   state, estimate, control or weights turn non-finite is flagged and frozen at its last good
+   carry (one select per leaf; the delay line's one written slot only), so it cannot poison a
+   vmapped batch or its gradient. Why it stopped (its `Status`) is found after the loop, from
+   that carry (`status`), so that the loop carries nothing more than the flag needs.
 
 The same code runs on one run's arrays and on the batch-trailing arrays of `simulate_batch`
 (`jaxmrac.ops`). The components step themselves (`jaxmrac.control`); the kernel owns the order,
@@ -42,11 +43,10 @@ from .status import Status
 
 
 class Stop(NamedTuple):
-    """Whether, why and when the run was stopped."""
+    """Whether and when the run was stopped (why: `status`, after the loop)."""
 
     diverged: Array  # bool
     t_diverged: Array  # time of the flag (inf if none)
-    status: Array  # int32 `Status` code
 
 
 class Carry(NamedTuple):
@@ -99,7 +99,7 @@ def init(system, key, metrics: dict):
         u_prev=u_prev0,
         noise=_noise(system, key, 0, y0),
         metrics={},
-        stop=Stop(jnp.zeros((), bool), jnp.full((), jnp.inf, dtype), jnp.zeros((), jnp.int32)),
+        stop=Stop(jnp.zeros((), bool), jnp.full((), jnp.inf, dtype)),
     )
     template = _template(system, carry, y0)
     carry = carry._replace(metrics={n: mt.init(template, dt) for n, mt in metrics.items()})
@@ -142,6 +142,30 @@ def _noise(system, key, k, y):
 
 def step(system, consts: Consts, key, k, c: Carry, metrics: dict):
     """One sample: `(carry at k + 1, Signals of sample k)` (module docstring)."""
+    new, sig, checks, rec = _advance(system, consts, key, k, c, metrics)
+    out, keep = _freeze(system, c, new, sig, checks)
+    a = system.adaptive
+    if a is not None and a.delay_line is not None:
+        # A step changes one slot of the ring, so freezing selects that slot only (selecting
+        # the whole ring, as for the other leaves, would copy it every step).
+        old = a.delay_line.slot(c.delay_line, k)
+        out = out._replace(
+            delay_line=a.delay_line.write(c.delay_line, k, jnp.where(keep, rec, old))
+        )
+    return out, _rows(sig, c.stop.t_diverged.shape)
+
+
+class _Checks(NamedTuple):
+    """What the divergence check reads of a step."""
+
+    s: Array  # the new plant state s_{k+1}
+    xhat: Array  # the new estimate
+    w_ok: Array  # all of W_{k+1} finite (`AdaptiveElement.advance`)
+
+
+def _advance(system, consts: Consts, key, k, c: Carry, metrics: dict, update=True):
+    """The step before the freeze: `(new carry, Signals of sample k, _Checks, the delay line's
+    new record)`; `update=False` leaves the weights as they are."""
     dt = system.dt
     plant, a, obs = system.plant, system.adaptive, system.observer
     tk = jnp.asarray(k * dt, c.plant.dtype)
@@ -175,7 +199,7 @@ def step(system, consts: Consts, key, k, c: Carry, metrics: dict):
             y_hat=obs.output(c.observer),
             x_m=c.reference_model.x_m,
         )
-        adaptive, out = a.step(consts.adaptive, c.adaptive, inputs, dt)
+        adaptive, out = a.step(consts.adaptive, c.adaptive, inputs, dt, update)
         u_ad, e, w_ok = out.u_ad, out.e, out.ok
     else:
         u_ad = jnp.zeros_like(u_n)
@@ -217,51 +241,68 @@ def step(system, consts: Consts, key, k, c: Carry, metrics: dict):
         plant=s,
         nominal=nominal,
         observer=observer,
-        reference_model=reference_model,
         adaptive=adaptive,
-        delay_line=c.delay_line,  # (written below, after the freeze)
+        delay_line=c.delay_line,  # (written after the freeze, `step`)
         u_prev=u,
+        reference_model=reference_model,
         noise=_noise(system, key, k + 1, y),
         metrics=new_metrics,
         stop=c.stop,
     )
-    out, keep = _freeze(system, c, new, sig, s, w_ok, tk)
-    if a is not None and a.delay_line is not None:
-        # A step changes one slot of the ring, so freezing selects that slot only (selecting
-        # the whole ring, as for the other leaves, would copy it every step).
-        old = a.delay_line.slot(c.delay_line, k)
-        out = out._replace(delay_line=a.delay_line.write(c.delay_line, k, jnp.where(keep, rec, old)))
-    return out, _rows(sig, c.stop.t_diverged.shape)
+    rec = rec if a is not None and a.delay_line is not None else None
+    return new, sig, _Checks(s, observer.xhat, w_ok), rec
 
 
-def _freeze(system, c: Carry, new: Carry, sig: Signals, s, w_ok, tk):
+def _freeze(system, c: Carry, new: Carry, sig: Signals, checks: _Checks):
     """`(carry, keep)`: `new`, or `c` for a run that is (or just got) stopped, with the stop
     record updated; `keep` says which."""
     # (reductions over the leading axes only: trailing axes are a batch, `jaxmrac.ops`).
     # max|s| < bound is False for a NaN or an infinity in s too.
-    s_max = max0(jnp.abs(s))
-    ok = s_max < system.divergence_bound
-    finite = all_finite(new.observer.xhat) & all_finite(sig.u)
-    ok = ok & finite
+    ok = max0(jnp.abs(checks.s)) < system.divergence_bound
+    ok = ok & all_finite(checks.xhat) & all_finite(sig.u)
     # the tracking error belongs to sample k (t_k), the state bound to the new state (t_k + dt)
     err_ok = ~(max0(jnp.abs(sig.y_r - sig.y_m)) > system.error_bound)
     ok = ok & err_ok
-    ok = ok & w_ok  # all of W_{k+1} finite (`AdaptiveElement.advance`)
+    ok = ok & checks.w_ok
     was = c.stop.diverged
     keep = materialize(ok & ~was, 0)
     out = jax.tree_util.tree_map(lambda n, o: jnp.where(keep, n, o), new, c)
     just = ~ok & ~was
-    cause = jnp.where(
-        ~err_ok,
-        Status.error_bound,
-        jnp.where(finite & w_ok & all_finite(s), Status.state_bound, Status.non_finite),
-    ).astype(jnp.int32)
+    tk = sig.t
     stop = Stop(
         diverged=was | ~ok,
-        status=jnp.where(just, cause, c.stop.status),
         t_diverged=jnp.where(just, jnp.where(err_ok, tk + system.dt, tk), c.stop.t_diverged),
     )
     return out._replace(stop=stop), keep
+
+
+def status(system, consts: Consts, key, carry: Carry, metrics: dict):
+    r"""The `Status` code of one run from its final carry (int32; one run's arrays, or `vmap`).
+
+    Why the loop stopped is not carried through it, so that the loop stays as lean as the flag
+    needs. A frozen run's carry is its last good one, the carry of the very step that tripped,
+    and the cause is found from it: a tracking error above `error_bound` there (the check of
+    sample $t_k$, which also set $t_{div} = t_k$) is `error_bound`; otherwise the step from
+    $k = t_{div}/\Delta t - 1$ is replayed up to the new plant state (the weights are not
+    advanced again): a non-finite new state or control is `non_finite`, a new state outside
+    `divergence_bound` `state_bound`, and neither means the estimate or a weight was
+    non-finite (`non_finite`).
+    """
+    dt = system.dt
+    diverged, t_div = carry.stop
+    y_r = system.plant.regulated_output(carry.plant)
+    y_m = matvec(consts.reference_model.C, carry.reference_model.x_m)
+    err_trip = max0(jnp.abs(y_r - y_m)) > system.error_bound
+    k = jnp.round(jnp.where(diverged, t_div, dt) / dt).astype(jnp.int32) - 1
+    _, sig, checks, _ = _advance(system, consts, key, jnp.maximum(k, 0), carry, metrics, False)
+    finite = all_finite(checks.s) & all_finite(sig.u)
+    out_of_bound = ~(max0(jnp.abs(checks.s)) < system.divergence_bound)
+    code = jnp.where(
+        err_trip,
+        Status.error_bound,
+        jnp.where(finite & out_of_bound, Status.state_bound, Status.non_finite),
+    )
+    return jnp.where(diverged, code, Status.ok).astype(jnp.int32)
 
 
 def _rows(sig: Signals, batch) -> Signals:
@@ -300,8 +341,8 @@ def run(system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics)
     return carry, Signals(*((hist or {}).get(n) for n in Signals._fields))
 
 
-def finalize(carry: Carry, metrics: dict, dt: float, user: tuple) -> Metrics:
-    """The `Metrics` of the final carry."""
+def finalize(carry: Carry, code, metrics: dict, dt: float, user: tuple) -> Metrics:
+    """The `Metrics` of the final carry, with the run's `status` code."""
     vals = {n: mt.finalize(carry.metrics[n], dt) for n, mt in metrics.items()}
     sum_du2, n_rate = vals["sum_du2"]
     return Metrics(
@@ -310,7 +351,7 @@ def finalize(carry: Carry, metrics: dict, dt: float, user: tuple) -> Metrics:
         max_abs_u=vals["max_abs_u"],
         sum_du2=sum_du2,
         n_rate=n_rate,
-        status=carry.stop.status,
+        status=code,
         diverged=carry.stop.diverged,
         t_diverged=carry.stop.t_diverged,
         extra={n: vals[n] for n in user},

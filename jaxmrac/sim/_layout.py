@@ -136,19 +136,32 @@ def trailing_chunk(make, shared, b, keys, opts, user):
 
     consts_dep = _depends(lambda arr: init(arr, key0)[1], arrays0, mask=sys_dep)
     consts0 = init(arrays0, key0)[1]
-    carry0, consts = jax.vmap(
+    consts_axes = _axes_tree(consts0, consts_dep)
+    key_axis = None if keys is None else 0
+    carry0, consts_bf = jax.vmap(
         lambda arr, kk: init(arr, key0 if kk is None else kk),
-        in_axes=(sys_axes, None if keys is None else 0),
-        out_axes=(0, _axes_tree(consts0, consts_dep)),
+        in_axes=(sys_axes, key_axis),
+        out_axes=(0, consts_axes),
         axis_size=size,
     )(arrays, keys)
     system = eqx.combine(_to_trailing(arrays, sys_dep), static)
-    consts = _to_trailing(consts, consts_dep)
+    consts = _to_trailing(consts_bf, consts_dep)
+    front = lambda tree: jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), tree)
     carry0 = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1), carry0)
     key = jax.random.key(0) if keys is None else keys
-    carry, hist = _kernel.run(system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics)
-    res = result(carry, hist, metrics, system.dt, tuple(user))
-    return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), res)
+    carry, hist = _kernel.run(
+        system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics
+    )
+    # why each run stopped: its tripping step replayed, one run at a time (`_kernel.status`)
+    code = jax.vmap(
+        lambda arr, cs, kk, c: _kernel.status(
+            eqx.combine(arr, static), cs, key0 if kk is None else kk, c, metrics
+        ),
+        in_axes=(sys_axes, consts_axes, key_axis, 0),
+        axis_size=size,
+    )(arrays, consts_bf, keys, front(carry))
+    # (the metrics are finalised in the trailing layout, where they reduce leading axes)
+    return front(result(carry, code, hist, metrics, system.dt, tuple(user)))
 
 
 def _depends(fn, x, mask=None):

@@ -203,13 +203,14 @@ def _simulate_impl(system: ClosedLoop, user: dict, key, opts) -> SimulationResul
     carry, hist = _kernel.run(
         system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics
     )
-    return result(carry, hist, metrics, system.dt, tuple(user))
+    code = _kernel.status(system, consts, key, carry, metrics)
+    return result(carry, code, hist, metrics, system.dt, tuple(user))
 
 
-def result(carry, hist, metrics, dt, user) -> SimulationResult:
-    """The `SimulationResult` of a final carry and its histories."""
+def result(carry, code, hist, metrics, dt, user) -> SimulationResult:
+    """The `SimulationResult` of a final carry, its status code and its histories."""
     final_W = carry.adaptive.W if carry.adaptive else ()
-    return SimulationResult(hist, _kernel.finalize(carry, metrics, dt, user), final_W)
+    return SimulationResult(hist, _kernel.finalize(carry, code, metrics, dt, user), final_W)
 
 
 # the same, for callers already inside a trace (`simulate_batch`) or with unhashable leaves

@@ -153,7 +153,9 @@ class Overshoot(AbstractMetric):
 
     def update(self, state, signals, k, dt):
         r = signals.r
-        rel = jnp.where(r != 0, (signals.y_r - r) * jnp.sign(r) / jnp.where(r != 0, jnp.abs(r), 1.0), 0.0)
+        rel = jnp.where(
+            r != 0, (signals.y_r - r) * jnp.sign(r) / jnp.where(r != 0, jnp.abs(r), 1.0), 0.0
+        )
         return jnp.maximum(state, max0(rel))
 
 

@@ -11,9 +11,10 @@ class Status(enum.IntEnum):
     """Why a run stopped, carried per run as an int32 code (`res.metrics.status`).
 
     Compare codes with the members, ``res.metrics.status == Status.error_bound``; they are plain
-    integers, so a study stores them as such. When several causes trip at the same sample the
-    first in this order is reported: the tracking error belongs to sample $t_k$, the state to
-    $t_{k+1}$, and a non-finite value is reported as such even if it also leaves the bound.
+    integers, so a study stores them as such. When several checks trip at the same sample the
+    first in this order is reported: the tracking error (it belongs to sample $t_k$), then the
+    new plant state $s_{k+1}$ (non-finite: `non_finite`; outside the bound: `state_bound`),
+    then the estimate, the control and the weights (`non_finite`).
     """
 
     #: ran to the end without tripping anything

@@ -187,9 +187,7 @@ class ClosedLoop(eqx.Module):
         specs = self.parameter_specs()
         unknown = [n for n in values if n not in specs]
         if unknown:
-            raise ValueError(
-                f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}"
-            )
+            raise ValueError(f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}")
         names = list(values)
         leaves = [specs[n].get(self) for n in names]
         for i in range(len(names)):
