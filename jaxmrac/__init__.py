@@ -16,6 +16,7 @@ from . import plants as plants
 from . import scenarios as scenarios
 from . import sim as sim
 from ._errors import NoSolutionError as NoSolutionError
+from ._params import Parameter as Parameter
 from ._xla import configure_cpu as configure_cpu
 from .sim import ClosedLoop as ClosedLoop
 from .sim import SimulationResult as SimulationResult
@@ -39,4 +40,5 @@ __all__ = [
     "ClosedLoop",
     "SimulationResult",
     "NoSolutionError",
+    "Parameter",
 ]

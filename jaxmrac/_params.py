@@ -2,7 +2,8 @@
 
 Each component that has such numbers lists them with `parameters() -> {name: Parameter}`, its
 getter relative to the component; `jaxmrac.sim.ClosedLoop.parameters()` and `.replace()` put
-the components' lists together.
+the components' lists together. `Parameter` is public as `jaxmrac.Parameter`, for the
+components users write (a plant's `parameters()`).
 """
 
 from __future__ import annotations

@@ -6,6 +6,8 @@ tracers and the check is skipped: the simulation then flags and freezes what goe
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 #: the ranges `check` knows, as (test, words for the message)
@@ -62,3 +64,23 @@ def number(name: str, x, range_: str = "positive", *, finite: bool = True, what:
         raise ValueError(f"{name} must be a real number{extra}, got {x!r}") from None
     check(name, v, range_, finite=finite, what=what)
     return v
+
+
+def positive_int(name: str, value) -> int:
+    """`value` as a Python int >= 1 (NumPy integers accepted), or a clear error."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return int(value)
+
+
+def floating(x):
+    """`x` as a JAX array of a floating dtype (the default float for ints and lists), keeping
+    a floating input's precision: a converter for the matrices of the control components."""
+    import jax.numpy as jnp
+
+    a = jnp.asarray(x)
+    return a if jnp.issubdtype(a.dtype, jnp.floating) else a.astype(float)
+
+
+def floating_or_none(x):
+    return None if x is None else floating(x)

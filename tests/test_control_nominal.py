@@ -60,6 +60,10 @@ def test_integral_controller_removes_the_steady_state_error_of_a_disturbance():
     assert float(res_p.y[-1, 0]) == pytest.approx(phi_ss, abs=1e-6)
     # the PI loop's reference model is the augmented closed loop: it settles on r as well
     assert float(res_pi.y_m[-1, 0]) == pytest.approx(R0, abs=1e-6)
+    # and in float32 (the controller's and the reference model's matrices follow the dtype)
+    r32 = jm.simulate(jm.sim.astype(_loop(pi, obs), jnp.float32), T)
+    assert r32.y.dtype == jnp.float32
+    assert float(r32.y[-1, 0]) == pytest.approx(R0, abs=1e-4)
 
 
 def test_observed_integrator_with_the_reference_input_of_5_15():

@@ -157,7 +157,7 @@ def test_c_lambda_forms_agree_and_worst_case_is_upper_bound():
         ((np.eye(2), np.ones((2, 2)), [[1.0, 0.1], [0.0, 1.0]], 1.0), r"Lambda must be diagonal"),
         ((np.eye(2), np.ones((2, 2)), [1.0, 1.0, 1.0], 1.0), r"Lambda must be a scalar"),
         ((np.eye(2), np.ones((2, 2)), np.eye(3), 1.0), r"Lambda must have shape \(2, 2\)"),
-        ((np.eye(2), np.ones((2, 1)), -1.0, 1.0), r"Lambda entries must be positive"),
+        ((np.eye(2), np.ones((2, 1)), -1.0, 1.0), r"Lambda entries must be a finite number > 0"),
         ((np.eye(2), np.ones((2, 1)), 1.5, 0.0), r"mu must be a finite number > 0"),
         ((-np.eye(2), np.ones((2, 1)), 1.5, 1.0), r"Q0 must be symmetric positive definite"),
     ],

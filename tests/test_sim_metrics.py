@@ -137,3 +137,19 @@ def test_bad_metrics():
         jm.simulate(s, 1.0, metrics={"hp": M.HighPassRMS("u", 150.0)})
     with pytest.raises(KeyError, match="no metric 'nope'"):
         jm.simulate(s, 1.0, save=False).metrics["nope"]
+
+
+def test_metrics_run_in_float32():
+    """The built-in metrics keep a float32 run in float32 (their constants take the signal's
+    dtype) and agree with float64: 1e-3 relative on a 2 s wing-rock run."""
+    s64 = jm.scenarios.wing_rock(mu=85.0)
+    mets = {"hp": M.HighPassRMS("u", 2.0), "hpW": M.HighPassRMS("W", 2.0), "ise1": M.ISE(t0=1.0)}
+    r64 = jm.simulate(s64, 2.0, save=False, metrics=mets).metrics
+    r32 = jm.simulate(jm.sim.astype(s64, jnp.float32), 2.0, save=False, metrics=mets).metrics
+    for name in mets:
+        assert r32[name].dtype == jnp.float32, name
+        np.testing.assert_allclose(float(r32[name]), float(r64[name]), rtol=1e-3)
+    with pytest.raises(ValueError, match="has no adaptive element"):
+        jm.simulate(
+            jm.scenarios.wing_rock(adaptive=False), 1.0, metrics={"w": M.HighPassRMS("W", 1.0)}
+        )

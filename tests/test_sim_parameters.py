@@ -94,3 +94,13 @@ def test_replace_bad_input(wr):
     with pytest.raises(ValueError, match="Lambda must be a finite number > 0"):
         spacecraft(4).replace(Lambda=(1.0, -0.5, 1.0))
     assert np.isinf(float(wr.replace(mu=np.inf).adaptive.mu))  # inf switches the μ-term off
+
+
+def test_a_name_claimed_by_two_components_is_an_error(wr):
+    class Named(jm.plants.WingRock):
+        def parameters(self):
+            return {"L": jm.Parameter(lambda p: p.d0, "positive", "a clash with the observer")}
+
+    s = eqx.tree_at(lambda m: m.plant, wr, Named())
+    with pytest.raises(ValueError, match=r"parameter name\(s\) \['L'\] are used by two"):
+        s.parameters()

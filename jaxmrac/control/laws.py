@@ -59,7 +59,7 @@ from .._params import Parameter, within
 from ..ops import abs_sum0, all_finite, diagonal, dot0, eye_like, materialize, vecmat
 from .basis import Activation
 from .delay_line import DelayLine
-from .error import FilteredError, OutputError, StateError
+from .error import FilteredError, OutputError
 
 SOURCES = ("delay_line", "observer_state", "u_x", "u_r", "state")
 WEIGHT_RULES = ("euler", "zoh")
@@ -158,8 +158,9 @@ class AdaptiveElement(eqx.Module):
 
     Arguments:
         channels: tuple of `Channel`; unnamed ones are named ``"W1"``, ``"W2"``, … by position.
-        error: the error signal (`jaxmrac.control.error`): `OutputError(M)`, `StateError(E)`
-            or a `FilteredError`; an array is read as the output map $M$ of `OutputError`.
+        error: the error signal (`jaxmrac.control.error`): `OutputError(M)`, `StateError(E)`,
+            a `FilteredError`, or a Module of one's own with the same `init` / `discretise` /
+            `step` and `m`; an array is read as the output map $M$ of `OutputError`.
         mu: the μ of (2.23)/(2.24), $0 < \mu < \bar\mu$; ``jnp.inf`` removes the μ-term.
         mu_divisor: $c_\mu$ in $\zeta\zeta^T/(c_\mu\mu)$: 2 for (2.23), (3.1), (4.59)–(4.60);
             1 for (4.18)–(4.20) as printed.
@@ -169,7 +170,7 @@ class AdaptiveElement(eqx.Module):
     """
 
     channels: tuple[Channel, ...]
-    error: OutputError | StateError | FilteredError
+    error: eqx.Module  # OutputError, StateError, FilteredError or one's own
     mu: Float[Array, ""]
     mu_divisor: Float[Array, ""]
     delay_line: DelayLine | None = eqx.field(default=None)
@@ -191,7 +192,7 @@ class AdaptiveElement(eqx.Module):
         if not channels:
             raise ValueError("channels must hold at least one Channel")
         self.channels = _named(channels)
-        if not isinstance(error, (OutputError, StateError, FilteredError)):
+        if not isinstance(error, eqx.Module):  # an array-like: the output map M of (2.17)
             error = OutputError(error)
         self.error = error
         _validate.check("mu", mu, finite=False, what="0 < mu < mu_bar of Lemma 2.2.1")
@@ -330,22 +331,11 @@ class AdaptiveElement(eqx.Module):
         div = self.mu_divisor if c.mu_divisor is None else c.mu_divisor
         return 1.0 / (div * self.mu)
 
-    def weight_derivative(self, W, zetas, e) -> tuple[Array, ...]:
-        r"""$\dot{\hat W}_b$ of (2.23) / (3.1) / (4.18)–(4.20) for every channel."""
-        return tuple(
-            self._derivative(c, Wb, z, e, vecmat(z, Wb))
-            for c, Wb, z in zip(self.channels, W, zetas)
-        )
-
     def _derivative(self, c: Channel, Wb, z, e, v):
         r"""$\dot{\hat W}_b = \gamma[\zeta(e - v/(c_\mu\mu))^T - \sigma\hat W_b]$ with
         $v = \hat W_b^T\zeta$ given (so ζζᵀW = ζ vᵀ), masked to the diagonal if need be."""
         dW = c.gamma * (z[:, None] * (e - self._inv_mu(c) * v)[None, :] - c.sigma * Wb)
         return dW * eye_like(dW) if c.diagonal else dW
-
-    def step_weights(self, W, zetas, e, dt) -> tuple[Array, ...]:
-        r"""$\hat W_{k+1}$ from $\hat W_k$ by the `weight_rule` (module docstring)."""
-        return self.advance(W, zetas, e, dt)[0]
 
     def advance(self, W, zetas, e, dt):
         r"""$(\hat W_{k+1}, \text{ok})$: the new weights and whether all of them are finite.

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Float
 
+from .._validate import floating, floating_or_none
 from ..ops import matvec
 
 OBSERVER_RULES = ("euler", "zoh")
@@ -45,8 +46,8 @@ class NominalController(eqx.Module):
             steady-state error of the reference model).
     """
 
-    Kx: Float[Array, "m n_x"]
-    Kr: Float[Array, "m n_r"]
+    Kx: Float[Array, "m n_x"] = eqx.field(converter=floating)
+    Kr: Float[Array, "m n_r"] = eqx.field(converter=floating)
 
     def init(self, dtype=float) -> NominalState:
         return NominalState()
@@ -64,9 +65,7 @@ class NominalController(eqx.Module):
         r"""The nominal closed loop on the observer's design model (2.13): $A_m = A - BK_x$,
         $B_m = BK_r + B_r$, $y_m = C_r x_m$."""
         A, B = observer.A, observer.B
-        Bm = B @ self.Kr
-        Bm = Bm if observer.Br is None else Bm + observer.Br
-        return ReferenceModel(A - B @ self.Kx, Bm, Cr)
+        return ReferenceModel(A - B @ self.Kx, _reference_input(B, self.Kr, observer.Br), Cr)
 
 
 class IntegralController(eqx.Module):
@@ -76,8 +75,10 @@ class IntegralController(eqx.Module):
 
     discretised by forward Euler at the controller period,
     $x_{int,k+1} = x_{int,k} + \Delta t\,(r_k - C_i y_k)$ ($y_k$ the measured output). The
-    integrator makes the steady-state tracking error zero for constant commands and constant
-    disturbances, whatever the model error, as long as the loop is stable.
+    integrator drives the steady-state error of the integrated output $C_i y$ to zero for
+    constant commands and constant disturbances, whatever the model error, as long as the loop
+    is stable. (The reference model is discretised exactly, the integrator by Euler, so even
+    for a perfect model $y_r - y_m$ is $O(\Delta t)$ during transients.)
 
     Arguments:
         Kx: state feedback, shape `(m, n_x)`.
@@ -87,14 +88,16 @@ class IntegralController(eqx.Module):
             the row that picks the altitude $h$ out of $y$).
         observed: also give the observer the integrator as a measurement, $y_s = [y;
             x_{int}]$, as in (5.12)–(5.15) where the observer's design model contains the
-            integrator and $C^*_s$ measures it (then $K_i$ is usually 0 and $K_x$ acts on the
-            estimate $\hat x_{int}$ instead).
+            integrator and $C^*_s$ measures it: $K_x$ then acts on the estimate
+            $\hat x_{int}$, and $K_i$ (on the controller's own $x_{int}$) is usually 0. The
+            reference model is then the closed loop of the design model alone, which already
+            holds the integrator ($K_i$ does not enter it).
     """
 
-    Kx: Float[Array, "m n_x"]
-    Ki: Float[Array, "m n_r"]
-    Kr: Float[Array, "m n_r"]
-    Ci: Float[Array, "n_r n_y"]
+    Kx: Float[Array, "m n_x"] = eqx.field(converter=floating)
+    Ki: Float[Array, "m n_r"] = eqx.field(converter=floating)
+    Kr: Float[Array, "m n_r"] = eqx.field(converter=floating)
+    Ci: Float[Array, "n_r n_y"] = eqx.field(converter=floating)
     observed: bool = eqx.field(static=True, default=False)
 
     def init(self, dtype=float) -> IntegralState:
@@ -111,15 +114,25 @@ class IntegralController(eqx.Module):
     def reference_model(self, observer: Observer, Cr) -> ReferenceModel:
         r"""The nominal closed loop with the integrator appended to the state,
         $[x_m; x_{int,m}]$: $A_m = [[A - BK_x, -BK_i], [-C_iC, 0]]$, $B_m = [BK_r + B_r; I]$,
-        $y_m = [C_r\ 0]\,[x_m; x_{int,m}]$ ($C$: the observer's rows of the plant's outputs)."""
+        $y_m = [C_r\ 0]\,[x_m; x_{int,m}]$ ($C$: the observer's rows of the plant's outputs).
+        With `observed`, the closed loop of the design model alone (it holds the integrator)."""
         A, B = observer.A, observer.B
+        top = _reference_input(B, self.Kr, observer.Br)
+        if self.observed:
+            return ReferenceModel(A - B @ self.Kx, top, Cr)
         q, n_y = self.Ci.shape
-        C = observer.C[:n_y]  # the plant's outputs, not a measured integrator
-        top = B @ self.Kr if observer.Br is None else B @ self.Kr + observer.Br
-        Am = jnp.block([[A - B @ self.Kx, -B @ self.Ki], [-self.Ci @ C, jnp.zeros((q, q))]])
+        C = observer.C[:n_y]
+        z = jnp.zeros((q, q), top.dtype)
+        Am = jnp.block([[A - B @ self.Kx, -B @ self.Ki], [-self.Ci @ C, z]])
         Bm = jnp.concatenate([top, jnp.eye(q, dtype=top.dtype)])
         Cm = jnp.concatenate([Cr, jnp.zeros((Cr.shape[0], q), Cr.dtype)], axis=1)
         return ReferenceModel(Am, Bm, Cm)
+
+
+def _reference_input(B, Kr, Br):
+    """$B K_r + B_r$ of the reference model ($B_r$ of (5.15) if the observer has one)."""
+    Bm = B @ Kr
+    return Bm if Br is None else Bm + Br
 
 
 class ObserverState(NamedTuple):
@@ -162,21 +175,16 @@ class Observer(eqx.Module):
         rule: ``"euler"`` or ``"zoh"``.
     """
 
-    A: Float[Array, "n_x n_x"]
-    B: Float[Array, "n_x m"]
-    C: Float[Array, "p n_x"]
-    L: Float[Array, "n_x p"]
-    Br: Float[Array, "n_x n_r"] | None = None
+    A: Float[Array, "n_x n_x"] = eqx.field(converter=floating)
+    B: Float[Array, "n_x m"] = eqx.field(converter=floating)
+    C: Float[Array, "p n_x"] = eqx.field(converter=floating)
+    L: Float[Array, "n_x p"] = eqx.field(converter=floating)
+    Br: Float[Array, "n_x n_r"] | None = eqx.field(default=None, converter=floating_or_none)
     rule: str = eqx.field(static=True, default="euler")
 
     def __check_init__(self):
         if self.rule not in OBSERVER_RULES:
             raise ValueError(f"rule must be one of {OBSERVER_RULES}, got {self.rule!r}")
-
-    def derivative(self, xhat, u_n, y, r=None):
-        """$\\dot{\\hat x}$ of (2.12) / (5.15)."""
-        d = self.A @ xhat + self.B @ u_n + self.L @ (y - self.C @ xhat)
-        return d if self.Br is None else d + self.Br @ r
 
     def init(self, xhat0) -> ObserverState:
         return ObserverState(xhat0)
@@ -232,7 +240,7 @@ class DiscreteReferenceModel(NamedTuple):
 
 class ReferenceModel(eqx.Module):
     r"""The reference model (2.13), $\dot x_m = A_m x_m + B_m r$, $y_m = C_m x_m$: the nominal
-    closed loop on the design model ($A_m = A - BK_x$, $B_m = BK_r$ for (2.11)). It runs
+    closed loop on the design model ($A_m = A - BK_x$, $B_m = BK_r + B_r$ for (2.11)). It runs
     beside the plant so that the tracking error $y_r - y_m$ can be measured, and it is the
     $x_m$ of the classical state-error law.
 

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import _validate
-from ._linear import _as_matrix, _check_positive_scalar, _check_psd, _system
+from ._linear import _as_matrix, _check_psd, _system
 
 __all__ = ["UltimateBounds", "ultimate_bounds", "theorem_431_c"]
 
@@ -47,10 +47,6 @@ class UltimateBounds(NamedTuple):
     vartheta: float
     r_eta: float
     r: float
-
-
-def _nonneg(x, name: str) -> float:
-    return _validate.number(name, x, "nonnegative")
 
 
 def ultimate_bounds(
@@ -113,18 +109,18 @@ def ultimate_bounds(
     if Q0.shape != (n, n):
         raise ValueError(f"Q0 must have shape {(n, n)} (as P), got {Q0.shape}")
     Q0 = _check_psd(Q0, "Q0", strict=True)
-    sigma = _check_positive_scalar(sigma, "sigma")
-    gamma_w = _check_positive_scalar(gamma_w, "gamma_w")
-    mu = _check_positive_scalar(mu, "mu")
-    s = _check_positive_scalar(s, "s")
-    zeta_bar = _nonneg(zeta_bar, "zeta_bar")
-    W_bar = _nonneg(W_bar, "W_bar")
-    eps_bar = _nonneg(eps_bar, "eps_bar")
-    c1 = _check_positive_scalar(c1, "c1")
-    c2 = _check_positive_scalar(c2, "c2")
-    c3 = _check_positive_scalar(c3, "c3")
-    c4 = _nonneg(c4, "c4")
-    b_d = _nonneg(b_d, "b_d")
+    sigma = _validate.number("sigma", sigma)
+    gamma_w = _validate.number("gamma_w", gamma_w)
+    mu = _validate.number("mu", mu)
+    s = _validate.number("s", s)
+    zeta_bar = _validate.number("zeta_bar", zeta_bar, "nonnegative")
+    W_bar = _validate.number("W_bar", W_bar, "nonnegative")
+    eps_bar = _validate.number("eps_bar", eps_bar, "nonnegative")
+    c1 = _validate.number("c1", c1)
+    c2 = _validate.number("c2", c2)
+    c3 = _validate.number("c3", c3)
+    c4 = _validate.number("c4", c4, "nonnegative")
+    b_d = _validate.number("b_d", b_d, "nonnegative")
 
     lam_P = np.linalg.eigvalsh(P)
     c = float(np.min(np.linalg.eigvalsh(Q0)))  # (2.40)
@@ -188,9 +184,8 @@ def theorem_431_c(Q0, N, Lambda, mu, *, tight=False) -> float:
         lam = np.diag(lam).copy()
     elif lam.shape != (m,):
         raise ValueError(f"Lambda must be a scalar, shape ({m},) or {(m, m)}, got {lam.shape}")
-    if not np.all(np.isfinite(lam)) or np.any(lam <= 0.0):
-        raise ValueError(f"Lambda entries must be positive and finite, got {lam}")
-    mu = _check_positive_scalar(mu, "mu")
+    _validate.check("Lambda entries", lam, what="4.1: 0 < lambda_min < lambda_i")
+    mu = _validate.number("mu", mu)
     S = N @ np.diag(1.0 - lam) @ N.T
     S = 0.5 * (S + S.T)
     if tight:

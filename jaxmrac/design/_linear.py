@@ -128,10 +128,6 @@ def _check_hurwitz(a: np.ndarray, name: str, what: str = "") -> None:
         )
 
 
-def _check_positive_scalar(x, name: str) -> float:
-    return _validate.number(name, x)
-
-
 def _as_poles(poles, n: int, name: str = "poles") -> np.ndarray:
     p = np.atleast_1d(np.asarray(poles)).astype(complex)
     if p.ndim != 1:
@@ -371,7 +367,7 @@ def observer_gain_kappa(A, B, C, Kx, kappa):
     n, A, B = _system("A", A, rows=[("B", B)])
     Kx = _as_matrix(Kx, "Kx")
     _check_shape(Kx, (B.shape[1], n), "Kx", "m x n")
-    kappa = _check_positive_scalar(kappa, "kappa")
+    kappa = _validate.number("kappa", kappa)
     Am = A - B @ Kx
     _check_hurwitz(Am, "A - B Kx", "the reference model A_m")
     return observer_gain(A, C, kappa * np.linalg.eigvals(Am))

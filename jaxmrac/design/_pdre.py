@@ -40,11 +40,11 @@ import warnings
 import numpy as np
 import scipy.linalg
 
+from .. import _validate
 from .._errors import NoSolutionError
 from ._linear import (
     _as_matrix,
     _check_hurwitz,
-    _check_positive_scalar,
     _check_psd,
     _check_shape,
     _system,
@@ -62,7 +62,7 @@ _IMAG_AXIS_RTOL = 1e-9
 _X1_COND_MAX = 1e12
 
 
-def _validate(Ae, B, Ce, Q0):
+def _check_inputs(Ae, B, Ce, Q0):
     n, Ae, B = _system("Ae", Ae, rows=[("B", B)])
     m = B.shape[1]
     Ce = _as_matrix(Ce, "Ce")
@@ -198,9 +198,9 @@ def solve_pdre(Ae, B, Ce, Q0, mu, *, rtol=1e-9):
             has eigenvalues on the imaginary axis, $X_1$ is singular, the residual is too
             large, or $P$ is not positive definite; the message says which.
     """
-    Ae, B, Ce, Q0 = _validate(Ae, B, Ce, Q0)
-    mu = _check_positive_scalar(mu, "mu")
-    rtol = _check_positive_scalar(rtol, "rtol")
+    Ae, B, Ce, Q0 = _check_inputs(Ae, B, Ce, Q0)
+    mu = _validate.number("mu", mu)
+    rtol = _validate.number("rtol", rtol)
     return _solve(Ae, B, Ce, Q0, mu, rtol)
 
 
@@ -278,9 +278,9 @@ def mu_bar(Ae, B, Ce, Q0, *, rtol=1e-6, mu_max=1e12):
         The largest $\mu$ found feasible, $\mu_{lo} \le \bar\mu \le \mu_{lo}(1 + $ `rtol`$)$,
         as a float; `float('inf')` (with a `RuntimeWarning`) if `mu_max` is feasible.
     """
-    Ae, B, Ce, Q0 = _validate(Ae, B, Ce, Q0)
-    rtol = _check_positive_scalar(rtol, "rtol")
-    mu_max = _check_positive_scalar(mu_max, "mu_max")
+    Ae, B, Ce, Q0 = _check_inputs(Ae, B, Ce, Q0)
+    rtol = _validate.number("rtol", rtol)
+    mu_max = _validate.number("mu_max", mu_max)
 
     def feasible(mu):
         return _has_dichotomy(Ae, B, Ce, Q0, mu)

@@ -125,7 +125,7 @@ def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-def _validate(Ae, B, Ce, Q0, mu=None):
+def _check_inputs(Ae, B, Ce, Q0, mu=None):
     """Shape checks (always, before tracing) and value checks (only for concrete inputs)."""
     arrs = {"Ae": Ae, "B": B, "Ce": Ce, "Q0": Q0}
     shapes = {}
@@ -522,7 +522,7 @@ def solve_pdre_jax(
     roughly $\kappa(A_c)\epsilon$). Accuracy degrades as $\mu \to \bar\mu$, where the
     Hamiltonian's eigenvalues approach the imaginary axis.
     """
-    _validate(Ae, B, Ce, Q0, mu)
+    _check_inputs(Ae, B, Ce, Q0, mu)
     (Ae, B, Ce, Q0, mu), _ = _promote(Ae, B, Ce, Q0, mu)
     P, ok = _pdre(Ae, B, Ce, Q0, mu, int(max_iter))
     if return_info:
@@ -797,7 +797,7 @@ def mu_bar_jax(
     every element runs the whole search (and the certificate's sign iteration runs until
     the slowest element converges).
     """
-    _validate(Ae, B, Ce, Q0)
+    _check_inputs(Ae, B, Ce, Q0)
     (Ae, B, Ce, Q0), _ = _promote(Ae, B, Ce, Q0)
     if pole_seeds is None:
         pole_seeds = jax.default_backend() != "tpu"

@@ -324,7 +324,7 @@ def _c_431(mu=3.0, lam_max=1.5):
     P = design.solve_pdre(d["Ae"], d["B"], M0 @ d["C"], Q0, mu)
     N = (M0 @ d["C"]).T - P @ d["B"]
     c = design.theorem_431_c(Q0, N, lam_max, mu)
-    lmin = 1.0
+    lmin = float(np.min(np.linalg.eigvalsh(Q0)))
     return c, 2.0 * lmin - c  # c = lmin - mu ||N (Lambda - I) N^T||
 
 

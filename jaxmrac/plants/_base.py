@@ -19,7 +19,7 @@ class AbstractPlant(eqx.Module):
     Subclasses implement:
         vector_field(t, state, u) -> d state / dt
         output(state) -> y            measured output (2.1), before sensor noise
-        regulated_output(state) -> y_r  the tracked output (2.1)
+        regulated_output(state) -> y_r  the tracked output (2.1), one per command
         modeled_state(state) -> x     the modeled part of the state, the one the observer estimates
     and set the static sizes `n_state`, `n_x`, `n_y`, `n_u`.
 
@@ -44,7 +44,7 @@ class AbstractPlant(eqx.Module):
     n_u: eqx.AbstractVar[int]
 
     def parameters(self) -> dict:
-        """Named leaves, ``{name: jaxmrac._params.Parameter}`` (none by default)."""
+        """Named leaves, ``{name: jaxmrac.Parameter}`` (none by default)."""
         return {}
 
     @abc.abstractmethod
@@ -56,7 +56,7 @@ class AbstractPlant(eqx.Module):
     def output(self, state: Float[Array, " n_state"]) -> Float[Array, " n_y"]: ...
 
     @abc.abstractmethod
-    def regulated_output(self, state: Float[Array, " n_state"]) -> Float[Array, " n_u"]: ...
+    def regulated_output(self, state: Float[Array, " n_state"]) -> Float[Array, " n_r"]: ...
 
     @abc.abstractmethod
     def modeled_state(self, state: Float[Array, " n_state"]) -> Float[Array, " n_x"]: ...

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from .._validate import positive_int
 from . import _layout
 from ._simulate import SimulationResult, _n_steps, _saving, _simulate
 from .metrics import check_user_metrics
@@ -62,9 +63,9 @@ class BatchRunner:
                  metrics, devices, layout):  # fmt: skip
         self._make = make
         self.t_final = t_final
-        self.chunk_size = _positive("chunk_size", chunk_size)
+        self.chunk_size = positive_int("chunk_size", chunk_size)
         self._device_chunk = (
-            None if device_chunk is None else _positive("device_chunk", device_chunk)
+            None if device_chunk is None else positive_int("device_chunk", device_chunk)
         )
         self._saved, self._every = _saving(save, save_every)
         self._checkpoint = bool(checkpoint)
@@ -73,8 +74,7 @@ class BatchRunner:
         if not self.devices:
             raise ValueError("devices must hold at least one device (or be None for all)")
         self._layout_asked = layout
-        if layout not in _layout.LAYOUTS:
-            raise ValueError(f"layout must be one of {_layout.LAYOUTS}, got {layout!r}")
+        _layout.check_layout(layout)
         self._mesh = Mesh(np.asarray(self.devices), (_AXIS,))
         self._ready = False
 
@@ -100,7 +100,12 @@ class BatchRunner:
         self.padded_size = n_dev * self._n_chunks * self._chunk
         self._ready = True
 
-    def __call__(self, params=None, keys=None, *, _shared=None) -> SimulationResult:
+    def __call__(self, params, keys=None) -> SimulationResult:
+        return self._call(None, params, keys)
+
+    def _call(self, _shared, params, keys) -> SimulationResult:
+        """A chunk, with `shared`: the part of the systems that all runs share (what
+        `simulate_batch`'s single-system form passes to its builder)."""
         n = _batch_size(params, keys)
         if not self._ready:
             self._prepare(_shared, params)
@@ -156,9 +161,10 @@ def compile_batch(
         make: ``make(p) -> ClosedLoop``, defined once (compilation is cached per function, as
             for `jax.jit`).
         t_final: horizon in seconds, as for `simulate`.
-        chunk_size: the most runs per call.
+        chunk_size: the most runs per call (the host-side chunk: what a study writes at a time).
         device_chunk: runs per `lax.map` step on a device (default 64 in the trailing layout,
-            256 with vmap, the best measured on XLA:CPU).
+            256 with vmap, the best measured on XLA:CPU); `simulate_batch` calls this its
+            `chunk_size`.
         save, save_every, checkpoint, metrics: as for `simulate` (`save` defaults to False:
             a chunk's histories take chunk × steps × outputs of memory).
         devices: devices to shard over (default: all of `jax.devices()`).
@@ -221,10 +227,10 @@ def simulate_batch(
     """
     make, shared, batched, n = _as_builder(system, params, keys)
     if chunk_size is not None:
-        _positive("chunk_size", chunk_size)
+        positive_int("chunk_size", chunk_size)
     runner = BatchRunner(make, t_final, n, chunk_size, save, save_every, checkpoint, metrics,
                          devices, layout)  # fmt: skip
-    return runner(batched, keys, _shared=shared)
+    return runner._call(shared, batched, keys)
 
 
 @eqx.filter_jit
@@ -335,14 +341,6 @@ def _batch_size(batched, keys) -> int:
     if n == 0:
         raise ValueError("the batch is empty (leading size 0): give at least one run")
     return n
-
-
-def _positive(name, value) -> int:
-    import numbers
-
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
 
 
 def _pad(x, n):

@@ -276,7 +276,7 @@ def _freeze(system, c: Carry, new: Carry, sig: Signals, checks: _Checks):
     return out._replace(stop=stop), keep
 
 
-def status(system, consts: Consts, key, carry: Carry, metrics: dict):
+def status(system, consts: Consts, key, carry: Carry):
     r"""The `Status` code of one run from its final carry (int32; one run's arrays, or `vmap`).
 
     Why the loop stopped is not carried through it, so that the loop stays as lean as the flag
@@ -286,7 +286,9 @@ def status(system, consts: Consts, key, carry: Carry, metrics: dict):
     $k = t_{div}/\Delta t - 1$ is replayed up to the new plant state (the weights are not
     advanced again): a non-finite new state or control is `non_finite`, a new state outside
     `divergence_bound` `state_bound`, and neither means the estimate or a weight was
-    non-finite (`non_finite`).
+    non-finite (`non_finite`). The replay computes the same expressions as the loop; only a
+    tracking error within the last bit of `error_bound`, rounded differently by XLA in the two
+    places, could be misread.
     """
     dt = system.dt
     diverged, t_div = carry.stop
@@ -294,7 +296,7 @@ def status(system, consts: Consts, key, carry: Carry, metrics: dict):
     y_m = matvec(consts.reference_model.C, carry.reference_model.x_m)
     err_trip = max0(jnp.abs(y_r - y_m)) > system.error_bound
     k = jnp.round(jnp.where(diverged, t_div, dt) / dt).astype(jnp.int32) - 1
-    _, sig, checks, _ = _advance(system, consts, key, jnp.maximum(k, 0), carry, metrics, False)
+    _, sig, checks, _ = _advance(system, consts, key, jnp.maximum(k, 0), carry, {}, False)
     finite = all_finite(checks.s) & all_finite(sig.u)
     out_of_bound = ~(max0(jnp.abs(checks.s)) < system.divergence_bound)
     code = jnp.where(

@@ -35,10 +35,14 @@ def trailing_reasons(system, metrics: dict) -> list[str]:
     return why
 
 
-def use_trailing(system, metrics: dict, layout: str) -> bool:
-    """Whether a batch of `system` runs in the trailing layout, for the `layout` asked for."""
+def check_layout(layout: str):
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+
+
+def use_trailing(system, metrics: dict, layout: str) -> bool:
+    """Whether a batch of `system` runs in the trailing layout, for the `layout` asked for."""
+    check_layout(layout)
     if layout == "vmap":
         return False
     why = trailing_reasons(system, metrics)
@@ -47,17 +51,17 @@ def use_trailing(system, metrics: dict, layout: str) -> bool:
     return not why
 
 
-#: plant classes (with their leaves' shapes) whose methods passed `check_trailing_plant`
+#: plant structures (class, static fields, leaf shapes) that passed `check_trailing_plant`
 _CHECKED: set = set()
 
 
 def check_trailing_plant(plant, x0):
     """A plant class that declares `batch_trailing` must treat trailing axes as a batch: check
     its methods on two states at once against one at a time (one small compiled program, once
-    per class and shapes per process; skipped under a transform)."""
+    per plant structure per process; skipped under a transform)."""
     try:
-        leaves = jax.tree_util.tree_leaves(plant)
-        key = (type(plant), tuple(np.shape(x) for x in leaves if eqx.is_array(x)))
+        leaves, treedef = jax.tree_util.tree_flatten(plant)  # (static fields: in the treedef)
+        key = (treedef, tuple(np.shape(x) for x in leaves if eqx.is_array(x)))
         if key in _CHECKED:
             return
         x0 = np.asarray(x0, dtype=float)
@@ -155,7 +159,7 @@ def trailing_chunk(make, shared, b, keys, opts, user):
     # why each run stopped: its tripping step replayed, one run at a time (`_kernel.status`)
     code = jax.vmap(
         lambda arr, cs, kk, c: _kernel.status(
-            eqx.combine(arr, static), cs, key0 if kk is None else kk, c, metrics
+            eqx.combine(arr, static), cs, key0 if kk is None else kk, c
         ),
         in_axes=(sys_axes, consts_axes, key_axis, 0),
         axis_size=size,

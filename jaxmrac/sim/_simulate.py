@@ -14,9 +14,10 @@ import equinox as eqx
 import jax
 from jaxtyping import Array
 
+from .._validate import positive_int
 from . import _kernel
 from .metrics import Metrics, check_user_metrics
-from .signals import DEFAULT_SIGNALS, SaveAt, Signals, _positive_int
+from .signals import DEFAULT_SIGNALS, SaveAt, Signals
 from .system import ClosedLoop
 
 
@@ -107,7 +108,7 @@ def simulate(
 
 def _saving(save, save_every) -> tuple[tuple[str, ...], int]:
     """(the saved signals, the block length) of `save` and `save_every`, checked."""
-    every = _positive_int("save_every", save_every)
+    every = positive_int("save_every", save_every)
     if isinstance(save, SaveAt):
         if save.every is not None and every != 1 and every != save.every:
             raise ValueError(
@@ -203,7 +204,7 @@ def _simulate_impl(system: ClosedLoop, user: dict, key, opts) -> SimulationResul
     carry, hist = _kernel.run(
         system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics
     )
-    code = _kernel.status(system, consts, key, carry, metrics)
+    code = _kernel.status(system, consts, key, carry)
     return result(carry, code, hist, metrics, system.dt, tuple(user))
 
 

@@ -6,8 +6,10 @@ default four (`Metrics`: ISE and max of $y_r - y_m$, max $|u|$, the control rate
 given as ``simulate(..., metrics={"name": metric})`` come back in ``res.metrics["name"]``.
 
 Metrics stop with the run: a run flagged as diverged is frozen, its metric states included, so
-its values cover $[0, t_{div})$ only. A diverged run can then have a *smaller* ISE than a
-bounded one: rank or tune on metrics only together with `status` (or `diverged`).
+its values cover the samples before the one that tripped ($[0, t_{div})$ for a tracking-error
+trip, $[0, t_{div} - \Delta t)$ otherwise, since the state bound belongs to the next sample).
+A diverged run can then have a *smaller* ISE than a bounded one: rank or tune on metrics only
+together with `status` (or `diverged`).
 
 **Writing one.** `init(signals, dt)` returns the state for one run from a template of the
 signals (zeros of the right shapes); `update(state, signals, k, dt)` the state after sample
@@ -229,6 +231,8 @@ class HighPassRMS(AbstractMetric):
         return np.concatenate([sos, sos])
 
     def init(self, signals, dt):
+        if self.signal == "W" and not signals.W:
+            raise ValueError("HighPassRMS('W'): the system has no adaptive element (no weights)")
         v = _vector(signals, self.signal)
         n_sec = self.sections(dt).shape[0]
         z = jnp.zeros((n_sec, 2) + v.shape, v.dtype)
@@ -239,7 +243,8 @@ class HighPassRMS(AbstractMetric):
         z, total, count = state
         x = _vector(signals, self.signal)
         zs = []
-        for i, (b0, b1, b2, _, a1, a2) in enumerate(self.sections(dt)):
+        # (Python floats, which take the signal's dtype: float32 runs stay float32)
+        for i, (b0, b1, b2, _, a1, a2) in enumerate(self.sections(dt).tolist()):
             y = b0 * x + z[i, 0]
             zs.append(jnp.stack([b1 * x - a1 * y + z[i, 1], b2 * x - a2 * y]))
             x = y
@@ -279,8 +284,9 @@ DEFAULTS = {
 class Metrics(eqx.Module):
     """Streaming metrics of one run (scalars; a leading batch axis for a batch).
 
-    The sums and maxima stop at the divergence time: for a diverged run they cover only
-    $[0, t_{div})$, so a run that diverges early can have a *smaller* ISE than a bounded one.
+    The sums and maxima stop at the divergence time: for a diverged run they cover only the
+    samples before the one that tripped (module docstring), so a run that diverges early can
+    have a *smaller* ISE than a bounded one.
     Rank or tune on them only together with `status` (e.g. mask diverged runs, or add a
     penalty such as ``jnp.where(m.diverged, big, m.ise)``).
 
@@ -313,10 +319,15 @@ class Metrics(eqx.Module):
     def __getitem__(self, name: str):
         if name in self.extra:
             return self.extra[name]
-        if name in ("ise", "max_abs_error", "max_abs_u", "sum_du2", "n_rate", "status",
-                    "diverged", "t_diverged", "control_rate_rms"):  # fmt: skip
+        if name in _DEFAULT_NAMES:
             return getattr(self, name)
         raise KeyError(f"no metric {name!r}; user metrics: {sorted(self.extra)}")
+
+
+#: the names `Metrics` has of its own (its fields but `extra`, and `control_rate_rms`)
+_DEFAULT_NAMES = tuple(f for f in Metrics.__dataclass_fields__ if f != "extra") + (
+    "control_rate_rms",
+)
 
 
 def check_user_metrics(metrics) -> dict:
@@ -336,6 +347,6 @@ def check_user_metrics(metrics) -> dict:
                 f"metrics[{name!r}] must be a jaxmrac.sim.metrics.AbstractMetric (init / "
                 f"update / finalize), got {type(m).__name__}"
             )
-        if name in Metrics.__dataclass_fields__ or name == "control_rate_rms":
+        if name in _DEFAULT_NAMES or name == "extra":
             raise ValueError(f"metric name {name!r} is taken by a default metric; choose another")
     return dict(metrics)

@@ -7,6 +7,8 @@ from typing import NamedTuple
 
 from jaxtyping import Array
 
+from .._validate import positive_int
+
 
 class Signals(NamedTuple):
     r"""The signals of sample $k$ ($t_k = k\Delta t$), for the histories and for metrics.
@@ -59,13 +61,4 @@ class SaveAt:
                 f"SaveAt signals {unknown} are not signals; known: {list(Signals._fields)}"
             )
         if self.every is not None:
-            object.__setattr__(self, "every", _positive_int("SaveAt.every", self.every))
-
-
-def _positive_int(name: str, value) -> int:
-    """`value` as a Python int >= 1 (NumPy integers accepted), or a clear error."""
-    import numbers
-
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
+            object.__setattr__(self, "every", positive_int("SaveAt.every", self.every))

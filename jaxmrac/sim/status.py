@@ -11,10 +11,11 @@ class Status(enum.IntEnum):
     """Why a run stopped, carried per run as an int32 code (`res.metrics.status`).
 
     Compare codes with the members, ``res.metrics.status == Status.error_bound``; they are plain
-    integers, so a study stores them as such. When several checks trip at the same sample the
-    first in this order is reported: the tracking error (it belongs to sample $t_k$), then the
-    new plant state $s_{k+1}$ (non-finite: `non_finite`; outside the bound: `state_bound`),
-    then the estimate, the control and the weights (`non_finite`).
+    integers, so a study stores them as such. When several checks trip at the same sample:
+    a tracking error above the bound is reported first (it belongs to sample $t_k$); then a
+    new plant state $s_{k+1}$ outside the bound with it and the control finite is
+    `state_bound`; anything else (a NaN or an infinity in the state, the estimate, the control
+    or the weights) is `non_finite`.
     """
 
     #: ran to the end without tripping anything

@@ -135,37 +135,45 @@ class ClosedLoop(eqx.Module):
                 f"got {np.shape(self.noise.psd)}"
             )
         if self.adaptive is not None:
-            _check_adaptive(self.adaptive, n_x, p.n_x, n_y, n_meas, m)
+            n_ref = n_x
+            if isinstance(nom, IntegralController) and not nom.observed:
+                n_ref += n_r  # the reference model carries the integrator too
+            _check_adaptive(self.adaptive, n_x, p.n_x, n_y, n_meas, m, n_ref)
 
     # ------------------------------------------------------------------ named parameters
 
     def parameter_specs(self) -> dict[str, Parameter]:
         """Every named number of the loop with its getter, range and meaning."""
-        specs = within(self.plant.parameters(), lambda s: s.plant)
-        nom = self.nominal
-        specs["Kx"] = Parameter(lambda s: s.nominal.Kx, "real", "state feedback K_x (2.11)")
-        specs["Kr"] = Parameter(lambda s: s.nominal.Kr, "real", "feedforward K_r (2.11)")
-        if isinstance(nom, IntegralController):
-            specs["Ki"] = Parameter(lambda s: s.nominal.Ki, "real", "integrator gain K_i (5.8)")
-        specs["L"] = Parameter(lambda s: s.observer.L, "real", "observer gain L (2.12)")
+        specs = {}
+
+        def add(params, get=None):
+            params = params if get is None else within(params, get)
+            taken = sorted(set(specs) & set(params))
+            if taken:  # a component's own name would hide another's
+                raise ValueError(f"parameter name(s) {taken} are used by two components")
+            specs.update(params)
+
+        P = Parameter
+        add(self.plant.parameters(), lambda s: s.plant)
+        add({"Kx": P(lambda s: s.nominal.Kx, "real", "state feedback K_x (2.11)"),
+             "Kr": P(lambda s: s.nominal.Kr, "real", "feedforward K_r (2.11)")})  # fmt: skip
+        if isinstance(self.nominal, IntegralController):
+            add({"Ki": P(lambda s: s.nominal.Ki, "real", "integrator gain K_i (5.8)")})
+        add({"L": P(lambda s: s.observer.L, "real", "observer gain L (2.12)")})
         if self.adaptive is not None:
-            specs.update(within(self.adaptive.parameters(), lambda s: s.adaptive))
+            add(self.adaptive.parameters(), lambda s: s.adaptive)
         if self.noise is not None:
-            specs["noise_psd"] = Parameter(
-                lambda s: s.noise.psd, "nonnegative", "sensor noise PSD (band-limited white)"
-            )
+            add({"noise_psd": P(lambda s: s.noise.psd, "nonnegative", "sensor noise PSD")})
         if hasattr(self.reference, "parameters"):
-            specs.update(within(self.reference.parameters(), lambda s: s.reference))
-        specs["x0"] = Parameter(lambda s: s.x0, "real", "initial plant state")
-        specs["xhat0"] = Parameter(lambda s: s.xhat0, "real", "initial observer state")
-        specs["divergence_bound"] = Parameter(
-            lambda s: s.divergence_bound, "positive", "state bound of the divergence flag",
-            finite=False,
-        )  # fmt: skip
-        specs["error_bound"] = Parameter(
-            lambda s: s.error_bound, "positive", "tracking-error bound of the divergence flag",
-            finite=False,
-        )  # fmt: skip
+            add(self.reference.parameters(), lambda s: s.reference)
+        add({
+            "x0": P(lambda s: s.x0, "real", "initial plant state"),
+            "xhat0": P(lambda s: s.xhat0, "real", "initial observer state"),
+            "divergence_bound": P(lambda s: s.divergence_bound, "positive",
+                                  "state bound of the divergence flag", finite=False),
+            "error_bound": P(lambda s: s.error_bound, "positive",
+                             "tracking-error bound of the divergence flag", finite=False),
+        })  # fmt: skip
         return specs
 
     def parameters(self) -> dict[str, Array]:
@@ -182,20 +190,25 @@ class ClosedLoop(eqx.Module):
 
         Works under `jit`, `vmap` and `grad`: the values become the leaves, in the leaves'
         dtype. A value must have the leaf's shape; a concrete value outside the parameter's
-        range (a negative gain, Λ ≤ 0) is an error.
+        range (a negative gain, Λ ≤ 0) is an error. Two names of one leaf (``gamma`` and
+        ``gamma_W1``) may be given together only with the same value.
         """
         specs = self.parameter_specs()
         unknown = [n for n in values if n not in specs]
         if unknown:
             raise ValueError(f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}")
-        names = list(values)
-        leaves = [specs[n].get(self) for n in names]
-        for i in range(len(names)):
-            for j in range(i):
-                if leaves[i] is leaves[j]:
-                    raise ValueError(f"{names[j]} and {names[i]} name the same leaf; give one")
+        # which leaf each name reaches: its position among the system's leaves
+        leaves, treedef = jax.tree_util.tree_flatten(self)
+        where = jax.tree_util.tree_unflatten(treedef, list(range(len(leaves))))
+        by_leaf = {}
+        for name in values:
+            first = by_leaf.setdefault(specs[name].get(where), name)
+            if first != name and values[first] is not values[name]:
+                raise ValueError(f"{first} and {name} name the same leaf; give one")
+        names = list(by_leaf.values())
         new = []
-        for name, leaf in zip(names, leaves):
+        for name in names:
+            leaf = specs[name].get(self)
             v = jnp.asarray(values[name], dtype=leaf.dtype)
             if v.shape != leaf.shape:
                 raise ValueError(
@@ -207,19 +220,27 @@ class ClosedLoop(eqx.Module):
         return eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
 
 
-def _check_adaptive(a, n_x, n_mod, n_y, n_meas, m):
+def _check_adaptive(a, n_x, n_mod, n_y, n_meas, m, n_ref):
     """The adaptive element's sizes against the loop's: `n_x` the observer's state, `n_mod`
-    the plant's modeled state, `n_meas` what the observer measures."""
+    the plant's modeled state, `n_meas` what the observer measures, `n_ref` the reference
+    model's state."""
     inner = getattr(a.error, "error", a.error)
     if hasattr(inner, "M") and np.shape(inner.M) != (m, n_meas):
         raise ValueError(
             f"the output map M of adaptive.error must have shape ({m}, {n_meas}), got "
             f"{np.shape(inner.M)}"
         )
-    if hasattr(inner, "error_map") and np.shape(inner.error_map) != (m, n_mod):
-        raise ValueError(
-            f"adaptive error_map must have shape ({m}, {n_mod}), got {np.shape(inner.error_map)}"
-        )
+    if hasattr(inner, "error_map"):
+        if np.shape(inner.error_map) != (m, n_mod):
+            raise ValueError(
+                f"adaptive error_map must have shape ({m}, {n_mod}), got "
+                f"{np.shape(inner.error_map)}"
+            )
+        if n_ref != n_mod:
+            raise ValueError(
+                f"a StateError compares the plant's modeled state ({n_mod} states) with the "
+                f"reference model's ({n_ref}); they must have the same size"
+            )
     dl = a.delay_line
     if dl is not None and (dl.n_y, dl.n_u) != (n_y, m):
         raise ValueError(
