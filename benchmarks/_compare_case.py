@@ -38,7 +38,8 @@ def main():
     n = 1024 if quick else (512 if one else 8192)
     rng = np.random.default_rng(0)
     gamma = np.exp(rng.uniform(np.log(700.0), np.log(1400.0), n))
-    base = jm.scenarios.wing_rock(mu=85.0)
+    # (error_bound given: the scenarios' defaults changed in issue 10, the loops did not)
+    base = jm.scenarios.wing_rock(mu=85.0, error_bound=float("inf"))
     params = dict(
         gamma=gamma,
         sigma=0.05 / gamma,
@@ -67,7 +68,7 @@ def main():
     ns["single run, wing rock, histories"] = t * 1e9
     ise["single"] = [float(res.ise).hex()]
 
-    sc = jm.scenarios.spacecraft(4, noise=True)
+    sc = jm.scenarios.spacecraft(4, noise=True, error_bound=float("inf"))
     N = 64 if quick or one else 256
     lams = jnp.asarray(rng.uniform(0.6, 1.4, size=(N, 3)))
     keys = jax.random.split(jax.random.key(0), N)

@@ -18,6 +18,7 @@ from . import sim as sim
 from ._errors import NoSolutionError as NoSolutionError
 from ._params import Parameter as Parameter
 from ._xla import configure_cpu as configure_cpu
+from ._xla import enable_compilation_cache as enable_compilation_cache
 from .sim import ClosedLoop as ClosedLoop
 from .sim import SimulationResult as SimulationResult
 from .sim import compile_batch as compile_batch
@@ -37,6 +38,7 @@ __all__ = [
     "simulate_batch",
     "compile_batch",
     "configure_cpu",
+    "enable_compilation_cache",
     "ClosedLoop",
     "SimulationResult",
     "NoSolutionError",

@@ -66,11 +66,25 @@ def number(name: str, x, range_: str = "positive", *, finite: bool = True, what:
     return v
 
 
+def integer(name: str, value, minimum: int = 1) -> int:
+    """`value` as a Python int >= `minimum` (NumPy integers accepted), or a clear error."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        need = {1: "a positive int", 0: "a non-negative int"}.get(minimum, f"an int >= {minimum}")
+        raise ValueError(f"{name} must be {need}, got {value!r}")
+    return int(value)
+
+
 def positive_int(name: str, value) -> int:
     """`value` as a Python int >= 1 (NumPy integers accepted), or a clear error."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
+    return integer(name, value, 1)
+
+
+def as_int(value):
+    """A converter for static int fields: NumPy integers become Python ints (anything else is
+    left for the field's check to reject)."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        return int(value)
+    return value
 
 
 def floating(x):

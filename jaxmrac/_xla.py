@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 import sys
 
+from . import _validate
+
 
 def configure_cpu(
     n_devices: int | None = None,
@@ -55,8 +57,7 @@ def configure_cpu(
         )
     if n_devices is None:
         n_devices = os.cpu_count() or 1
-    if not (isinstance(n_devices, int) and n_devices >= 1):
-        raise ValueError(f"n_devices must be a positive int, got {n_devices!r}")
+    n_devices = _validate.positive_int("n_devices", n_devices)
     if vector_width is not None and vector_width not in (128, 256, 512):
         raise ValueError(f"vector_width must be 128, 256, 512 or None, got {vector_width!r}")
     flags = _parse(os.environ.get("XLA_FLAGS", ""))
@@ -94,3 +95,61 @@ def _backend_initialised() -> bool:
     from jax._src import xla_bridge
 
     return xla_bridge.backends_are_initialized()
+
+
+#: where `enable_compilation_cache` keeps compiled programs unless told otherwise
+DEFAULT_CACHE_DIR = os.path.join("~", ".cache", "jaxmrac", "xla")
+
+
+def enable_compilation_cache(
+    path: str | os.PathLike | None = None,
+    *,
+    min_compile_time_s: float = 0.0,
+    max_size_bytes: int = 2 * 1024**3,
+) -> str | None:
+    """Turn on JAX's persistent compilation cache, so that a program compiled once (a figure's
+    loop, a Monte Carlo chunk runner, a gradient) is loaded from disk by the next process
+    instead of compiled again (`benchmarks/bench_startup.py` measures the gain).
+
+    The command line (`jaxmrac reproduce`) and the notebooks call this; a library import does
+    not. Compiled programs depend on the JAX version, the device, `XLA_FLAGS` and the
+    program itself: each combination is its own entry, so the cache is never wrong, only
+    missed. Delete the folder to clear it.
+
+    Arguments:
+        path: the cache folder. Default: ``$JAXMRAC_CACHE_DIR``, else a folder JAX was
+            already told (``JAX_COMPILATION_CACHE_DIR``), else ``~/.cache/jaxmrac/xla``.
+        min_compile_time_s: cache programs that took at least this long to compile (JAX's
+            default of 1 s would miss most of a figure's programs).
+        max_size_bytes: the cache's size limit; the least recently used entries go first.
+
+    Returns:
+        The folder in use, or None where the cache is switched off: ``JAXMRAC_NO_CACHE=1``
+        (or ``jaxmrac reproduce --no-cache``), or a folder that cannot be created (a warning
+        says why).
+    """
+    import jax
+
+    if os.environ.get("JAXMRAC_NO_CACHE", "").strip() not in ("", "0"):
+        return None
+    _validate.number("min_compile_time_s", min_compile_time_s, "nonnegative")
+    max_size_bytes = _validate.positive_int("max_size_bytes", max_size_bytes)
+    chosen = path or os.environ.get("JAXMRAC_CACHE_DIR") or jax.config.jax_compilation_cache_dir
+    folder = os.path.expanduser(os.fspath(chosen or DEFAULT_CACHE_DIR))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as err:
+        import warnings
+
+        warnings.warn(
+            f"jaxmrac: no compilation cache, cannot create {folder} ({err.strerror or err}); "
+            "set JAXMRAC_CACHE_DIR to a writable folder",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_time_s))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_compilation_cache_max_size", max_size_bytes)
+    return folder

@@ -20,16 +20,51 @@ def _parser():
     g.add_argument("--all", action="store_true", help="every thesis figure and extra")
     g.add_argument("--list", action="store_true", help="list what can be reproduced")
     r.add_argument("--out", default="figures", help="output folder (default: figures/)")
+    r.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache (default: on, in "
+        "$JAXMRAC_CACHE_DIR or ~/.cache/jaxmrac/xla; JAXMRAC_NO_CACHE=1 also switches it off)",
+    )
     return p
+
+
+def _check_out(out: str) -> str | None:
+    """Why `out` cannot take the figures (None if it can): checked, and created, before any
+    simulation runs, so that a typo costs a second, not the whole reproduction."""
+    import tempfile
+
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        return f"--out {out} is a file, not a folder; give a folder (it is created if needed)"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        return f"--out {out}: cannot create the folder ({err.strerror or err})"
+    try:
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        return f"--out {out}: cannot write into the folder ({err.strerror or err})"
+    return None
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if not args.list:
+        problem = _check_out(args.out)
+        if problem:
+            print(f"jaxmrac: {problem}", file=sys.stderr)
+            return 2
     # Entry points that reproduce the thesis run in float64 (docs/architecture.md); the library itself
     # never flips the precision.
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    if not args.no_cache:  # a second run loads its compiled programs (benchmarks/bench_startup.py)
+        from ._xla import enable_compilation_cache
+
+        enable_compilation_cache()
     from . import figures
 
     if args.list:

@@ -8,3 +8,23 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 sys.path.insert(0, os.path.dirname(__file__))  # `import helpers`
+
+# The persistent compilation cache (`jaxmrac.enable_compilation_cache`, called by the CLI and
+# the notebooks the tests run) stays off in the test process: each test compiles what it
+# runs. `tests/test_xla.py` checks the cache in subprocesses of its own.
+os.environ.setdefault("JAXMRAC_NO_CACHE", "1")
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drop JAX's compiled programs after each test module. Each XLA:CPU executable holds
+    memory mappings of its own, and the whole suite in one process compiles thousands of
+    them: without this it passes Linux's default limit of 65 530 mappings per process
+    (`vm.max_map_count`) near the end, where LLVM's JIT then fails to map code and the process
+    dies with a segmentation fault. Modules share no programs worth keeping (their fixtures
+    are module-scoped)."""
+    yield
+    jax.clear_caches()

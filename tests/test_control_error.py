@@ -54,5 +54,5 @@ def test_filter_cascade_is_the_discretised_first_order_section(order):
 def test_filter_bad_input():
     with pytest.raises(ValueError, match="tau must be a finite number > 0"):
         FilteredError(OutputError(1.0), 0.0)
-    with pytest.raises(ValueError, match="order must be an int >= 1"):
+    with pytest.raises(ValueError, match=r"order \(the filter sections\) must be a positive int"):
         FilteredError(OutputError(1.0), 0.5, 0)

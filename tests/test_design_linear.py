@@ -253,3 +253,23 @@ C2 = np.array([[1.0, 0.0]])
 def test_bad_input_messages(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_lqr_and_lqe_refuse_gains_that_do_not_stabilise():
+    """Where no stabilising solution exists, SciPy still returns one: Q = 0 on the undamped
+    oscillator gives K = 0 (eigenvalues ±j), QN = 0 on the double integrator L = 0. The
+    closed-loop eigenvalues are checked, as the docstrings say; a weight that sees the modes
+    gives a stable loop again (python-control agrees)."""
+    osc = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    b = np.array([[0.0], [1.0]])
+    with pytest.raises(ValueError, match=r"lqr: the gain does not stabilise A - B K"):
+        lqr(osc, b, np.zeros((2, 2)), [[1.0]])
+    K, _, E = lqr(osc, b, np.diag([1.0, 0.0]), [[1.0]])  # (Q, A) detectable through x1
+    assert np.max(E.real) < 0
+    np.testing.assert_allclose(K, control.lqr(osc, b, np.diag([1.0, 0.0]), [[1.0]])[0])
+    dbl = np.array([[0.0, 1.0], [0.0, 0.0]])
+    c = np.array([[1.0, 0.0]])
+    with pytest.raises(ValueError, match=r"lqe: the gain does not stabilise A - L C"):
+        lqe(dbl, np.eye(2), c, np.zeros((2, 2)), [[1.0]])
+    L, _, E = lqe(dbl, np.eye(2), c, np.eye(2), [[1.0]])
+    assert np.max(E.real) < 0

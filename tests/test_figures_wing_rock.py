@@ -9,6 +9,9 @@ import jaxmrac as jm
 
 
 def _run(T=30.0, **kw):
+    """As the figures run it: without the scenario's error bound, so a divergence is the state
+    bound's (the default error bound stops the printed loop earlier, at 60° off: 8.8 s)."""
+    kw = {"error_bound": math.inf, **kw}
     return jm.simulate(jm.scenarios.wing_rock(**kw), T, save=False, save_every=100)
 
 

@@ -90,3 +90,19 @@ def test_other_bad_input():
         spacecraft(4, gamma_d=-1.0)
     with pytest.raises(ValueError, match="weight_rule must be one of"):
         spacecraft(2, weight_rule="rk4")
+
+
+def test_spacecraft_default_error_bound_flags_a_tumble():
+    """The nominal controller of Fig. 13 on the nonlinear rigid spacecraft loses the command:
+    its state stays bounded (|q| <= 1), so only the scenario's default error bound (0.5 on a
+    quaternion component, 60 degrees of rotation) flags it; with inf it runs to the end, and
+    the adaptive loop of Fig. 14 stays well inside the bound."""
+    T = 150.0
+    lost = jm.simulate(spacecraft(2, rigid=True, adaptive=False), T, save=False).metrics
+    assert int(lost.status) == jm.sim.Status.error_bound
+    assert 60.0 < float(lost.t_diverged) < T
+    free = spacecraft(2, rigid=True, adaptive=False, error_bound=np.inf)
+    res = jm.simulate(free, T, save=False).metrics
+    assert int(res.status) == jm.sim.Status.ok and float(res.max_abs_error) > 1.0
+    held = jm.simulate(spacecraft(2, rigid=True), T, save=False).metrics
+    assert int(held.status) == jm.sim.Status.ok and float(held.max_abs_error) < 0.1

@@ -153,3 +153,29 @@ def test_metrics_run_in_float32():
         jm.simulate(
             jm.scenarios.wing_rock(adaptive=False), 1.0, metrics={"w": M.HighPassRMS("W", 1.0)}
         )
+
+
+@pytest.mark.slow
+def test_float32_sums_do_not_drift_over_a_million_samples():
+    """1.2 M samples (6000 s of the wing rock at μ = 85) in float32: the streamed ISE and
+    control-rate sums (compensated) equal a float64 sum of the run's own float32 histories to
+    float32's accuracy (a naive float32 sum is 0.44 % low here), and the float64 run's to the
+    difference of the trajectories; the time vector is k·dt, not quantised to float32."""
+    T = 6000.0
+    s64 = jm.scenarios.wing_rock(mu=85.0)
+    s32 = jm.sim.astype(s64, jnp.float32)
+    save = jm.sim.SaveAt(signals=("t", "y_r", "y_m", "u"))
+    r32 = jm.simulate(s32, T, save=save)
+    m32 = r32.metrics
+    m64 = jm.simulate(s64, T, save=False).metrics
+    n = round(T / s64.dt)
+    assert m32.ise.dtype == jnp.float32 and int(m32.status) == jm.sim.Status.ok
+    e = np.asarray(r32.y_r, np.float64) - np.asarray(r32.y_m, np.float64)
+    ise_ref = s64.dt * np.sum(e * e)
+    u = np.asarray(r32.u, np.float64)
+    rate_ref = np.sqrt(np.mean(((u[1:] - u[:-1]) / s64.dt) ** 2))
+    np.testing.assert_allclose(float(m32.ise), ise_ref, rtol=2e-6)
+    np.testing.assert_allclose(float(m32.control_rate_rms), rate_ref, rtol=2e-6)
+    assert float(m32.n_rate) == n - 1
+    np.testing.assert_allclose(float(m32.ise), float(m64.ise), rtol=1e-3)
+    np.testing.assert_array_equal(np.asarray(r32.t), np.arange(n) * s64.dt)

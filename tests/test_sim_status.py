@@ -12,8 +12,9 @@ T = 10.0
 
 
 def _nominal(**kw):
-    """The wing rock's nominal loop with Δ and x_d: it drifts away and diverges (Fig. 9)."""
-    return jm.scenarios.wing_rock(adaptive=False, **kw)
+    """The wing rock's nominal loop with Δ and x_d: it drifts away and diverges (Fig. 9);
+    without the scenario's error bound unless one is given."""
+    return jm.scenarios.wing_rock(adaptive=False, **{"error_bound": np.inf, **kw})
 
 
 def _run(system):
@@ -36,15 +37,25 @@ def test_each_cause():
     assert np.isinf(float(ok.t_diverged))
 
 
+def test_scenario_default_error_bound_flags_a_lost_wing_rock():
+    """The scenario's default bound (60° off the reference model) stops the drifting nominal
+    loop for the error, before its state reaches the state bound."""
+    lost = _run(jm.scenarios.wing_rock(adaptive=False))
+    free = _run(_nominal())
+    assert int(lost.status) == Status.error_bound
+    assert float(lost.t_diverged) < float(free.t_diverged)
+    assert float(lost.max_abs_error) <= np.pi / 3  # (the samples before the trip)
+
+
 def test_non_finite_weights_are_reported_as_non_finite():
     """A weight that turns non-finite (the bound check of `AdaptiveElement.advance`) while the
-    state stays well inside its bound: with γ = inf the first update is inf · 0 = NaN, while
-    u_0 still uses the finite Ŵ_0 = 0."""
+    state stays well inside its bound: with γ = 1.7e308 (finite, so a valid input) the first
+    update with a non-zero error overflows, while u still uses the finite Ŵ before it."""
     s = jm.scenarios.wing_rock(mu=85.0)
-    s = eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, s, jnp.asarray(jnp.inf))
+    s = eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, s, jnp.asarray(1.7e308))
     res = jm.simulate(s, 1.0)
     assert int(res.metrics.status) == Status.non_finite
-    assert float(res.metrics.t_diverged) == s.dt
+    assert float(res.metrics.t_diverged) == 2 * s.dt
     assert float(np.max(np.abs(res.x))) < 1.0
 
 
@@ -72,4 +83,4 @@ def test_causes_side_by_side_in_a_batch_in_both_layouts():
 def test_status_messages():
     for s in Status:
         assert isinstance(s.message, str) and s.message
-    assert Status.names([0, 2]).tolist() == ["ok", "non_finite"]
+    assert Status.names([0, 2, 4]).tolist() == ["ok", "non_finite", "non_finite_input"]

@@ -29,6 +29,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
+from .. import _validate
 from ..ops import compute_once
 
 
@@ -47,17 +48,15 @@ class DelayLine(eqx.Module):
         delay_samples: the delay $D = d / \\Delta t$ between taps, a whole number of samples.
     """
 
-    n_y: int = eqx.field(static=True)
-    n_u: int = eqx.field(static=True)
-    n_y_taps: int = eqx.field(static=True)
-    n_u_taps: int = eqx.field(static=True)
-    delay_samples: int = eqx.field(static=True)
+    n_y: int = eqx.field(static=True, converter=_validate.as_int)
+    n_u: int = eqx.field(static=True, converter=_validate.as_int)
+    n_y_taps: int = eqx.field(static=True, converter=_validate.as_int)
+    n_u_taps: int = eqx.field(static=True, converter=_validate.as_int)
+    delay_samples: int = eqx.field(static=True, converter=_validate.as_int)
 
     def __check_init__(self):
         for name in ("n_y", "n_u", "n_y_taps", "n_u_taps", "delay_samples"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 0:
-                raise ValueError(f"{name} must be a non-negative int, got {v!r}")
+            _validate.integer(name, getattr(self, name), 0)
         if self.delay_samples < 1 and max(self.n_y_taps, self.n_u_taps) > 1:
             raise ValueError("delay_samples must be >= 1 when more than one tap is used")
 

@@ -111,8 +111,7 @@ class FilteredError(eqx.Module):
     order: int = eqx.field(static=True)
 
     def __init__(self, error, tau, order: int = 1):
-        if not (isinstance(order, int) and order >= 1):
-            raise ValueError(f"order must be an int >= 1 (the filter sections), got {order!r}")
+        order = _validate.positive_int("order (the filter sections)", order)
         _validate.check("tau", tau, what="the filter time constant of (3.2)")
         self.error = error
         self.tau = jnp.asarray(tau, dtype=float)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from .. import _validate
 
@@ -128,6 +127,21 @@ def _check_hurwitz(a: np.ndarray, name: str, what: str = "") -> None:
         )
 
 
+def _check_stabilising(E: np.ndarray, fn: str, loop: str, hint: str) -> None:
+    """Raise if the closed-loop eigenvalues `E` of a Riccati design are not strictly stable.
+
+    `solve_continuous_are` returns a solution also where no stabilising one exists (a mode on
+    the imaginary axis that Q, or the process noise, does not see): its eigenvalues then sit on
+    the axis. Strictly stable means max Re(E) < -1e-9 max(1, |E|), so that a rounding of an
+    axis eigenvalue to a tiny negative real part is not taken for stability.
+    """
+    re = float(np.max(E.real))
+    if not re < -1e-9 * max(1.0, float(np.max(np.abs(E)))):
+        raise ValueError(
+            f"{fn}: the gain does not stabilise {loop} (max real eigenvalue {re:.3g}); {hint}"
+        )
+
+
 def _as_poles(poles, n: int, name: str = "poles") -> np.ndarray:
     p = np.atleast_1d(np.asarray(poles)).astype(complex)
     if p.ndim != 1:
@@ -181,7 +195,7 @@ def lqr(A, B, Q, R, N=None):
     Raises:
         ValueError: bad shapes, NaN/inf entries, Q not symmetric PSD, R not symmetric PD, or no
             stabilising solution ((A, B) not stabilisable / (Q, A) has unobservable modes on the
-            imaginary axis).
+            imaginary axis: checked on the eigenvalues of $A - B K$).
     """
     n, A, B = _system("A", A, rows=[("B", B)])
     m = B.shape[1]
@@ -206,6 +220,10 @@ def lqr(A, B, Q, R, N=None):
     S = 0.5 * (S + S.T)
     K = np.linalg.solve(R, B.T @ S + N.T)
     E = np.linalg.eigvals(A - B @ K)
+    _check_stabilising(
+        E, "lqr", "A - B K",
+        "every mode on the imaginary axis must be seen by Q ((Q, A) detectable), e.g. Q > 0",
+    )  # fmt: skip
     return K, S, E
 
 
@@ -233,7 +251,9 @@ def lqe(A, G, C, QN, RN, NN=None):
         `(L, P, E)`: observer gain (n, p), error covariance (n, n), eigenvalues of $A - L C$.
 
     Raises:
-        ValueError: bad shapes or entries, or no stabilising solution ((C, A) not detectable).
+        ValueError: bad shapes or entries, or no stabilising solution ((C, A) not detectable,
+            or a mode on the imaginary axis that the process noise $G Q_N G^T$ does not drive:
+            checked on the eigenvalues of $A - L C$).
     """
     n, A, G, C = _system("A", A, rows=[("G", G)], cols=[("C", C)])
     k, p = G.shape[1], C.shape[0]
@@ -257,6 +277,11 @@ def lqe(A, G, C, QN, RN, NN=None):
     P = 0.5 * (P + P.T)
     L = np.linalg.solve(RN, C @ P + NN.T @ G.T).T
     E = np.linalg.eigvals(A - L @ C)
+    _check_stabilising(
+        E, "lqe", "A - L C",
+        "every mode on the imaginary axis must be driven by the process noise "
+        "((A, G QN^1/2) stabilisable), e.g. QN > 0",
+    )  # fmt: skip
     return L, P, E
 
 
@@ -317,6 +342,8 @@ def place(A, B, poles):
     if B.shape[1] == 1 and repeated:
         return _acker(A, B, p)
     try:
+        import scipy.signal  # (lazily: half a second of import time for this one function)
+
         res = scipy.signal.place_poles(A, B, p, method="YT")
     except ValueError as err:
         raise ValueError(f"place: cannot place poles {p}: {err}") from None

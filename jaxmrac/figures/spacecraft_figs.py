@@ -48,8 +48,14 @@ AXES = ("q1", "q2", "q3")
 # ------------------------------------------------------------------------------------------
 
 
+def _whole(system):
+    """The figures show each response whole, as the thesis does (Figs. 13 and 15 lose the
+    command): no tracking-error bound (the scenario's default flags 60° off the reference)."""
+    return system.replace(error_bound=float("inf"))
+
+
 def _run(system, T, key=None, save_every=10):
-    res = simulate(system, T, key=key, save_every=save_every)
+    res = simulate(_whole(system), T, key=key, save_every=save_every)
     return _unpack(res)
 
 
@@ -76,7 +82,7 @@ def _unpack(res, i=None):
 def _seeds(system, T):
     """`N_SEEDS` noisy runs (keys 0 … N_SEEDS-1), full-rate histories, one batch."""
     keys = jax.vmap(jax.random.key)(np.arange(N_SEEDS))
-    res = simulate_batch(system, T, keys, save=True)
+    res = simulate_batch(_whole(system), T, keys, save=True)
     return [_unpack(res, i) for i in range(N_SEEDS)]
 
 

@@ -33,8 +33,13 @@ MU_BOUNDED = 85.0  # the bounded configuration we show beside the printed one
 DEG = 180.0 / math.pi
 
 
+#: the figures show each response whole, as the thesis does: no tracking-error bound (the
+#: scenario's default stops a run 60° off its reference model); the state bound still applies
+NO_ERROR_BOUND = dict(error_bound=float("inf"))
+
+
 def _run(T=T_FINAL, **kw):
-    res = simulate(scenarios.wing_rock(**kw), T, save_every=4)
+    res = simulate(scenarios.wing_rock(**NO_ERROR_BOUND, **kw), T, save_every=4)
     t = np.asarray(res.t)
     return dict(
         t=t,
@@ -245,7 +250,7 @@ def stability_map(kappas, mus, T=T_MAP):
     Kx = scenarios.wing_rock_design(8.0)["Kx"]
     Ls = np.stack([design.observer_gain_kappa(A, B, C, Kx, k) for k in kappas])
     mub = np.array([design.mu_bar(A - L @ C, B, C, np.eye(2)) for L in Ls])
-    base = scenarios.wing_rock(allow_mu_above_mu_bar=True)
+    base = scenarios.wing_rock(allow_mu_above_mu_bar=True, **NO_ERROR_BOUND)
     grid = dict(
         L=jnp.asarray(np.repeat(Ls, len(mus), axis=0)),
         mu=jnp.asarray(np.tile(np.asarray(mus, dtype=float), len(kappas))),

@@ -163,7 +163,7 @@ def spacecraft(
     n_substeps: int = 1,
     integrator="rk4",
     divergence_bound: float = 1e4,
-    error_bound: float = float("inf"),
+    error_bound: float = 0.5,
     allow_mu_above_mu_bar: bool = False,
 ) -> ClosedLoop:
     r"""The flexible-spacecraft closed loop of §2.5 / §3.5 / §4.4 / §4.6 (Figs. 13–25).
@@ -206,9 +206,14 @@ def spacecraft(
         dt: controller period (0.005 s).
         J, delta, mode_frequencies, mode_damping: plant data ((2.77), (2.78)/(4.56), §2.5).
         weight_rule: ``"zoh"`` (default, exact over the sample) or ``"euler"`` (the core's).
-        observer_rule, n_substeps, integrator, divergence_bound, error_bound: see `ClosedLoop`
-            (e.g. ``error_bound=0.5`` flags a run that tumbles, since |q| ≤ 1 keeps the state
-            bounded).
+        observer_rule, n_substeps, integrator, divergence_bound: see `ClosedLoop`.
+        error_bound: flag and freeze a run once a component of the attitude error
+            $q_v - y_m$ exceeds it (`Status.error_bound`, see `ClosedLoop`). Default 0.5: a
+            quaternion component 0.5 off is 60° of rotation ($2\arcsin 0.5$) off the reference
+            model about that axis; a run that tumbles or drifts away (the nominal controller of
+            Fig. 13 on the nonlinear plant, the Kim et al. baseline of Fig. 15) is flagged, the
+            bounded runs of Figs. 14–25 stay below 0.39 (with noise) and 0.08 (without). The state
+            bound cannot catch a tumble, since $|q| \le 1$. ``inf`` switches the check off.
         allow_mu_above_mu_bar: simulate even if μ ≥ μ̄.
 
     Returns:
@@ -216,6 +221,7 @@ def spacecraft(
         required when noise is on).
     """
     _check_chapter(chapter)
+    _validate.number("dt", dt, what="the controller period (s)")
     if basis not in BASES:
         raise ValueError(f"basis must be one of {BASES}, got {basis!r}")
     if weight_rule not in WEIGHT_RULES:
@@ -235,8 +241,7 @@ def spacecraft(
     if tau is None:
         tau = 0.3 if ch4 else 0.5
     _validate.number("tau", tau, what="the filter time constant of (3.2)/(4.62)")
-    if not (isinstance(filter_order, int) and filter_order >= 1):
-        raise ValueError(f"filter_order must be an int >= 1, got {filter_order!r}")
+    filter_order = _validate.positive_int("filter_order", filter_order)
 
     d = spacecraft_design(chapter, J=J)
     A, B, C = d["A"], d["B"], d["C"]
@@ -361,9 +366,8 @@ def _adaptive_element(
         ("sigma_d", sigma_d),
     ):
         _validate.number(name, v, "nonnegative")
-    for name, v in (("n_y_taps", n_y_taps), ("n_u_taps", n_u_taps)):
-        if not (isinstance(v, int) and v >= 0):
-            raise ValueError(f"{name} must be an int >= 0, got {v!r}")
+    n_y_taps = _validate.integer("n_y_taps", n_y_taps, 0)
+    n_u_taps = _validate.integer("n_u_taps", n_u_taps, 0)
     if M is None:
         Mm = design.optimal_output_map(C, B, Ae, Q0) if ch4 else np.eye(3)
     else:

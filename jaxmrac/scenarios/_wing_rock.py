@@ -39,6 +39,7 @@ BASES = ("delay-line", "observer-states", "state-mrac")
 
 def whole_samples(name: str, value: float, dt: float) -> int:
     """`value / dt` as an int, or a ValueError if it is not a whole number of samples."""
+    dt = _validate.number("dt", dt, what="the controller period (s)")
     n = round(value / dt)
     if n < 1 or abs(n * dt - value) > 1e-9 * max(1.0, abs(value)):
         raise ValueError(
@@ -85,7 +86,7 @@ def wing_rock(
     integrator="rk4",
     noise_psd: float | None = None,
     divergence_bound: float = 1e4,
-    error_bound: float = float("inf"),
+    error_bound: float = math.pi / 3,
     allow_mu_above_mu_bar: bool = False,
 ) -> ClosedLoop:
     r"""The wing-rock closed loop of §2.4 (Figs. 7–12).
@@ -105,11 +106,17 @@ def wing_rock(
         Q0: $Q_0$ of (2.24) used for the μ̄ check (default $I_2$).
         potentials: activation potentials of the delay line, one per regressor (default: 0.82
             on every φ tap and 5 on every u tap, given per signal, `AdaptiveElement.cached_channel`).
-        error_bound: flag and freeze a run once |φ − y_m| exceeds it (see `ClosedLoop`).
+        divergence_bound: flag and freeze a run once a state leaves $|s| < 10^4$ (see
+            `ClosedLoop`): a wing rock that diverges reaches it within a few seconds.
+        error_bound: flag and freeze a run once $|\phi - y_m|$ exceeds it (`Status.error_bound`,
+            see `ClosedLoop`). Default $\pi/3$: a roll angle 60° off the reference model (as
+            far off as the whole 60° command) has lost the command; the bounded runs of
+            Figs. 9–12 stay within 42°. ``inf`` switches the check off.
         noise_psd: PSD of band-limited white noise on the roll measurement (None: no noise).
         allow_mu_above_mu_bar: by default μ ≥ μ̄(κ, M, Q0) is an error (Theorem 2.3.1 needs
             μ < μ̄); set True to simulate anyway.
     """
+    _validate.number("dt", dt, what="the controller period (s)")
     if basis not in BASES:
         raise ValueError(f"basis must be one of {BASES}, got {basis!r}")
     _validate.number("mu", mu, what="0 < mu < mu_bar (Lemma 2.2.1)")

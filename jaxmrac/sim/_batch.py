@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -35,8 +36,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .._validate import positive_int
 from . import _layout
-from ._simulate import SimulationResult, _n_steps, _saving, _simulate
+from ._simulate import SimulationResult, _n_steps, _saving, _simulate, check_key
 from .metrics import check_user_metrics
+from .status import Status
 from .system import ClosedLoop
 
 _AXIS = "batch"
@@ -116,6 +118,7 @@ class BatchRunner:
             )
         if self._noise and keys is None:
             raise ValueError("system has sensor noise: pass keys=jax.random.split(key, N)")
+        keys = check_key(keys, n)
         # padded, and placed on the mesh explicitly: the transpose of that placement brings a
         # gradient back to where the caller's values were (one leaf at a time: the transpose of
         # a multi-leaf device_put mixes up its cotangents)
@@ -132,7 +135,9 @@ class BatchRunner:
         out = _run(self._make, _shared, params, keys, arrays, user_static, self._mesh,
                    self._n_chunks, self._chunk, opts)  # fmt: skip
         dev = self.devices[0]
-        return jax.tree_util.tree_map(lambda x: jax.device_put(x[:n], dev), out)
+        out = jax.tree_util.tree_map(lambda x: jax.device_put(x[:n], dev), out)
+        _warn_non_finite_inputs(out.metrics.status)
+        return out
 
 
 def compile_batch(
@@ -341,6 +346,21 @@ def _batch_size(batched, keys) -> int:
     if n == 0:
         raise ValueError("the batch is empty (leading size 0): give at least one run")
     return n
+
+
+def _warn_non_finite_inputs(status):
+    """Warn (once per call) about the runs stopped for non-finite inputs, where concrete."""
+    if isinstance(status, jax.core.Tracer):
+        return
+    n_bad = int(np.sum(np.asarray(status) == Status.non_finite_input))
+    if n_bad:
+        warnings.warn(
+            f"{n_bad} of {status.shape[0]} runs have non-finite inputs (a NaN, or an infinity "
+            "where none is allowed); they were stopped at t = 0 with "
+            "Status.non_finite_input and their metrics are those of t = 0",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 def _pad(x, n):

@@ -10,12 +10,19 @@ At sample $k$ ($t_k = k\Delta t$), with $s_k$ the plant state (the picture: `doc
    (2.17)/(3.2) and $\hat W_{k+1}$ by its rule; $u_k = u_{n,k} - u_{ad,k}$ (2.14);
 5. hold $u_k$ over $[t_k, t_{k+1})$ and integrate the plant (RK4 with `n_substeps`, or diffrax);
 6. the observer (2.12) and the reference model (2.13) advance to $k + 1$;
-7. the metrics take the `Signals` of sample $k$; the divergence check: a run whose tracking
-   error exceeds `error_bound` (at $t_k$), whose new state leaves `divergence_bound` or whose
-   state, estimate, control or weights turn non-finite is flagged and frozen at its last good
+7. the metrics take the `Signals` of sample $k$ ($t_k = k\Delta t$ from the integer $k$);
+   the divergence check: a run whose tracking error exceeds `error_bound` (at $t_k$), whose
+   new state leaves `divergence_bound` or whose state, estimate, control or weights turn
+   non-finite is flagged and frozen at its last good
    carry (one select per leaf; the delay line's one written slot only), so it cannot poison a
    vmapped batch or its gradient. Why it stopped (its `Status`) is found after the loop, from
    that carry (`status`), so that the loop carries nothing more than the flag needs.
+
+A run whose *inputs* are not finite (a NaN anywhere in the system, an infinity outside the
+parameters that allow one, such as ``mu``) is stopped before it starts (`screen`): its
+non-finite entries are replaced by 1 behind a `stop_gradient`, it is frozen at $t = 0$ and its
+status is `Status.non_finite_input`, so that neither its values nor its cotangents reach the
+other runs of a batch (the double-`where` pattern).
 
 The same code runs on one run's arrays and on the batch-trailing arrays of `simulate_batch`
 (`jaxmrac.ops`). The components step themselves (`jaxmrac.control`); the kernel owns the order,
@@ -28,6 +35,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array
@@ -77,8 +85,57 @@ def all_metrics(user: dict) -> dict:
     return {**DEFAULTS, **user}
 
 
-def init(system, key, metrics: dict):
-    """The carry at $t = 0$ and the constants, for one run."""
+def screen(system, batched=None):
+    r"""`(system, bad)`: a run whose inputs are not finite is made harmless and flagged.
+
+    `bad` is True for a run with a NaN in any floating leaf of `system`, or an infinity in a
+    leaf whose parameter does not allow one (`Parameter.finite`: ``mu``, the bounds). In a bad
+    run every non-finite entry is replaced by 1 behind a `stop_gradient`, so the run (frozen at
+    $t = 0$ by `init`) computes finite values, and no cotangent flows back through it: the
+    gradient of a batch with a NaN run equals that of the batch without it. A good run's
+    leaves are returned unchanged (a select on False).
+
+    Arguments:
+        system: one run's `ClosedLoop`, or (with `batched`) a chunk of them, batch first.
+        batched: for each leaf of `system` (`jax.tree_util.tree_leaves`), whether it carries
+            the leading batch axis; None for one run. A shared leaf that is not finite makes
+            every run bad.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(system)
+    inf_ok = system.infinite_leaves()
+    batched = [False] * len(leaves) if batched is None else list(batched)
+    checked = [
+        i for i, x in enumerate(leaves) if eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.inexact)
+    ]
+
+    def bad_entries(i):
+        x = leaves[i]
+        return jnp.isnan(x) if i in inf_ok else ~jnp.isfinite(x)
+
+    shared = jnp.zeros((), bool)
+    per_run = jnp.zeros((), bool)
+    for i in checked:
+        b = bad_entries(i)
+        if batched[i]:
+            per_run = per_run | jnp.any(b.reshape(b.shape[0], -1), axis=1)
+        else:
+            shared = shared | jnp.any(b)
+    bad = per_run | shared
+
+    def fix(i, x):
+        flag = bad.reshape(bad.shape + (1,) * (x.ndim - bad.ndim)) if batched[i] else shared
+        safe = jax.lax.stop_gradient(jnp.where(jnp.isfinite(x), x, jnp.ones((), x.dtype)))
+        return jnp.where(flag, safe, x)
+
+    out = list(leaves)
+    for i in checked:
+        out[i] = fix(i, leaves[i])
+    return jax.tree_util.tree_unflatten(treedef, out), bad
+
+
+def init(system, key, metrics: dict, bad=False):
+    """The carry at $t = 0$ and the constants, for one run (`bad`: its inputs are not finite,
+    `screen`; it is stopped at $t = 0$)."""
     dt = system.dt
     dtype = system.x0.dtype
     a = system.adaptive
@@ -99,7 +156,10 @@ def init(system, key, metrics: dict):
         u_prev=u_prev0,
         noise=_noise(system, key, 0, y0),
         metrics={},
-        stop=Stop(jnp.zeros((), bool), jnp.full((), jnp.inf, dtype)),
+        stop=Stop(
+            jnp.asarray(bad, bool),
+            jnp.where(bad, jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)),
+        ),
     )
     template = _template(system, carry, y0)
     carry = carry._replace(metrics={n: mt.init(template, dt) for n, mt in metrics.items()})
@@ -276,8 +336,9 @@ def _freeze(system, c: Carry, new: Carry, sig: Signals, checks: _Checks):
     return out._replace(stop=stop), keep
 
 
-def status(system, consts: Consts, key, carry: Carry):
-    r"""The `Status` code of one run from its final carry (int32; one run's arrays, or `vmap`).
+def status(system, consts: Consts, key, carry: Carry, bad=False):
+    r"""The `Status` code of one run from its final carry (int32; one run's arrays, or `vmap`);
+    `bad` (from `screen`) is `Status.non_finite_input`.
 
     Why the loop stopped is not carried through it, so that the loop stays as lean as the flag
     needs. A frozen run's carry is its last good one, the carry of the very step that tripped,
@@ -304,6 +365,7 @@ def status(system, consts: Consts, key, carry: Carry):
         Status.error_bound,
         jnp.where(finite & out_of_bound, Status.state_bound, Status.non_finite),
     )
+    code = jnp.where(bad, Status.non_finite_input, code)
     return jnp.where(diverged, code, Status.ok).astype(jnp.int32)
 
 
@@ -326,21 +388,30 @@ def run(system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics)
     def one(k, c):
         return step(system, consts, key, k, c, metrics)
 
+    # t is not recorded but computed as k·dt afterwards (in the widest float enabled), so a
+    # float32 run's time vector is not quantised to float32's ulp of t (0.5 ms at 6000 s)
+    in_scan = tuple(n for n in saved if n != "t")
+
     def record(sig: Signals):  # (a dict: the scan's outputs in the order of their names)
-        return {n: getattr(sig, n) for n in saved}
+        return {n: getattr(sig, n) for n in in_scan}
 
     def block(carry, k0):
         carry, sig = one(k0, carry)
         if every > 1:
             ks = k0 + 1 + jnp.arange(every - 1)
             carry, _ = jax.lax.scan(lambda c, k: (one(k, c)[0], None), carry, ks)
-        return carry, (record(sig) if saved else None)
+        return carry, (record(sig) if in_scan else None)
 
     if checkpoint:
         block = jax.checkpoint(block)
     starts = jnp.arange(0, n_steps, every)
     carry, hist = jax.lax.scan(block, carry0, starts)
-    return carry, Signals(*((hist or {}).get(n) for n in Signals._fields))
+    hist = dict(hist or {})
+    if "t" in saved:
+        batch = carry.stop.t_diverged.shape
+        t = starts * system.dt
+        hist["t"] = jnp.broadcast_to(t.reshape(t.shape + (1,) * len(batch)), t.shape + batch)
+    return carry, Signals(*(hist.get(n) for n in Signals._fields))
 
 
 def finalize(carry: Carry, code, metrics: dict, dt: float, user: tuple) -> Metrics:

@@ -133,21 +133,27 @@ def trailing_chunk(make, shared, b, keys, opts, user):
     arrays = jax.vmap(
         lambda bb: eqx.filter(make(shared, bb), eqx.is_array), out_axes=sys_axes, axis_size=size
     )(b)
+    # runs with non-finite inputs: made harmless and flagged (`_kernel.screen`)
+    it = iter(sys_dep)
+    leaf_dep = [eqx.is_array(x) and next(it) for x in jax.tree_util.tree_leaves(system0)]
+    screened, bad = _kernel.screen(eqx.combine(arrays, static), leaf_dep)
+    arrays = eqx.filter(screened, eqx.is_array)
+    bad = jnp.broadcast_to(bad, (size,))
     key0 = jax.random.key(0)  # (the constants do not depend on the key)
 
-    def init(arr, key):
-        return _kernel.init(eqx.combine(arr, static), key, metrics)
+    def init(arr, key, bad=False):
+        return _kernel.init(eqx.combine(arr, static), key, metrics, bad)
 
     consts_dep = _depends(lambda arr: init(arr, key0)[1], arrays0, mask=sys_dep)
     consts0 = init(arrays0, key0)[1]
     consts_axes = _axes_tree(consts0, consts_dep)
     key_axis = None if keys is None else 0
     carry0, consts_bf = jax.vmap(
-        lambda arr, kk: init(arr, key0 if kk is None else kk),
-        in_axes=(sys_axes, key_axis),
+        lambda arr, kk, bb: init(arr, key0 if kk is None else kk, bb),
+        in_axes=(sys_axes, key_axis, 0),
         out_axes=(0, consts_axes),
         axis_size=size,
-    )(arrays, keys)
+    )(arrays, keys, bad)
     system = eqx.combine(_to_trailing(arrays, sys_dep), static)
     consts = _to_trailing(consts_bf, consts_dep)
     front = lambda tree: jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), tree)
@@ -158,12 +164,12 @@ def trailing_chunk(make, shared, b, keys, opts, user):
     )
     # why each run stopped: its tripping step replayed, one run at a time (`_kernel.status`)
     code = jax.vmap(
-        lambda arr, cs, kk, c: _kernel.status(
-            eqx.combine(arr, static), cs, key0 if kk is None else kk, c
+        lambda arr, cs, kk, c, bb: _kernel.status(
+            eqx.combine(arr, static), cs, key0 if kk is None else kk, c, bb
         ),
-        in_axes=(sys_axes, consts_axes, key_axis, 0),
+        in_axes=(sys_axes, consts_axes, key_axis, 0, 0),
         axis_size=size,
-    )(arrays, consts_bf, keys, front(carry))
+    )(arrays, consts_bf, keys, front(carry), bad)
     # (the metrics are finalised in the trailing layout, where they reduce leading axes)
     return front(result(carry, code, hist, metrics, system.dt, tuple(user)))
 

@@ -8,10 +8,13 @@ should call `jaxmrac.configure_cpu` before anything else (`docs/performance.md`)
 
 from __future__ import annotations
 
+import functools
 import math
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array
 
 from .._validate import positive_int
@@ -102,8 +105,44 @@ def simulate(
     n_steps = _n_steps(t_final, system.dt, every)
     if system.noise is not None and key is None:
         raise ValueError("system has sensor noise: pass key=jax.random.key(seed)")
+    key = check_key(key)
     user = check_user_metrics(metrics)
     return _dispatch(system, user, key, (n_steps, every, saved, bool(checkpoint)))
+
+
+def check_key(key, n: int | None = None):
+    """`key` checked: a typed `jax.random` key (shape ``()``, or ``(n,)`` for `n` runs) or
+    the raw uint32 key data of the default implementation (``(2,)`` or ``(n, 2)``)."""
+    if key is None:
+        return None
+    name, shape = ("key", ()) if n is None else ("keys", (n,))
+    example = "jax.random.key(seed)" if n is None else "jax.random.split(key, N)"
+    try:
+        dtype, got = key.dtype, key.shape
+    except AttributeError:
+        raise ValueError(
+            f"{name} must be a jax.random key array, e.g. {example}; got {key!r}"
+        ) from None
+    if jnp.issubdtype(dtype, jax.dtypes.prng_key):
+        if got[: len(shape)] != shape or len(got) != len(shape):
+            raise ValueError(
+                f"{name} must be a typed jax.random key array of shape {shape}, e.g. {example}; "
+                f"got shape {got}"
+            )
+        return key
+    raw = _raw_key_shape(jax.config.jax_default_prng_impl)
+    if dtype != jnp.uint32 or got != shape + raw:
+        raise ValueError(
+            f"{name} must be a typed jax.random key array of shape {shape} ({example}) or raw uint32 "
+            f"key data of shape {shape + raw}; got dtype {dtype}, shape {got}"
+        )
+    return key
+
+
+@functools.lru_cache
+def _raw_key_shape(impl: str) -> tuple[int, ...]:
+    """The shape of one raw key of the default PRNG implementation (threefry: ``(2,)``)."""
+    return tuple(jax.eval_shape(lambda: jax.random.key_data(jax.random.key(0))).shape)
 
 
 def _saving(save, save_every) -> tuple[tuple[str, ...], int]:
@@ -156,6 +195,7 @@ def _dispatch(system, user, key, opts):
     them (Kx, Kr, L, A, B, ...) see the discretisation follow it.
     """
     leaves, treedef = jax.tree_util.tree_flatten((system, user))
+    _check_finite(system, leaves, treedef)
     arrays = [x for x in leaves if eqx.is_array(x)]
     static = (treedef, tuple(None if eqx.is_array(x) else x for x in leaves))
     try:
@@ -171,6 +211,36 @@ def _dispatch(system, user, key, opts):
             if "top-level" not in str(err):
                 raise
     return _simulate_leaves(*args)
+
+
+#: for each structure of (system, user metrics): the leaves that may be infinite
+_INFINITE: dict = {}
+
+
+def _check_finite(system, leaves, treedef):
+    """A `ValueError` naming the leaves if a concrete input is NaN, or infinite where that
+    means nothing (`ClosedLoop.infinite_leaves`). On every call, so kept to one NumPy pass
+    over the concatenated leaves (the system's leaves come first in `leaves`); traced leaves
+    are left to `_kernel.screen`."""
+    inf_ok = _INFINITE.get(treedef)
+    if inf_ok is None:
+        inf_ok = _INFINITE[treedef] = frozenset(system.infinite_leaves())
+    strict, lenient = [], []
+    for i, x in enumerate(leaves):
+        if isinstance(x, jax.Array) and x.dtype.kind in "fc":
+            if isinstance(x, jax.core.Tracer):
+                continue
+            (lenient if i in inf_ok else strict).append(np.asarray(x).ravel())
+    ok = not strict or np.isfinite(np.concatenate(strict)).all()
+    if ok and lenient:
+        ok = not np.isnan(np.concatenate(lenient)).any()
+    if not ok:
+        bad = system.non_finite_inputs()
+        raise ValueError(
+            f"{', '.join(bad)} must be finite (NaN, or an infinity where none is allowed); "
+            "inside jit/vmap/grad such a run is not raised but stopped at t = 0 with "
+            "Status.non_finite_input"
+        )
 
 
 #: XLA options of a single run's executable. A single run has no batch to vectorise, and
@@ -200,11 +270,12 @@ _simulate_leaves = jax.jit(_simulate_leaves, static_argnums=(2, 3))
 def _simulate_impl(system: ClosedLoop, user: dict, key, opts) -> SimulationResult:
     n_steps, every, saved, checkpoint = opts
     metrics = _kernel.all_metrics(user)
-    carry0, consts = _kernel.init(system, key, metrics)
+    system, bad = _kernel.screen(system)
+    carry0, consts = _kernel.init(system, key, metrics, bad)
     carry, hist = _kernel.run(
         system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics
     )
-    code = _kernel.status(system, consts, key, carry)
+    code = _kernel.status(system, consts, key, carry, bad)
     return result(carry, code, hist, metrics, system.dt, tuple(user))
 
 

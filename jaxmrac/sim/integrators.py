@@ -12,7 +12,6 @@ zero-weighted cotangent would otherwise turn the batch's gradient into NaN (0 ·
 
 from __future__ import annotations
 
-import diffrax
 import jax
 import jax.numpy as jnp
 
@@ -38,6 +37,8 @@ def rk4_step(f, t, s, u, dt, n_substeps: int):
 
 def diffrax_step(solver, f, t, s, u, dt, n_substeps: int):
     """Advance with a diffrax `solver` and `n_substeps` constant steps, `u` held."""
+    import diffrax  # (lazily: a third of a second of import time, for the rk4 default too)
+
     term = diffrax.ODETerm(lambda t, y, args: f(t, y, args))
     sol = diffrax.diffeqsolve(
         term,
@@ -68,7 +69,11 @@ def integrate(integrator, f, t, s, u, dt, n_substeps: int, bound=None):
 
 
 def _check_integrator(integrator):
-    if integrator == "rk4" or isinstance(integrator, diffrax.AbstractSolver):
+    if isinstance(integrator, str) and integrator == "rk4":
+        return
+    import diffrax
+
+    if isinstance(integrator, diffrax.AbstractSolver):
         return
     raise ValueError(
         f"integrator must be 'rk4' or a diffrax solver instance (e.g. diffrax.Tsit5()), "

@@ -11,6 +11,10 @@ trip, $[0, t_{div} - \Delta t)$ otherwise, since the state bound belongs to the 
 A diverged run can then have a *smaller* ISE than a bounded one: rank or tune on metrics only
 together with `status` (or `diverged`).
 
+Sums over the samples (ISE, the control rate, the high-pass RMS) are compensated (Kahan) in a
+float narrower than float64 (`sum_init`, `sum_add`), so that a float32 run's metrics over a
+million samples agree with float64's to float32's own accuracy; float64 sums are plain.
+
 **Writing one.** `init(signals, dt)` returns the state for one run from a template of the
 signals (zeros of the right shapes); `update(state, signals, k, dt)` the state after sample
 `k`; `finalize(state, dt)` the value. Index and reduce the leading (event) axes only, with the
@@ -49,6 +53,32 @@ class AbstractMetric(eqx.Module):
         return state
 
 
+# --- sums over long horizons: compensated below float64
+
+
+def sum_init(dtype):
+    r"""A running sum of `dtype` at 0: a scalar in float64, a compensated (Kahan) pair
+    $(s, c)$ in a narrower float, whose naive sum drifts over long horizons (over 1.2 M samples
+    a float32 ISE loses about 0.5 %: each term is rounded to the ulp of the growing total)."""
+    z = jnp.zeros((), dtype)
+    return z if jnp.dtype(dtype) == jnp.float64 else (z, z)
+
+
+def sum_add(acc, x):
+    """`acc` + `x` (Kahan's compensated step for a pair; the plain sum in float64)."""
+    if not isinstance(acc, tuple):
+        return acc + x
+    s, c = acc
+    y = x - c
+    t = s + y
+    return (t, (t - s) - y)
+
+
+def sum_value(acc):
+    """The value of a running sum."""
+    return acc[0] if isinstance(acc, tuple) else acc
+
+
 def _start(t0: float, dt: float) -> int:
     """The first sample at or after `t0` (robust to the rounding of k·dt)."""
     return max(0, math.ceil(t0 / dt - 1e-9))
@@ -79,11 +109,14 @@ class ISE(AbstractMetric):
         _check_t0(self.t0)
 
     def init(self, signals, dt):
-        return jnp.zeros((), signals.y_r.dtype)
+        return sum_init(signals.y_r.dtype)
 
     def update(self, state, signals, k, dt):
         err = _tracking_error(signals)
-        return state + _from(k, self.t0, dt, dt * sum0(err * err), 0.0)
+        return sum_add(state, _from(k, self.t0, dt, dt * sum0(err * err), 0.0))
+
+    def finalize(self, state, dt):
+        return sum_value(state)
 
 
 class MaxAbsError(AbstractMetric):
@@ -125,16 +158,18 @@ class RateSums(AbstractMetric):
     the RMS control rate (`Metrics.control_rate_rms`)."""
 
     def init(self, signals, dt):
-        z = jnp.zeros((), signals.u.dtype)
-        return (z, z)
+        return (sum_init(signals.u.dtype), sum_init(signals.u.dtype))
 
     def update(self, state, signals, k, dt):
         first = k == 0
         du = (signals.u - signals.u_prev) / dt
         return (
-            state[0] + jnp.where(first, 0.0, sum0(du * du)),
-            state[1] + jnp.where(first, 0.0, 1.0),
+            sum_add(state[0], jnp.where(first, 0.0, sum0(du * du))),
+            sum_add(state[1], jnp.where(first, 0.0, 1.0)),
         )
+
+    def finalize(self, state, dt):
+        return (sum_value(state[0]), sum_value(state[1]))
 
 
 class ControlRateRMS(RateSums):
@@ -142,7 +177,8 @@ class ControlRateRMS(RateSums):
     $k \ge 1$ (the same number as `Metrics.control_rate_rms`)."""
 
     def finalize(self, state, dt):
-        return jnp.sqrt(state[0] / jnp.maximum(state[1], 1))
+        total, n = super().finalize(state, dt)
+        return jnp.sqrt(total / jnp.maximum(n, 1))
 
 
 class Overshoot(AbstractMetric):
@@ -208,14 +244,13 @@ class HighPassRMS(AbstractMetric):
 
     signal: str = eqx.field(static=True)
     cutoff_hz: float = eqx.field(static=True)
-    order: int = eqx.field(static=True, default=4)
+    order: int = eqx.field(static=True, default=4, converter=_validate.as_int)
     t0: float = eqx.field(static=True, default=0.0)
 
     def __check_init__(self):
         _check_signal(self.signal, allow_weights=True)
         _validate.number("cutoff_hz", self.cutoff_hz, what="the high-pass cut-off (Hz)")
-        if not (isinstance(self.order, int) and self.order >= 1):
-            raise ValueError(f"order must be an int >= 1, got {self.order!r}")
+        _validate.positive_int("order", self.order)
         _check_t0(self.t0)
 
     def sections(self, dt: float) -> np.ndarray:
@@ -236,8 +271,7 @@ class HighPassRMS(AbstractMetric):
         v = _vector(signals, self.signal)
         n_sec = self.sections(dt).shape[0]
         z = jnp.zeros((n_sec, 2) + v.shape, v.dtype)
-        zero = jnp.zeros((), v.dtype)
-        return (z, zero, zero)
+        return (z, sum_init(v.dtype), sum_init(v.dtype))
 
     def update(self, state, signals, k, dt):
         z, total, count = state
@@ -249,11 +283,15 @@ class HighPassRMS(AbstractMetric):
             zs.append(jnp.stack([b1 * x - a1 * y + z[i, 1], b2 * x - a2 * y]))
             x = y
         inside = _from(k, self.t0, dt, 1.0, 0.0)
-        return (jnp.stack(zs), total + inside * sum0(x * x), count + inside * x.shape[0])
+        return (
+            jnp.stack(zs),
+            sum_add(total, inside * sum0(x * x)),
+            sum_add(count, inside * x.shape[0]),
+        )
 
     def finalize(self, state, dt):
         _, total, count = state
-        return jnp.sqrt(total / jnp.maximum(count, 1))
+        return jnp.sqrt(sum_value(total) / jnp.maximum(sum_value(count), 1))
 
 
 def _vector(signals: Signals, name: str):

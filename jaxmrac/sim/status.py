@@ -15,7 +15,8 @@ class Status(enum.IntEnum):
     a tracking error above the bound is reported first (it belongs to sample $t_k$); then a
     new plant state $s_{k+1}$ outside the bound with it and the control finite is
     `state_bound`; anything else (a NaN or an infinity in the state, the estimate, the control
-    or the weights) is `non_finite`.
+    or the weights) is `non_finite`. A run whose inputs are not finite never runs:
+    `non_finite_input`, with $t_{div} = 0$.
     """
 
     #: ran to the end without tripping anything
@@ -27,6 +28,9 @@ class Status(enum.IntEnum):
     non_finite = 2
     #: the plant state left $\\|s\\|_\\infty <$ `divergence_bound` (at $t_{k+1}$)
     state_bound = 3
+    #: an input of the run (a gain, a plant coefficient, $x_0$, ...) was NaN, or infinite where
+    #: that means nothing (`ClosedLoop.infinite_leaves`): stopped at $t = 0$, before it ran
+    non_finite_input = 4
 
     @property
     def message(self) -> str:
@@ -44,4 +48,5 @@ _MESSAGES = {
     Status.error_bound: "the tracking error |y_r - y_m| exceeded error_bound",
     Status.non_finite: "a state, estimate, control or weight became non-finite",
     Status.state_bound: "the plant state left divergence_bound",
+    Status.non_finite_input: "an input of the run was not finite; it never ran",
 }

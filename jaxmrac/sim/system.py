@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import diffrax
+from typing import TYPE_CHECKING
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -16,6 +17,9 @@ from ..control.nominal import IntegralController, NominalController, Observer
 from ..plants._base import AbstractPlant
 from .integrators import _check_integrator
 from .sensors import BandLimitedWhiteNoise
+
+if TYPE_CHECKING:  # (diffrax is imported where a solver is used: `integrators`)
+    import diffrax
 
 
 class ClosedLoop(eqx.Module):
@@ -87,12 +91,13 @@ class ClosedLoop(eqx.Module):
         self.xhat0 = jnp.asarray(xhat0, dtype=float)
         self.adaptive = adaptive
         self.noise = noise
+        self.dt = _validate.number("dt", dt, what="the controller period (s)")
+        for name, v in (("divergence_bound", divergence_bound), ("error_bound", error_bound)):
+            what = "inf switches the check off"
+            _validate.check(name, v, "positive", finite=False, what=what)
         self.divergence_bound = jnp.asarray(divergence_bound, dtype=float)
         self.error_bound = jnp.asarray(error_bound, dtype=float)
-        self.dt = _validate.number("dt", dt, what="the controller period (s)")
-        if not (isinstance(n_substeps, int) and n_substeps >= 1):
-            raise ValueError(f"n_substeps must be an int >= 1, got {n_substeps!r}")
-        self.n_substeps = n_substeps
+        self.n_substeps = _validate.positive_int("n_substeps", n_substeps)
         _check_integrator(integrator)
         self.integrator = integrator
         self._check_shapes()
@@ -176,6 +181,47 @@ class ClosedLoop(eqx.Module):
         })  # fmt: skip
         return specs
 
+    def _leaf_index(self, names) -> list[int]:
+        """The position among `jax.tree_util.tree_leaves(self)` of the leaf of each name."""
+        specs = self.parameter_specs()
+        leaves, treedef = jax.tree_util.tree_flatten(self)
+        where = jax.tree_util.tree_unflatten(treedef, list(range(len(leaves))))
+        return [specs[n].get(where) for n in names]
+
+    def infinite_leaves(self) -> set[int]:
+        """The leaves (positions in `jax.tree_util.tree_leaves`) that may hold an infinity:
+        those of the parameters declared ``finite=False`` (``mu = inf`` switches the μ-term
+        off, an infinite bound switches its check off). Any other non-finite input stops its
+        run before it starts (`Status.non_finite_input`)."""
+        treedef = jax.tree_util.tree_structure(self)
+        found = _INFINITE_LEAVES.get(treedef)
+        if found is None:  # (once per structure: the specs take a few hundred microseconds)
+            names = [n for n, p in self.parameter_specs().items() if not p.finite]
+            found = _INFINITE_LEAVES[treedef] = frozenset(self._leaf_index(names))
+        return set(found)
+
+    def non_finite_inputs(self) -> list[str]:
+        """The paths of the concrete leaves that hold a NaN, or an infinity where none is
+        allowed (`infinite_leaves`); [] if none (or if the leaves are traced).
+
+        (`simulate` calls this on every call: the all-finite case costs a few microseconds
+        per leaf, the paths are found only for the message.)"""
+        leaves = jax.tree_util.tree_leaves(self)
+        inf_ok = self.infinite_leaves()
+        bad = []
+        for i, x in enumerate(leaves):
+            if isinstance(x, jax.core.Tracer) or not (
+                eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.inexact)
+            ):
+                continue
+            v = np.asarray(x)
+            if not (np.isfinite(v).all() or (i in inf_ok and not np.isnan(v).any())):
+                bad.append(i)
+        if not bad:
+            return []
+        paths = [p for p, _ in jax.tree_util.tree_flatten_with_path(self)[0]]
+        return ["system" + jax.tree_util.keystr(paths[i]) for i in bad]
+
     def parameters(self) -> dict[str, Array]:
         """The names of everything a study may sample or tune, mapped to their values.
 
@@ -198,11 +244,9 @@ class ClosedLoop(eqx.Module):
         if unknown:
             raise ValueError(f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}")
         # which leaf each name reaches: its position among the system's leaves
-        leaves, treedef = jax.tree_util.tree_flatten(self)
-        where = jax.tree_util.tree_unflatten(treedef, list(range(len(leaves))))
         by_leaf = {}
-        for name in values:
-            first = by_leaf.setdefault(specs[name].get(where), name)
+        for name, leaf in zip(values, self._leaf_index(values)):
+            first = by_leaf.setdefault(leaf, name)
             if first != name and values[first] is not values[name]:
                 raise ValueError(f"{first} and {name} name the same leaf; give one")
         names = list(by_leaf.values())
@@ -218,6 +262,10 @@ class ClosedLoop(eqx.Module):
             _validate.check(name, v, spec.range, finite=spec.finite, what=spec.doc)
             new.append(v)
         return eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
+
+
+#: `ClosedLoop.infinite_leaves` by tree structure
+_INFINITE_LEAVES: dict = {}
 
 
 def _check_adaptive(a, n_x, n_mod, n_y, n_meas, m, n_ref):

@@ -1,0 +1,189 @@
+"""Bad input: a clear `ValueError` naming the argument before anything is traced, and, inside
+a transform, non-finite inputs stopped at t = 0 without reaching the other runs' values or
+gradients (`Status.non_finite_input`)."""
+
+import math
+import warnings
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmrac as jm
+from jaxmrac.sim import Status
+
+T = 1.0  # 200 samples
+GAMMAS = [500.0, 800.0, 1000.0, 1200.0, 1500.0]
+
+
+@pytest.fixture(scope="module")
+def stable():
+    return jm.scenarios.wing_rock(mu=85.0)
+
+
+def _make(base):
+    def make(p):
+        return base.replace(gamma=p["gamma"], x0=p["x0"], Kx=p["Kx"])
+
+    return make
+
+
+def _params(base, gammas, Kx, bad=None):
+    """Per-run γ and x0, and the shared gain Kx broadcast to every run; `bad` puts a NaN into
+    run 3's γ or x0 (a run inserted between the others)."""
+    g = list(gammas)
+    x0 = [np.asarray(base.x0)] * len(g)
+    if bad is not None:
+        g.insert(3, np.nan if bad == "gamma" else 900.0)
+        x0.insert(3, np.asarray(base.x0).copy())
+        if bad == "x0":
+            x0[3][1] = np.nan
+    n = len(g)
+    return dict(
+        gamma=jnp.asarray(g), x0=jnp.asarray(np.stack(x0)), Kx=jnp.broadcast_to(Kx, (n, *Kx.shape))
+    )
+
+
+def _cost(how, make, base, bad):
+    """(Σ ISE, metrics) of the batch as a function of the shared Kx, by `how`."""
+
+    def cost(Kx):
+        p = _params(base, GAMMAS, Kx, bad)
+        if how == "vmap of simulate":
+            res = jax.vmap(lambda q: jm.simulate(make(q), T, save=False))(p)
+        else:
+            res = jm.simulate_batch(make, T, params=p, layout=how)
+        return res.metrics.ise.sum(), res.metrics
+
+    return cost
+
+
+@pytest.mark.parametrize(
+    "how, bad", [("vmap of simulate", "gamma"), ("trailing", "x0"), ("vmap", "gamma")]
+)
+def test_a_nan_run_does_not_reach_the_others_values_or_gradient(stable, how, bad):
+    """The issue's case: one run of six with a NaN γ or x0. Its ISE is that of t = 0 (zero),
+    its status `non_finite_input`, and the gradient of the batch's total ISE with respect to
+    a leaf all runs share equals that of the five good runs alone (it was NaN before)."""
+    make = _make(stable)
+    Kx = stable.nominal.Kx
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # (the batch warns; tested below)
+        (c_bad, m_bad), g_bad = jax.value_and_grad(_cost(how, make, stable, bad), has_aux=True)(Kx)
+    (c_good, m_good), g_good = jax.value_and_grad(_cost(how, make, stable, None), has_aux=True)(Kx)
+    assert np.all(np.isfinite(np.asarray(g_bad)))
+    np.testing.assert_allclose(np.asarray(g_bad), np.asarray(g_good), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(float(c_bad), float(c_good), rtol=1e-12)
+    want = [Status.ok] * 3 + [Status.non_finite_input] + [Status.ok] * 2
+    assert list(np.asarray(m_bad.status)) == want
+    assert float(m_bad.t_diverged[3]) == 0.0 and float(m_bad.ise[3]) == 0.0
+    keep = [0, 1, 2, 4, 5]
+    np.testing.assert_allclose(np.asarray(m_bad.ise)[keep], np.asarray(m_good.ise), rtol=1e-12)
+
+
+def test_concrete_non_finite_input_is_an_error_naming_the_leaf(stable):
+    nan_x0 = eqx.tree_at(lambda s: s.x0, stable, stable.x0.at[2].set(jnp.nan))
+    with pytest.raises(ValueError, match=r"system\.x0 must be finite"):
+        jm.simulate(nan_x0, T)
+    inf_gamma = eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, stable, jnp.asarray(np.inf))
+    with pytest.raises(ValueError, match=r"system\.adaptive\.channels\[0\]\.gamma must be"):
+        jm.simulate(inf_gamma, T)
+    # an infinity where it means something is an input like any other: mu = inf drops the
+    # μ-term, error_bound = inf the check
+    ok = jm.simulate(stable.replace(mu=np.inf, error_bound=np.inf), T, save=False)
+    assert int(ok.status) == Status.ok
+
+
+def test_a_batch_warns_about_its_non_finite_runs(stable):
+    make = _make(stable)
+    p = _params(stable, GAMMAS[:2], stable.nominal.Kx)
+    p["gamma"] = p["gamma"].at[1].set(np.nan)
+    with pytest.warns(RuntimeWarning, match="1 of 2 runs have non-finite inputs"):
+        m = jm.simulate_batch(make, T, params=p).metrics
+    assert list(np.asarray(m.status)) == [Status.ok, Status.non_finite_input]
+
+
+def test_infinite_leaves_are_the_ones_declared(stable):
+    names = {n for n, p in stable.parameter_specs().items() if not p.finite}
+    assert names == {"mu", "divergence_bound", "error_bound"}
+    assert len(stable.infinite_leaves()) == 3
+
+
+@pytest.mark.parametrize("scenario", [jm.scenarios.wing_rock, jm.scenarios.spacecraft])
+@pytest.mark.parametrize("dt", [0.0, -0.005, math.nan, math.inf])
+def test_scenario_dt_is_checked_first(scenario, dt):
+    with pytest.raises(ValueError, match=r"dt must be a finite number > 0 \(the controller"):
+        scenario(dt=dt)
+
+
+@pytest.mark.parametrize(
+    "name, value, message",
+    [
+        ("divergence_bound", 0.0, "divergence_bound must be a number > 0"),
+        ("divergence_bound", -1.0, "divergence_bound must be a number > 0"),
+        ("divergence_bound", math.nan, "divergence_bound must be a number > 0"),
+        ("error_bound", -1.0, "error_bound must be a number > 0"),
+        ("error_bound", 0.0, "error_bound must be a number > 0"),
+        ("error_bound", math.nan, "error_bound must be a number > 0"),
+    ],
+)
+def test_closed_loop_bounds_are_checked(stable, name, value, message):
+    s = stable
+    args = (s.plant, s.nominal, s.observer, s.reference, s.Cr, s.x0, s.xhat0, s.dt)
+    with pytest.raises(ValueError, match=message):
+        jm.ClosedLoop(*args, adaptive=s.adaptive, **{name: value})
+    with pytest.raises(ValueError, match=message):
+        s.replace(**{name: value})
+    jm.ClosedLoop(*args, adaptive=s.adaptive, **{name: math.inf})  # inf: no check
+
+
+def test_keys_are_checked(stable):
+    n = 2
+    cases = {
+        "float": jnp.ones((n, 2)),
+        "wrong raw shape": jnp.ones((n, 3), jnp.uint32),
+        "typed, extra axis": jax.random.split(jax.random.key(0), (n, 2)),
+    }
+    for keys in cases.values():
+        with pytest.raises(ValueError, match="keys must be a typed jax.random key array"):
+            jm.simulate_batch(stable, T, keys=keys)
+    with pytest.raises(ValueError, match="keys must hold one key per run"):
+        jm.simulate_batch(stable, T, keys="abc")
+    with pytest.raises(ValueError, match="key must be a typed jax.random key array of shape"):
+        jm.simulate(stable, T, key=jnp.ones(3))
+    with pytest.raises(ValueError, match="key must be a typed jax.random key array of shape"):
+        jm.simulate(stable, T, key=jax.random.split(jax.random.key(0), 2))
+    # raw uint32 key data of the default implementation is accepted
+    raw = jax.random.key_data(jax.random.split(jax.random.key(0), n))
+    assert jm.simulate_batch(stable, T, keys=raw).metrics.ise.shape == (n,)
+
+
+def test_empty_batches_and_devices_are_errors(stable):
+    with pytest.raises(ValueError, match="the batch is empty"):
+        jm.simulate_batch(stable, T, keys=jax.random.split(jax.random.key(0), 0))
+    with pytest.raises(ValueError, match="the batch is empty"):
+        empty = dict(gamma=jnp.zeros(0), x0=jnp.zeros((0, 4)), Kx=jnp.zeros((0, 1, 2)))
+        jm.simulate_batch(_make(stable), T, params=empty)
+    with pytest.raises(ValueError, match="devices must hold at least one device"):
+        jm.simulate_batch(stable, T, keys=jax.random.split(jax.random.key(0), 2), devices=[])
+    with pytest.raises(ValueError, match="devices must hold at least one device"):
+        jm.compile_batch(_make(stable), T, chunk_size=2, devices=[])
+
+
+def test_numpy_integers_are_ints(stable):
+    """Wherever an int is asked for, a NumPy integer is one too."""
+    a = jm.simulate(stable, T, save_every=np.int64(10))
+    b = jm.simulate(stable, T, save_every=10)
+    np.testing.assert_array_equal(np.asarray(a.y), np.asarray(b.y))
+    s = jm.scenarios.spacecraft(2, n_y_taps=np.int64(11), n_u_taps=np.int32(3))
+    assert s.adaptive.delay_line.n_y_taps == 11 and type(s.adaptive.delay_line.n_y_taps) is int
+    with pytest.raises(ValueError, match="n_substeps must be a positive int"):
+        jm.scenarios.wing_rock(n_substeps=1.5)
+    assert jm.scenarios.wing_rock(n_substeps=np.int64(2)).n_substeps == 2
+    assert jm.sim.metrics.HighPassRMS("u", 1.0, order=np.int64(2)).order == 2
+    with pytest.raises(ValueError, match="save_every must be a positive int"):
+        jm.simulate(stable, T, save_every=2.0)
+    with pytest.raises(ValueError, match="chunk_size must be a positive int"):
+        jm.compile_batch(_make(stable), T, chunk_size=np.float64(4))
