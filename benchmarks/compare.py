@@ -98,6 +98,10 @@ def report(results, rev, one_core=False):
         results["old"][0]["ise"][c] == results["new"][0]["ise"][c] for c in results["new"][0]["ise"]
     )
     print(f"  results (ISE of every run of every case) bitwise identical: {same}")
+    if not same:
+        differ = [c for c in results["new"][0]["ise"]
+                  if results["old"][0]["ise"][c] != results["new"][0]["ise"][c]]  # fmt: skip
+        print(f"  cases whose results differ: {differ}")
     print("  every round, ns per run-step (old | new):")
     for c in cases:
         o = " ".join(f"{r['ns'][c]:.2f}" for r in results["old"])

@@ -20,9 +20,9 @@ At sample $k$ ($t_k = k\Delta t$), with $s_k$ the plant state (the picture: `doc
 
 A run whose *inputs* are not finite (a NaN anywhere in the system, an infinity outside the
 parameters that allow one, such as ``mu``) is stopped before it starts (`screen`): its
-non-finite entries are replaced by 1 behind a `stop_gradient`, it is frozen at $t = 0$ and its
-status is `Status.non_finite_input`, so that neither its values nor its cotangents reach the
-other runs of a batch (the double-`where` pattern).
+non-finite entries are replaced by 1, it is frozen at $t = 0$ and its status is
+`Status.non_finite_input`, so that neither its values nor its cotangents reach the other runs
+of a batch (the double-`where` pattern).
 
 The same code runs on one run's arrays and on the batch-trailing arrays of `simulate_batch`
 (`jaxmrac.ops`). The components step themselves (`jaxmrac.control`); the kernel owns the order,
@@ -89,11 +89,13 @@ def screen(system, batched=None):
     r"""`(system, bad)`: a run whose inputs are not finite is made harmless and flagged.
 
     `bad` is True for a run with a NaN in any floating leaf of `system`, or an infinity in a
-    leaf whose parameter does not allow one (`Parameter.finite`: ``mu``, the bounds). In a bad
-    run every non-finite entry is replaced by 1 behind a `stop_gradient`, so the run (frozen at
-    $t = 0$ by `init`) computes finite values, and no cotangent flows back through it: the
-    gradient of a batch with a NaN run equals that of the batch without it. A good run's
-    leaves are returned unchanged (a select on False).
+    leaf whose parameter does not allow one (`Parameter.finite`: ``mu``, the bounds). Every
+    such entry is replaced by 1 (a select per leaf, of the leaf's own entries only, so that a
+    leaf all runs share stays shared under `vmap` and in the trailing layout), so the bad run,
+    frozen at $t = 0$ by `init`, computes finite numbers: its cotangents are finite too, and
+    zero for what the frozen loop computes (its metrics are those of $t = 0$), and none reaches
+    a replaced entry (the double-`where` pattern). The gradient of a batch with a NaN run
+    equals that of the batch without it. A good run's leaves are returned unchanged.
 
     Arguments:
         system: one run's `ClosedLoop`, or (with `batched`) a chunk of them, batch first.
@@ -104,32 +106,17 @@ def screen(system, batched=None):
     leaves, treedef = jax.tree_util.tree_flatten(system)
     inf_ok = system.infinite_leaves()
     batched = [False] * len(leaves) if batched is None else list(batched)
-    checked = [
-        i for i, x in enumerate(leaves) if eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.inexact)
-    ]
-
-    def bad_entries(i):
-        x = leaves[i]
-        return jnp.isnan(x) if i in inf_ok else ~jnp.isfinite(x)
-
-    shared = jnp.zeros((), bool)
-    per_run = jnp.zeros((), bool)
-    for i in checked:
-        b = bad_entries(i)
-        if batched[i]:
-            per_run = per_run | jnp.any(b.reshape(b.shape[0], -1), axis=1)
-        else:
-            shared = shared | jnp.any(b)
-    bad = per_run | shared
-
-    def fix(i, x):
-        flag = bad.reshape(bad.shape + (1,) * (x.ndim - bad.ndim)) if batched[i] else shared
-        safe = jax.lax.stop_gradient(jnp.where(jnp.isfinite(x), x, jnp.ones((), x.dtype)))
-        return jnp.where(flag, safe, x)
-
+    bad = jnp.zeros((), bool)
     out = list(leaves)
-    for i in checked:
-        out[i] = fix(i, leaves[i])
+    for i, x in enumerate(leaves):
+        if not (eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.inexact)):
+            continue
+        wrong = jnp.isnan(x) if i in inf_ok else ~jnp.isfinite(x)
+        if batched[i]:
+            bad = bad | jnp.any(wrong.reshape(wrong.shape[0], -1), axis=1)
+        else:
+            bad = bad | jnp.any(wrong)
+        out[i] = jnp.where(wrong, jnp.ones((), x.dtype), x)
     return jax.tree_util.tree_unflatten(treedef, out), bad
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+import weakref
 
 import equinox as eqx
 import jax
@@ -217,23 +218,31 @@ def _dispatch(system, user, key, opts):
 _INFINITE: dict = {}
 
 
+#: arrays already found finite, by id (weak: an entry goes with its array, so an id is never
+#: mistaken for a later array's)
+_FINITE = weakref.WeakValueDictionary()
+
+
 def _check_finite(system, leaves, treedef):
     """A `ValueError` naming the leaves if a concrete input is NaN, or infinite where that
-    means nothing (`ClosedLoop.infinite_leaves`). On every call, so kept to one NumPy pass
-    over the concatenated leaves (the system's leaves come first in `leaves`); traced leaves
-    are left to `_kernel.screen`."""
+    means nothing (`ClosedLoop.infinite_leaves`). On every call, so each array is checked once
+    in its life (arrays are immutable; a system reused call after call costs a lookup per
+    leaf); traced leaves are left to `_kernel.screen`. The system's leaves come first in
+    `leaves`."""
     inf_ok = _INFINITE.get(treedef)
     if inf_ok is None:
         inf_ok = _INFINITE[treedef] = frozenset(system.infinite_leaves())
-    strict, lenient = [], []
+    ok = True
     for i, x in enumerate(leaves):
-        if isinstance(x, jax.Array) and x.dtype.kind in "fc":
-            if isinstance(x, jax.core.Tracer):
-                continue
-            (lenient if i in inf_ok else strict).append(np.asarray(x).ravel())
-    ok = not strict or np.isfinite(np.concatenate(strict)).all()
-    if ok and lenient:
-        ok = not np.isnan(np.concatenate(lenient)).any()
+        if not (isinstance(x, jax.Array) and x.dtype.kind in "fc") or _FINITE.get(id(x)) is x:
+            continue
+        if isinstance(x, jax.core.Tracer):
+            continue
+        v = np.asarray(x)
+        if np.isfinite(v).all():
+            _FINITE[id(x)] = x
+        elif not (i in inf_ok and not np.isnan(v).any()):
+            ok = False
     if not ok:
         bad = system.non_finite_inputs()
         raise ValueError(
