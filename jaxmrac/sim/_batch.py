@@ -332,9 +332,7 @@ def _batch_size(batched, keys) -> int:
         raise ValueError("every batched leaf needs a leading batch axis; found a scalar leaf")
     sizes = {int(np.shape(x)[0]) for x in leaves}
     if keys is not None:
-        if np.ndim(keys) == 0 or (
-            not jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key) and np.ndim(keys) < 2
-        ):
+        if np.ndim(keys) == 0:  # (the rest of the keys' form: `check_key`, per call)
             raise ValueError("keys must hold one key per run, e.g. jax.random.split(key, N)")
         sizes.add(int(np.shape(keys)[0]))
     if len(sizes) != 1:

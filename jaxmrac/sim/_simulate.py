@@ -22,7 +22,7 @@ from .._validate import positive_int
 from . import _kernel
 from .metrics import Metrics, check_user_metrics
 from .signals import DEFAULT_SIGNALS, SaveAt, Signals
-from .system import ClosedLoop
+from .system import ClosedLoop, input_ok
 
 
 class SimulationResult(eqx.Module):
@@ -240,8 +240,8 @@ def _check_finite(system, leaves, treedef):
             continue
         v = np.asarray(x)
         if np.isfinite(v).all():
-            _FINITE[id(x)] = x
-        elif not (i in inf_ok and not np.isnan(v).any()):
+            _FINITE[id(x)] = x  # (an infinity where allowed is checked again each call)
+        elif not input_ok(v, i in inf_ok):
             ok = False
     if not ok:
         bad = system.non_finite_inputs()

@@ -215,7 +215,7 @@ class ClosedLoop(eqx.Module):
             ):
                 continue
             v = np.asarray(x)
-            if not (np.isfinite(v).all() or (i in inf_ok and not np.isnan(v).any())):
+            if not input_ok(v, i in inf_ok):
                 bad.append(i)
         if not bad:
             return []
@@ -262,6 +262,12 @@ class ClosedLoop(eqx.Module):
             _validate.check(name, v, spec.range, finite=spec.finite, what=spec.doc)
             new.append(v)
         return eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
+
+
+def input_ok(v: np.ndarray, inf_allowed: bool) -> bool:
+    """The rule for a concrete input leaf: no NaN, and no infinity unless the leaf allows one
+    (`ClosedLoop.infinite_leaves`); `jaxmrac.sim._kernel.screen` applies it under a trace."""
+    return bool(np.isfinite(v).all() or (inf_allowed and not np.isnan(v).any()))
 
 
 #: `ClosedLoop.infinite_leaves` by tree structure
