@@ -100,9 +100,16 @@ def main(argv=None) -> int:
         report = figures.load(target)(args.out)
         reports.append(report)
         tqdm.write("\n".join(report.lines()) + f"\n  ({time.perf_counter() - t0:.1f} s)")
-    n_no = sum(not c.reproduces for r in reports for c in r.claims)
-    n_all = sum(len(r.claims) for r in reports)
-    print(f"\n{n_all - n_no} of {n_all} claims reproduce; figures in {Path(args.out)}/")
+    claims = [c for r in reports for c in r.claims]
+    own = [c for c in claims if not c.surrogate]
+    sur = [c for c in claims if c.surrogate]
+    line = f"\n{sum(c.reproduces for c in own)} of {len(own)} claims reproduce"
+    if sur:  # a surrogate model's numbers are not a reproduction of the thesis' model
+        line += (
+            f"; on surrogate models (not the thesis' own), {sum(c.reproduces for c in sur)}"
+            f" of {len(sur)} hold"
+        )
+    print(f"{line}; figures in {Path(args.out)}/")
     return 0
 
 

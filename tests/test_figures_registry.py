@@ -9,8 +9,8 @@ import pytest
 from jaxmrac import figures
 
 
-def test_every_thesis_figure_6_to_25_has_one_reproduction():
-    assert sorted(figures.FIGURES) == list(range(6, 26))
+def test_every_thesis_figure_6_to_35_has_one_reproduction():
+    assert sorted(figures.FIGURES) == list(range(6, 36))
     for n in figures.FIGURES:
         assert callable(figures.get(n))
     for target in figures.EXTRAS.values():
@@ -26,6 +26,7 @@ def test_importing_the_figures_leaves_the_matplotlib_backend_alone():
         matplotlib.use("svg")
         import jaxmrac.figures, jaxmrac.figures.fig06
         import jaxmrac.figures.wing_rock_figs, jaxmrac.figures.spacecraft_figs
+        import jaxmrac.figures.uav_figs
         print(matplotlib.get_backend())
         """
     )

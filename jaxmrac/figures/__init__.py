@@ -35,6 +35,16 @@ FIGURES: dict[int, str] = {
     23: "jaxmrac.figures.spacecraft_figs:reproduce_fig19_23",
     24: "jaxmrac.figures.spacecraft_figs:reproduce_fig24_25",
     25: "jaxmrac.figures.spacecraft_figs:reproduce_fig24_25",
+    26: "jaxmrac.figures.uav_figs:reproduce_fig26_27",
+    27: "jaxmrac.figures.uav_figs:reproduce_fig26_27",
+    28: "jaxmrac.figures.uav_figs:reproduce_fig28_29",
+    29: "jaxmrac.figures.uav_figs:reproduce_fig28_29",
+    30: "jaxmrac.figures.uav_figs:reproduce_fig30_31",
+    31: "jaxmrac.figures.uav_figs:reproduce_fig30_31",
+    32: "jaxmrac.figures.uav_figs:reproduce_fig32_35",
+    33: "jaxmrac.figures.uav_figs:reproduce_fig32_35",
+    34: "jaxmrac.figures.uav_figs:reproduce_fig32_35",
+    35: "jaxmrac.figures.uav_figs:reproduce_fig32_35",
 }
 
 #: extra reproductions that are not thesis figures (name -> "module:function")

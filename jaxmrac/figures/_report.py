@@ -16,6 +16,9 @@ class Claim:
         thesis: the thesis' printed value or statement (None if the thesis prints none).
         reproduces: whether the computed value supports the thesis' statement.
         note: how it was checked, and the explanation when it does not reproduce.
+        surrogate: the number comes from a surrogate model standing in for one the thesis
+            does not print completely (the flexible UAV's 44-state model, Figs. 28–35), not
+            from the thesis' own model.
     """
 
     name: str
@@ -23,6 +26,7 @@ class Claim:
     thesis: object = None
     reproduces: bool = True
     note: str = ""
+    surrogate: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,6 +39,8 @@ class FigureReport:
         out = [f"Figure {self.figure}: " + ", ".join(str(p) for p in self.paths)]
         for c in self.claims:
             mark = "ok " if c.reproduces else "NO "
+            if c.surrogate:
+                mark += "surrogate "
             thesis = "" if c.thesis is None else f" (thesis: {c.thesis})"
             note = f" — {c.note}" if c.note else ""
             out.append(f"  [{mark}] {c.name}: {_fmt(c.value)}{thesis}{note}")

@@ -6,7 +6,12 @@ import abc
 from typing import ClassVar
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
+
+from .. import _validate
 
 
 class AbstractPlant(eqx.Module):
@@ -60,3 +65,27 @@ class AbstractPlant(eqx.Module):
 
     @abc.abstractmethod
     def modeled_state(self, state: Float[Array, " n_state"]) -> Float[Array, " n_x"]: ...
+
+
+def input_uncertainty(Lambda) -> Array:
+    r"""Validate a control effectiveness $\Lambda$ of (4.1) / (4.55): a `(3,)` vector or a diagonal
+    `(3, 3)` matrix, entries > 0 (the spacecraft's and the flexible UAV's)."""
+    lam = jnp.asarray(Lambda, dtype=float)
+    if lam.shape == (3, 3):
+        try:
+            off = np.asarray(lam) - np.diag(np.diag(np.asarray(lam)))
+            if np.any(off != 0):
+                raise ValueError(
+                    "Lambda must be diagonal (4.55) (uncertainty in each input's gain); got a "
+                    "matrix with off-diagonal entries"
+                )
+        except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+            pass
+        lam = jnp.diagonal(lam)
+    if lam.shape != (3,):
+        raise ValueError(
+            f"Lambda must have shape (3,) (its diagonal lambda_i) or be a diagonal (3, 3) "
+            f"matrix, got shape {lam.shape}"
+        )
+    _validate.check("Lambda entries", lam, what="4.1: 0 < lambda_min < lambda_i")
+    return lam

@@ -71,7 +71,7 @@ from jaxtyping import Array, Float
 
 from .. import _validate
 from .._params import Parameter
-from ._base import AbstractPlant
+from ._base import AbstractPlant, input_uncertainty
 
 #: (2.77), kg m²
 INERTIA = ((350.0, 3.0, 4.0), (3.0, 270.0, 10.0), (4.0, 10.0, 190.0))
@@ -315,29 +315,6 @@ def spacecraft_nominal_model(J=INERTIA, control: str = "torque"):
     B[3:] = np.linalg.inv(J) if control == "torque" else np.eye(3)
     C = np.hstack([np.eye(3), np.zeros((3, 3))])
     return A, B, C
-
-
-def input_uncertainty(Lambda) -> Array:
-    r"""Validate $\Lambda$ of (4.55): a `(3,)` vector or diagonal `(3, 3)` matrix, entries > 0."""
-    lam = jnp.asarray(Lambda, dtype=float)
-    if lam.shape == (3, 3):
-        try:
-            off = np.asarray(lam) - np.diag(np.diag(np.asarray(lam)))
-            if np.any(off != 0):
-                raise ValueError(
-                    "Lambda must be diagonal (4.55) (uncertainty in each input's gain); got a "
-                    "matrix with off-diagonal entries"
-                )
-        except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-            pass
-        lam = jnp.diagonal(lam)
-    if lam.shape != (3,):
-        raise ValueError(
-            f"Lambda must have shape (3,) (its diagonal lambda_i) or be a diagonal (3, 3) "
-            f"matrix, got shape {lam.shape}"
-        )
-    _validate.check("Lambda entries", lam, what="4.1: 0 < lambda_min < lambda_i")
-    return lam
 
 
 def attitude_quaternion(attitude) -> Array:

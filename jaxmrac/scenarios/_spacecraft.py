@@ -433,19 +433,27 @@ def _command(r):
 
 
 def _noise_psd(noise, chapter):
+    return noise_psd(noise, chapter == 3, np.full(3, NOISE_PSD), "attitude axis")
+
+
+def noise_psd(noise, default_on: bool, psd_on, outputs: str):
+    r"""The sensor-noise PSD a scenario's `noise` argument asks for: None (on if `default_on`),
+    False (off: None), True (`psd_on`) or the PSD itself, a scalar or one per output (shape of
+    `psd_on`), nonnegative; `outputs` names the outputs for the message."""
     if noise is None:
-        noise = chapter == 3
+        noise = default_on
     if noise is False:
         return None
+    psd_on = np.asarray(psd_on, dtype=float)
     if noise is True:
-        return np.full(3, NOISE_PSD)
+        return psd_on
     psd = np.asarray(noise, dtype=float)
     if psd.ndim == 0:
-        psd = np.full(3, float(psd))
-    if psd.shape != (3,):
+        psd = np.full(psd_on.shape, float(psd))
+    if psd.shape != psd_on.shape:
         raise ValueError(
-            f"noise must be a bool or the PSD per attitude axis, a scalar or shape (3,), "
+            f"noise must be a bool or the PSD per {outputs}, a scalar or shape {psd_on.shape}, "
             f"got shape {psd.shape}"
         )
-    _validate.check("noise PSD", psd, "nonnegative", what="band-limited white noise, §3.5")
+    _validate.check("noise PSD", psd, "nonnegative", what="band-limited white noise")
     return psd

@@ -5,7 +5,8 @@ At sample $k$ ($t_k = k\Delta t$), with $s_k$ the plant state (the picture: `doc
 1. measure $y_k = C s_k + v_k$ ($v_k$ band-limited white noise, drawn one step ahead);
 2. the nominal controller: $u_{n,k}$ (2.11) (and its integrator, if it has one (5.8));
 3. the delay line: $\xi_k$ from the buffer and the new record $(y_k, u_{k-1})$ (2.9), read
-   before it is written;
+   before it is written ($y_k$: what the observer measures, with the integrator of (5.12)
+   if the nominal controller has an observed one);
 4. the adaptive element: $u_{ad,k} = \sum_b \hat W_{b,k}^T\zeta_b$ (2.15), the error signal
    (2.17)/(3.2) and $\hat W_{k+1}$ by its rule; $u_k = u_{n,k} - u_{ad,k}$ (2.14);
 5. hold $u_k$ over $[t_k, t_{k+1})$ and integrate the plant (RK4 with `n_substeps`, or diffrax);
@@ -132,7 +133,10 @@ def init(system, key, metrics: dict, bad=False):
     rm = system.nominal.reference_model(system.observer, system.Cr)
     nominal = system.nominal.init(dtype)
     adaptive = a.init(dtype) if a is not None else ()
-    dl = () if a is None or a.delay_line is None else a.delay_line.init(a.record(y0, u_prev0))
+    if a is None or a.delay_line is None:
+        dl = ()
+    else:  # the delay line stores what the observer measures: y, or [y; x_int] (5.12)
+        dl = a.delay_line.init(a.record(system.nominal.measurement(nominal, y0), u_prev0))
     carry = Carry(
         plant=system.x0,
         nominal=nominal,
@@ -232,7 +236,7 @@ def _advance(system, consts: Consts, key, k, c: Carry, metrics: dict, update=Tru
     adaptive, w_ok = c.adaptive, True
     if a is not None:
         if a.delay_line is not None:
-            rec = a.record(y, c.u_prev)
+            rec = a.record(y_obs, c.u_prev)  # what the observer measures: y, or [y; x_int]
             xi = a.delay_line.read(c.delay_line, k, rec)
         else:
             xi = jnp.zeros((0,) + y.shape[1:], y.dtype)

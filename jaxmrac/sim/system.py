@@ -143,7 +143,7 @@ class ClosedLoop(eqx.Module):
             n_ref = n_x
             if isinstance(nom, IntegralController) and not nom.observed:
                 n_ref += n_r  # the reference model carries the integrator too
-            _check_adaptive(self.adaptive, n_x, p.n_x, n_y, n_meas, m, n_ref)
+            _check_adaptive(self.adaptive, n_x, p.n_x, n_meas, m, n_ref)
 
     # ------------------------------------------------------------------ named parameters
 
@@ -274,7 +274,7 @@ def input_ok(v: np.ndarray, inf_allowed: bool) -> bool:
 _INFINITE_LEAVES: dict = {}
 
 
-def _check_adaptive(a, n_x, n_mod, n_y, n_meas, m, n_ref):
+def _check_adaptive(a, n_x, n_mod, n_meas, m, n_ref):
     """The adaptive element's sizes against the loop's: `n_x` the observer's state, `n_mod`
     the plant's modeled state, `n_meas` what the observer measures, `n_ref` the reference
     model's state."""
@@ -296,9 +296,10 @@ def _check_adaptive(a, n_x, n_mod, n_y, n_meas, m, n_ref):
                 f"reference model's ({n_ref}); they must have the same size"
             )
     dl = a.delay_line
-    if dl is not None and (dl.n_y, dl.n_u) != (n_y, m):
+    if dl is not None and (dl.n_y, dl.n_u) != (n_meas, m):
         raise ValueError(
-            f"adaptive.delay_line must have n_y={n_y}, n_u={m}, got {dl.n_y}, {dl.n_u}"
+            f"adaptive.delay_line must have n_y={n_meas} (what the observer measures), n_u={m}, "
+            f"got {dl.n_y}, {dl.n_u}"
         )
     sizes = {"observer_state": n_x, "u_x": m, "u_r": m, "state": n_mod}
     for i, c in enumerate(a.channels):
