@@ -11,8 +11,10 @@ an adaptive element whose basis takes a tapped delay line of past outputs and in
 
 from . import control as control
 from . import design as design
+from . import montecarlo as montecarlo
 from . import ops as ops
 from . import plants as plants
+from . import plotting as plotting
 from . import scenarios as scenarios
 from . import sim as sim
 from ._errors import NoSolutionError as NoSolutionError
@@ -30,6 +32,8 @@ __version__ = "0.1.0"
 __all__ = [
     "control",
     "design",
+    "montecarlo",
+    "plotting",
     "ops",
     "plants",
     "scenarios",

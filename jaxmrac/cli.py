@@ -1,4 +1,5 @@
-"""Command line: `jaxmrac reproduce --figure N --out DIR` and `jaxmrac reproduce --all --out DIR`."""
+"""Command line: `jaxmrac reproduce --figure N --out DIR`, `jaxmrac reproduce --all --out DIR`,
+and `jaxmrac montecarlo SCENARIO --n N --sample NAME=DIST(...) --store PATH`."""
 
 from __future__ import annotations
 
@@ -26,7 +27,97 @@ def _parser():
         help="do not use the persistent compilation cache (default: on, in "
         "$JAXMRAC_CACHE_DIR or ~/.cache/jaxmrac/xla; JAXMRAC_NO_CACHE=1 also switches it off)",
     )
+    m = sub.add_parser(
+        "montecarlo",
+        help="a Monte Carlo study of a scenario over sampled parameters",
+        description="Run a Monte Carlo study (jaxmrac.montecarlo.run) and print its summary. "
+        "Example: jaxmrac montecarlo wing_rock --n 1000 --sample d0='uniform(0.5, 1.5)' "
+        "--sample gamma='loguniform(100, 3000)' --t-final 30 --store wr_study",
+    )
+    m.add_argument("scenario", choices=SCENARIOS, help="the scenario (jaxmrac.scenarios)")
+    m.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a scenario keyword argument, e.g. --set chapter=4 --set noise=True",
+    )
+    m.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(...)",
+                   help="a parameter and its sampler: uniform(lo, hi), loguniform(lo, hi), "
+                   "normal(mean, std), truncnormal(mean, std, lo, hi), latin_hypercube(lo, hi), "
+                   "sobol(lo, hi), grid([v1, v2, ...])")  # fmt: skip
+    m.add_argument("--n", type=int, default=None, help="number of runs (not with grids only)")
+    m.add_argument("--t-final", type=float, default=30.0, help="horizon in s (default 30)")
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--chunk-size", type=int, default=None, help="runs per compiled call")
+    m.add_argument("--store", default=None, help="a folder for the results (resumes)")
+    m.add_argument("--no-progress", action="store_true")
+    m.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
     return p
+
+
+SCENARIOS = ("wing_rock", "spacecraft", "flexible_uav")
+SAMPLERS = ("uniform", "loguniform", "normal", "truncnormal", "latin_hypercube", "sobol", "grid")
+
+
+def _literal(text: str, what: str):
+    import ast
+
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        raise ValueError(f"{what}: {text!r} is not a Python literal") from None
+
+
+def _sampler(spec: str):
+    """``NAME=DIST(args)`` -> (name, sampler), parsed without evaluating code."""
+    import re
+
+    from . import montecarlo as mc
+
+    match = re.fullmatch(r"\s*([A-Za-z_]\w*)\s*=\s*([a-z_]+)\s*\((.*)\)\s*", spec)
+    if not match:
+        raise ValueError(f"--sample {spec!r}: write NAME=DIST(args), e.g. d0='uniform(0.5, 1.5)'")
+    name, dist, args = match.groups()
+    if dist not in SAMPLERS:
+        raise ValueError(f"--sample {spec!r}: unknown sampler {dist!r}; one of {SAMPLERS}")
+    values = _literal(f"({args},)", f"--sample {name}")
+    return name, getattr(mc, dist)(*values)
+
+
+def _montecarlo(args) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    if not args.no_cache:
+        from ._xla import enable_compilation_cache
+
+        enable_compilation_cache()
+    from . import montecarlo, scenarios
+
+    try:
+        kwargs = {}
+        for item in args.set:
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise ValueError(f"--set {item!r}: write KEY=VALUE")
+            kwargs[key.strip()] = _literal(value.strip(), f"--set {key}")
+        if not args.sample:
+            raise ValueError("give at least one --sample NAME=DIST(...)")
+        samples = dict(_sampler(s) for s in args.sample)
+        if args.store is not None and Path(args.store).is_file():
+            raise ValueError(f"--store {args.store} is a file; give a folder")
+        system = getattr(scenarios, args.scenario)(**kwargs)
+        study = montecarlo.run(system, samples, args.t_final, n=args.n, seed=args.seed,
+                               chunk_size=args.chunk_size, store=args.store,
+                               progress=not args.no_progress)  # fmt: skip
+    except (ValueError, TypeError) as err:
+        print(f"jaxmrac montecarlo: {err}", file=sys.stderr)
+        return 2
+    print(study.summary())
+    if args.store is not None:
+        print(f"results in {args.store}/ (jaxmrac.montecarlo.open_study or xarray.open_zarr)")
+    return 0
 
 
 def _check_out(out: str) -> str | None:
@@ -51,6 +142,8 @@ def _check_out(out: str) -> str | None:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "montecarlo":
+        return _montecarlo(args)
     if not args.list:
         problem = _check_out(args.out)
         if problem:

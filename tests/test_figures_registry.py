@@ -26,7 +26,7 @@ def test_importing_the_figures_leaves_the_matplotlib_backend_alone():
         matplotlib.use("svg")
         import jaxmrac.figures, jaxmrac.figures.fig06
         import jaxmrac.figures.wing_rock_figs, jaxmrac.figures.spacecraft_figs
-        import jaxmrac.figures.uav_figs
+        import jaxmrac.figures.uav_figs, jaxmrac.figures.montecarlo_maps, jaxmrac.plotting
         print(matplotlib.get_backend())
         """
     )

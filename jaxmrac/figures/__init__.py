@@ -50,6 +50,7 @@ FIGURES: dict[int, str] = {
 #: extra reproductions that are not thesis figures (name -> "module:function")
 EXTRAS: dict[str, str] = {
     "wing-rock-stability-map": "jaxmrac.figures.wing_rock_figs:reproduce_stability_map",
+    "montecarlo-maps": "jaxmrac.figures.montecarlo_maps:reproduce_maps",
 }
 
 

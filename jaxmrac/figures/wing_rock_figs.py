@@ -260,7 +260,7 @@ def stability_map(kappas, mus, T=T_MAP):
 
 
 def reproduce_stability_map(out_dir) -> FigureReport:
-    import matplotlib.colors as mcolors
+    from .. import plotting
 
     kappas = np.arange(2.0, 12.5, 0.5)
     mus = np.geomspace(5.0, 250.0, 36)
@@ -272,15 +272,12 @@ def reproduce_stability_map(out_dir) -> FigureReport:
         figsize=(7.0, 5.0),
     )
     shown = np.where(np.isfinite(t_div), t_div, np.nan)
-    cmap = matplotlib_cmap()
-    im = ax.pcolormesh(
-        kappas, mus, shown.T, shading="nearest", cmap=cmap, norm=mcolors.Normalize(0, T_MAP)
-    )
-    fig.colorbar(im, ax=ax, label="divergence time (s)")
+    plotting.robustness_map(kappas, mus, shown, ax=ax, xlabel="κ", ylabel="μ", log_y=True,
+                            label="divergence time (s)", cmap=matplotlib_cmap(), vmin=0,
+                            vmax=T_MAP)  # fmt: skip
     ax.plot(kappas, mub, "k-", lw=2, label=r"$\bar\mu(\kappa)$ (Lemma 2.2.1, Fig. 6)")
     ax.plot([8.0], [70.0], "r*", ms=14, label="printed: κ = 8, μ = 70")
     ax.plot([8.0], [MU_BOUNDED], "g*", ms=12, label=f"κ = 8, μ = {MU_BOUNDED:g}")
-    ax.set_yscale("log")
     ax.legend(fontsize=8, loc="upper left")
     path = save(fig, out_dir, "wing_rock_stability_map.png")
     i8 = int(np.argmin(np.abs(kappas - 8.0)))

@@ -1,0 +1,63 @@
+"""Benchmark: Monte Carlo studies of the wing rock through `jaxmrac.montecarlo.run` with the store on.
+
+    python benchmarks/bench_montecarlo.py [--runs 1000 10000 100000] [--t-final 30] [--chunk 16384]
+
+The §2.4 wing rock (μ = 85, delay-line law), 30 s at dt = 0.005 s (6000 steps), float64,
+d0 ~ U[0.7, 1.3] and γ ~ logU[200, 2000] sampled, results written chunk by chunk to a zarr
+store in a temporary folder. For each size: the wall time of the first study of the process
+(compilation included) and of a second one (compiled code reused: what a warm persistent
+compilation cache gives a new process, minus its ~1.5 s of imports), runs/s, ns per run-step,
+and the process's peak resident memory so far.
+
+The issue's targets (10⁵ runs × 30 s): at most 12 s wall including compilation and writing, at
+most 8 s warm, memory under 2 GiB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import tempfile
+import time
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, nargs="+", default=[1000, 10000, 100000])
+    p.add_argument("--t-final", type=float, default=30.0)
+    p.add_argument("--chunk", type=int, default=None, help="default: montecarlo's")
+    args = p.parse_args(argv)
+    import jaxmrac
+
+    jaxmrac.configure_cpu()
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxmrac as jm
+    from jaxmrac import montecarlo as mc
+
+    wr = jm.scenarios.wing_rock(mu=85.0)
+    samples = {"d0": mc.uniform(0.7, 1.3), "gamma": mc.loguniform(200.0, 2000.0)}
+    steps = round(args.t_final / wr.dt)
+    print(f"jax {jax.__version__}, {len(jax.devices())} devices, {os.cpu_count()} CPUs; "
+          f"T = {args.t_final:g} s ({steps} steps), float64, store on, chunk "
+          f"{args.chunk or 'default'}\n")  # fmt: skip
+    print(f"  {'runs':>8s} {'call':6s} {'wall':>8s} {'runs/s':>10s} {'ns/run-step':>12s} "
+          f"{'peak RSS':>9s}  stopped")  # fmt: skip
+    for n in args.runs:
+        for call in ("first", "second"):
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                study = mc.run(wr, samples, args.t_final, n=n, seed=0, store=os.path.join(d, "s"),
+                               chunk_size=args.chunk, progress=False)  # fmt: skip
+                wall = time.perf_counter() - t0
+            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # GiB (Linux: KiB)
+            stopped = float((~study.bounded).mean())
+            print(f"  {n:8d} {call:6s} {wall:7.2f}s {n / wall:10.0f} "
+                  f"{wall / (n * steps) * 1e9:12.2f} {rss:8.2f}G  {stopped:.1%}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,190 @@
+r"""Samplers of a Monte Carlo study: what a named parameter's per-run values are drawn from.
+
+Each sampler draws `n` values of a parameter of shape `shape` (a scalar gain `()`, the
+spacecraft's Λ `(3,)`): `draw(n, shape, rng) -> (n, *shape)` float64. Every argument
+(`low`, `high`, `mean`, …) broadcasts against `shape`, so ``uniform(0.5, 1.5)`` gives every
+entry of Λ its own independent draw and ``uniform([0.5, 0.8, 1.0], [1.5, 1.2, 1.0])`` a
+box. Draws are reproducible: the study gives each name its own generator, seeded by the
+study's `seed` and the name (`name_rng`), so adding a name does not change the others' values.
+
+`grid` is the one sampler that sets the number of runs: all grid names of a study form their
+full factorial (``grid(mus) × grid(kappas)`` runs, the first name slowest), for robustness maps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+
+import numpy as np
+
+from .. import _validate
+
+
+def name_rng(seed: int, name: str) -> np.random.Generator:
+    """The generator of parameter `name` in a study seeded `seed` (independent per name)."""
+    return np.random.default_rng([int(seed), zlib.crc32(name.encode())])
+
+
+class Sampler:
+    """A distribution of per-run values (subclasses: `uniform`, `loguniform`, `normal`,
+    `truncnormal`, `latin_hypercube`, `sobol`, `grid`)."""
+
+    def draw(self, n: int, shape: tuple, rng: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+    def spec(self) -> dict:
+        """A JSON description (the study's specification, hashed by the store)."""
+        d = {"sampler": type(self).__name__}
+        for f in dataclasses.fields(self):
+            d[f.name] = np.asarray(getattr(self, f.name), dtype=float).tolist()
+        return d
+
+
+def _b(x, shape, name):
+    a = np.asarray(x, dtype=float)
+    try:
+        return np.broadcast_to(a, shape)
+    except ValueError:
+        raise ValueError(
+            f"{name} has shape {a.shape}, which does not broadcast to the parameter's {shape}"
+        ) from None
+
+
+@dataclasses.dataclass(frozen=True)
+class uniform(Sampler):
+    """Independent $U[\\text{low}, \\text{high}]$ per run and entry."""
+
+    low: object
+    high: object
+
+    def __post_init__(self):
+        _ordered(self.low, self.high)
+
+    def draw(self, n, shape, rng):
+        lo, hi = _b(self.low, shape, "low"), _b(self.high, shape, "high")
+        return lo + (hi - lo) * rng.random((n, *shape))
+
+
+@dataclasses.dataclass(frozen=True)
+class loguniform(Sampler):
+    """$\\log x \\sim U[\\log \\text{low}, \\log \\text{high}]$, `low` > 0 (gains, PSDs)."""
+
+    low: object
+    high: object
+
+    def __post_init__(self):
+        _validate.check("low", np.asarray(self.low, dtype=float), what="loguniform needs low > 0")
+        _ordered(self.low, self.high)
+
+    def draw(self, n, shape, rng):
+        lo, hi = np.log(_b(self.low, shape, "low")), np.log(_b(self.high, shape, "high"))
+        return np.exp(lo + (hi - lo) * rng.random((n, *shape)))
+
+
+@dataclasses.dataclass(frozen=True)
+class normal(Sampler):
+    """$N(\\text{mean}, \\text{std}^2)$ per run and entry."""
+
+    mean: object
+    std: object
+
+    def __post_init__(self):
+        _validate.check("std", np.asarray(self.std, dtype=float), "nonnegative")
+
+    def draw(self, n, shape, rng):
+        m, s = _b(self.mean, shape, "mean"), _b(self.std, shape, "std")
+        return m + s * rng.standard_normal((n, *shape))
+
+
+@dataclasses.dataclass(frozen=True)
+class truncnormal(Sampler):
+    """$N(\\text{mean}, \\text{std}^2)$ truncated to $[\\text{low}, \\text{high}]$ (inverse
+    CDF, `scipy.stats.truncnorm`): e.g. Λ around 1 that never reaches 0."""
+
+    mean: object
+    std: object
+    low: object
+    high: object
+
+    def __post_init__(self):
+        _validate.check("std", np.asarray(self.std, dtype=float))
+        _ordered(self.low, self.high)
+
+    def draw(self, n, shape, rng):
+        import scipy.stats
+
+        m, s = _b(self.mean, shape, "mean"), _b(self.std, shape, "std")
+        a = (_b(self.low, shape, "low") - m) / s
+        b = (_b(self.high, shape, "high") - m) / s
+        u = rng.random((n, *shape))
+        return m + s * scipy.stats.truncnorm.ppf(u, a, b)
+
+
+@dataclasses.dataclass(frozen=True)
+class latin_hypercube(Sampler):
+    """A Latin hypercube over the box $[\\text{low}, \\text{high}]$ of the parameter's entries
+    (`scipy.stats.qmc.LatinHypercube`): each entry's range cut into `n` strata, one run each."""
+
+    low: object
+    high: object
+
+    def __post_init__(self):
+        _ordered(self.low, self.high)
+
+    def draw(self, n, shape, rng):
+        import scipy.stats.qmc as qmc
+
+        d = max(int(np.prod(shape)), 1)
+        u = qmc.LatinHypercube(d=d, rng=rng).random(n).reshape((n, *shape))
+        lo, hi = _b(self.low, shape, "low"), _b(self.high, shape, "high")
+        return lo + (hi - lo) * u
+
+
+@dataclasses.dataclass(frozen=True)
+class sobol(Sampler):
+    """A scrambled Sobol' sequence over the box $[\\text{low}, \\text{high}]$
+    (`scipy.stats.qmc.Sobol`; balanced when `n` is a power of 2)."""
+
+    low: object
+    high: object
+
+    def __post_init__(self):
+        _ordered(self.low, self.high)
+
+    def draw(self, n, shape, rng):
+        import warnings
+
+        import scipy.stats.qmc as qmc
+
+        d = max(int(np.prod(shape)), 1)
+        with warnings.catch_warnings():  # "not a power of 2": documented above
+            warnings.simplefilter("ignore", UserWarning)
+            u = qmc.Sobol(d=d, scramble=True, rng=rng).random(n).reshape((n, *shape))
+        lo, hi = _b(self.low, shape, "low"), _b(self.high, shape, "high")
+        return lo + (hi - lo) * u
+
+
+@dataclasses.dataclass(frozen=True)
+class grid(Sampler):
+    """The given values, one axis of the study's full factorial (module docstring); for a
+    parameter with entries, each value is a whole entry set (shape `(k, *shape)`)."""
+
+    values: object
+
+    def __post_init__(self):
+        if np.asarray(self.values).shape[:1] in ((), (0,)):
+            raise ValueError("grid needs a non-empty sequence of values")
+
+    def points(self, shape) -> np.ndarray:
+        v = np.asarray(self.values, dtype=float)
+        return np.broadcast_to(v.reshape(v.shape[:1] + (1,) * len(shape)) if v.ndim == 1
+                               and shape else v, (v.shape[0], *shape))  # fmt: skip
+
+
+def _ordered(low, high):
+    lo, hi = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"low and high must be finite, got {lo.tolist()}, {hi.tolist()}")
+    if np.any(np.broadcast_arrays(lo, hi)[0] > np.broadcast_arrays(lo, hi)[1]):
+        raise ValueError(f"low must not exceed high, got low={lo.tolist()}, high={hi.tolist()}")

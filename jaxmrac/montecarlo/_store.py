@@ -1,0 +1,148 @@
+r"""The study store: a folder holding one zarr group (written through xarray) and two JSON files.
+
+    store/
+      results.zarr/               the study as an xarray Dataset over ``run``: the sampled
+                                  values (written when the store is created), every metric
+                                  (written chunk by chunk; NaN, or status -1, until then)
+      jaxmrac_study.json          the study's specification (`_study.specification`)
+      done/<c>                    one empty marker per chunk written (its index)
+
+**Nothing is lost, nothing is half there.** A chunk's metrics are written into their region of
+the zarr arrays (zarr chunks are aligned with the study's chunks, so a region write touches
+only its own files), and *then* the chunk is recorded by its marker ``done/<c>``, created
+atomically (written under a temporary name, then `os.replace`); one marker per chunk, so
+several processes (the Dask workers of `run(..., executor=client)`) record their chunks without
+a shared file to race on. A study killed at any moment
+leaves every recorded chunk complete; a chunk it was writing is not recorded, so a rerun writes
+it again (with the same values: the runs are deterministic). The specification is written
+last when the store is created, so a folder without it is an interrupted creation and is
+started afresh; a folder that holds a different study (its specification differs) is refused.
+
+Everything in the store is plain arrays and JSON: opening it (`open_study`, `xarray.open_zarr`)
+runs no code.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+SPEC = "jaxmrac_study.json"
+DONE = "done"
+ZARR = "results.zarr"
+
+
+def _atomic_json(path: Path, obj) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class Store:
+    """An open study store (`open_store`)."""
+
+    def __init__(self, path: Path, spec: dict):
+        self.path = path
+        self.spec = spec
+
+    def done(self) -> set[int]:
+        return done_chunks(self.path)
+
+    def write(self, c: int, lo: int, hi: int, metrics: dict) -> None:
+        """Write chunk `c` (runs `lo:hi`), then record it as done (atomically)."""
+        import xarray as xr
+
+        ds = xr.Dataset({k: (("run",), np.asarray(v)) for k, v in metrics.items()})
+        ds.to_zarr(self.path / ZARR, region={"run": slice(lo, hi)}, mode="r+",
+                   consolidated=False)  # fmt: skip
+        mark_done(self.path, c)
+
+    def read(self):
+        return open_study(self.path)
+
+
+def done_chunks(path) -> set[int]:
+    """The chunks recorded as written in the store at `path`."""
+    d = Path(path) / DONE
+    return {int(p.name) for p in d.iterdir() if p.name.isdigit()} if d.is_dir() else set()
+
+
+def mark_done(path, c: int) -> None:
+    """Record chunk `c` as written (atomically: a temporary file renamed to its marker)."""
+    d = Path(path) / DONE
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=f".{int(c)}", suffix=".tmp")
+    os.close(fd)
+    os.replace(tmp, d / str(int(c)))
+
+
+def open_store(store, spec: dict, values: dict, names) -> Store:
+    """Create the store for study `spec`, or open it to resume; refuse another study's."""
+    path = Path(store)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"store={str(path)!r} is a file; give a folder (new or of this study)")
+    if (path / SPEC).exists():
+        theirs = json.loads((path / SPEC).read_text())
+        if theirs != json.loads(json.dumps(spec, sort_keys=True)):
+            diff = sorted(k for k in set(theirs) | set(spec) if theirs.get(k) != spec.get(k))
+            raise ValueError(
+                f"store={str(path)!r} holds a different study (it differs in {diff}); give a new "
+                "folder, or delete that one"
+            )
+        return Store(path, spec)
+    if path.exists() and any(path.iterdir()):
+        ours = {ZARR, DONE}
+        if not all(p.name in ours or p.name.endswith(".tmp") for p in path.iterdir()):
+            raise ValueError(
+                f"store={str(path)!r} is a folder that holds something else; give a new or empty "
+                "folder"
+            )
+        shutil.rmtree(path)  # an interrupted creation (no specification): start afresh
+    _create(path, spec, values, names)
+    return Store(path, spec)
+
+
+def _create(path: Path, spec, values, names):
+    import xarray as xr
+
+    n, chunk = spec["n"], spec["chunk_size"]
+    data, enc = {}, {}
+    for k, v in values.items():
+        dims = ("run",) + tuple(f"{k}_{i}" for i in range(v.ndim - 1))
+        data[k] = (dims, np.asarray(v, dtype=float))
+    for k in names:
+        if k == "status":
+            data[k] = (("run",), np.full(n, -1, np.int32))
+        else:
+            data[k] = (("run",), np.full(n, np.nan))
+        enc[k] = {"chunks": (chunk,)}
+    ds = xr.Dataset(data, coords={"run": np.arange(n)})
+    path.mkdir(parents=True, exist_ok=True)
+    ds.to_zarr(path / ZARR, mode="w", encoding=enc, consolidated=False)
+    (path / DONE).mkdir()
+    _atomic_json(path / SPEC, spec)  # last: its presence means the store is complete
+
+
+def open_study(store):
+    """The `Study` in a store (complete or not: runs of chunks not yet written have NaN
+    metrics and status -1). Reads arrays and JSON only."""
+    import xarray as xr
+
+    from ._study import Study
+
+    path = Path(store)
+    if not (path / SPEC).exists():
+        raise ValueError(f"store={str(path)!r} holds no jaxmrac study ({SPEC} missing)")
+    spec = json.loads((path / SPEC).read_text())
+    with xr.open_zarr(path / ZARR, consolidated=False) as ds:
+        samples = {k: np.asarray(ds[k].values) for k in spec["names"]}
+        metrics = {k: np.asarray(ds[k].values) for k in spec["metrics"]}
+    metrics["status"] = metrics["status"].astype(np.int32)
+    return Study(samples, metrics, spec)

@@ -1,0 +1,589 @@
+r"""`run`: a Monte Carlo study of a closed loop over named, sampled parameters, chunk by chunk.
+
+A study is the closed loop, the sampled names and their per-run values, one noise key per run,
+the horizon and the metrics. `run` draws the values (`_samplers`), checks them against each
+name's range before anything runs, then runs the study in chunks of `chunk_size` runs through
+one `compile_batch` runner over all local devices (compiled once), with a progress bar, and,
+given a `store`, writes each chunk to it as it finishes (`_store`), so that a killed study
+resumes where it stopped.
+
+Run $i$ has the key `fold_in(key(seed), i)`: its noise does not depend on the chunking, and a
+paired comparison of two arms (`compare`) run with the same samples and seed sees the same
+noise in run $i$ of each.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import _validate
+from ..sim._batch import BatchRunner
+from ..sim.status import Status
+from ..sim.system import ClosedLoop
+from ._samplers import Sampler, grid, name_rng
+
+#: the streamed metrics every study records (`jaxmrac.sim.Metrics`)
+METRICS = ("ise", "max_abs_error", "max_abs_u", "control_rate_rms", "status", "t_diverged")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Replace:
+    """make(shared, values) = shared.replace(**values) (hashable: compiled code is reused for
+    every study over the same names)."""
+
+    names: tuple
+
+    def __call__(self, shared, values):
+        return shared.replace(**{n: values[n] for n in self.names})
+
+
+@dataclasses.dataclass(frozen=True)
+class _Make:
+    fn: Callable
+
+    def __call__(self, shared, values):
+        return self.fn(values)
+
+
+@dataclasses.dataclass
+class Study:
+    """The results of `run`: one row per run.
+
+    Attributes:
+        samples: the sampled values by name, arrays of shape `(n, *shape)`.
+        metrics: the metrics by name, arrays of shape `(n,)` (`METRICS` and the user's);
+            ``status`` holds `jaxmrac.sim.Status` codes.
+        settings: the study's specification (JSON): horizon, seed, samplers, system hash.
+    """
+
+    samples: dict
+    metrics: dict
+    settings: dict
+
+    @property
+    def n(self) -> int:
+        return int(self.metrics["status"].shape[0])
+
+    @property
+    def bounded(self) -> np.ndarray:
+        """Which runs ran to the end (``status == Status.ok``)."""
+        return self.metrics["status"] == int(Status.ok)
+
+    def to_xarray(self):
+        """An `xarray.Dataset` over the dimension ``run``: the samples (a parameter with
+        entries gets dimensions ``{name}_0``, …), every metric, the settings as attributes."""
+        import xarray as xr
+
+        data = {}
+        for name, v in self.samples.items():
+            dims = ("run",) + tuple(f"{name}_{i}" for i in range(v.ndim - 1))
+            data[name] = (dims, v)
+        for name, v in self.metrics.items():
+            data[name] = (("run",), v)
+        ds = xr.Dataset(data, coords={"run": np.arange(self.n)})
+        ds.attrs["jaxmrac_study"] = json.dumps(self.settings, sort_keys=True)
+        return ds
+
+    def to_pandas(self):
+        """A `pandas.DataFrame`, one row per run: the samples (entries as ``name[i]``) and the
+        metrics, ``status`` as the `Status` names."""
+        import pandas as pd
+
+        cols = {}
+        for name, v in self.samples.items():
+            if v.ndim == 1:
+                cols[name] = v
+            else:
+                flat = v.reshape(v.shape[0], -1)
+                for j in range(flat.shape[1]):
+                    cols[f"{name}[{j}]"] = flat[:, j]
+        for name, v in self.metrics.items():
+            cols[name] = v
+        df = pd.DataFrame(cols)
+        df["status"] = [Status(int(s)).name for s in self.metrics["status"]]
+        return df
+
+    def summary(self, quantiles=(0.05, 0.5, 0.95), worst: int = 5, by: str = "ise"):
+        """The fraction of runs stopped by cause (with 95 % Wilson intervals), quantiles of
+        each metric over the **bounded** runs only (a stopped run's metrics are truncated at
+        its stop and never enter them), and the `worst` bounded runs by metric `by` with their
+        sample values. Returns a `Summary` (printable)."""
+        return Summary.of(self, quantiles, worst, by)
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion k/n (95 % by default)."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+@dataclasses.dataclass
+class Summary:
+    """What `Study.summary` returns: `n`, `stopped` (cause -> (count, fraction, (lo, hi))),
+    `quantiles` (metric -> {q: value}, bounded runs), `worst` (rows: run, metric, samples)."""
+
+    n: int
+    stopped: dict
+    quantiles: dict
+    worst: list
+    by: str
+
+    @classmethod
+    def of(cls, study: Study, qs, n_worst, by):
+        st = study.metrics["status"]
+        n = study.n
+        stopped = {}
+        for s in Status:
+            if s == Status.ok:
+                continue
+            k = int(np.sum(st == int(s)))
+            stopped[s.name] = (k, k / n if n else float("nan"), wilson(k, n))
+        k_all = int(np.sum(st != int(Status.ok)))
+        stopped["any"] = (k_all, k_all / n if n else float("nan"), wilson(k_all, n))
+        ok = study.bounded
+        quant = {}
+        for name, v in study.metrics.items():
+            if name in ("status", "t_diverged"):
+                continue
+            vals = np.asarray(v, dtype=float)[ok]
+            quant[name] = {q: float(np.quantile(vals, q)) if vals.size else float("nan")
+                           for q in qs}  # fmt: skip
+        if by not in study.metrics:
+            raise ValueError(f"by={by!r} is not a metric of this study: {sorted(study.metrics)}")
+        idx = np.nonzero(ok)[0]
+        order = idx[np.argsort(-np.asarray(study.metrics[by])[idx], kind="stable")][:n_worst]
+        worst = [(int(i), float(study.metrics[by][i]),
+                  {k: np.asarray(v[i]).tolist() for k, v in study.samples.items()})
+                 for i in order]  # fmt: skip
+        return cls(n, stopped, quant, worst, by)
+
+    def __str__(self):
+        lines = [f"{self.n} runs"]
+        for cause, (k, f, (lo, hi)) in self.stopped.items():
+            if k or cause == "any":
+                lines.append(f"  stopped ({cause}): {k} = {100 * f:.2f} % "
+                             f"[95 % Wilson {100 * lo:.2f}, {100 * hi:.2f}]")  # fmt: skip
+        if self.quantiles:
+            qs = list(next(iter(self.quantiles.values())))
+            head = "  ".join(f"q{100 * q:g}".rjust(11) for q in qs)
+            lines.append(f"  bounded runs: {'metric':20s} {head}")
+            for name, row in self.quantiles.items():
+                vals = "  ".join(f"{row[q]:11.4g}" for q in qs)
+                lines.append(f"                {name:20s} {vals}")
+        if self.worst:
+            lines.append(f"  worst bounded runs by {self.by}:")
+            for i, v, s in self.worst:
+                lines.append(f"    run {i}: {self.by} = {v:.4g}  {s}")
+        return "\n".join(lines)
+
+
+def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
+    """The per-run values of every name of `samples` (samplers drawn, arrays checked) and `n`.
+
+    Grid names form their full factorial (first name slowest); the other samplers draw `n`
+    values each (with grids, `n` must be None or the factorial's size)."""
+    if not isinstance(samples, dict) or not samples:
+        raise ValueError("samples must be a non-empty dict {parameter name: values or sampler}")
+    shapes = _shapes(system, samples)
+    grids = {k: s for k, s in samples.items() if isinstance(s, grid)}
+    out = {}
+    if grids:
+        pts = [grids[k].points(shapes[k]) for k in grids]
+        size = math.prod(p.shape[0] for p in pts)
+        if n is not None and n != size:
+            raise ValueError(
+                f"n={n} but the grid names {list(grids)} make a full factorial of {size} runs; "
+                "leave n=None"
+            )
+        n = size
+        idx = np.indices([p.shape[0] for p in pts]).reshape(len(pts), -1)
+        for (k, _), p, i in zip(grids.items(), pts, idx):
+            out[k] = np.array(p[i], dtype=float)
+    given = {k: v for k, v in samples.items() if not isinstance(v, Sampler)}
+    for k, v in given.items():
+        a = np.asarray(v, dtype=float)
+        if a.shape[1:] != shapes[k] or a.ndim != len(shapes[k]) + 1:
+            raise ValueError(
+                f"samples[{k!r}] must have shape (n, *{shapes[k]}) (one value per run), got "
+                f"{a.shape}"
+            )
+        if n is not None and a.shape[0] != n:
+            raise ValueError(f"samples[{k!r}] has {a.shape[0]} runs, the study has n={n}")
+        n = a.shape[0]
+        out[k] = a
+    if n is None:
+        raise ValueError("n is needed when every name has a sampler (how many runs to draw)")
+    n = _validate.integer("n", n, 1)
+    for k, s in samples.items():
+        if isinstance(s, Sampler) and not isinstance(s, grid):
+            out[k] = np.asarray(s.draw(n, shapes[k], name_rng(seed, k)), dtype=float)
+    _check_ranges(system, out)
+    return {k: out[k] for k in samples}, n
+
+
+def _shapes(system, samples) -> dict:
+    if isinstance(system, ClosedLoop):
+        params = system.parameters()
+        unknown = [k for k in samples if k not in params]
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown}; this system has: {sorted(params)}")
+        return {k: tuple(np.shape(params[k])) for k in samples}
+    # the function form: the shape is what the values give (scalars unless given as arrays)
+    shapes = {}
+    for k, s in samples.items():
+        if isinstance(s, grid):
+            v = np.asarray(s.values)
+            shapes[k] = tuple(v.shape[1:])
+        elif isinstance(s, Sampler):
+            shapes[k] = tuple(np.broadcast_shapes(*(np.shape(getattr(s, f.name))
+                                                    for f in dataclasses.fields(s))))  # fmt: skip
+        else:
+            shapes[k] = tuple(np.shape(s)[1:])
+    return shapes
+
+
+def _check_ranges(system, values):
+    """Each name's values in its range (`Parameter.range`): before anything runs."""
+    if not isinstance(system, ClosedLoop):
+        return
+    specs = system.parameter_specs()
+    for k, v in values.items():
+        p = specs[k]
+        _validate.check(f"samples[{k!r}]", v, p.range, finite=p.finite, what=p.doc)
+
+
+def run_keys(seed: int, n: int):
+    """One key per run: run i gets `fold_in(key(seed), i)`."""
+    base = jax.random.key(int(seed))
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(n))
+
+
+def system_hash(system) -> str:
+    """A hash of a closed loop's structure and values (two studies of the same loop agree)."""
+    leaves, treedef = jax.tree_util.tree_flatten(system)
+    h = hashlib.sha256(str(treedef).encode())
+    for x in leaves:
+        a = np.asarray(x)
+        h.update(str((a.shape, a.dtype)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def specification(system, samples, n, seed, t_final, chunk_size, metric_names, values) -> dict:
+    """The study's JSON specification (what the store checks before it resumes)."""
+    h = hashlib.sha256()
+    for k in sorted(values):
+        h.update(k.encode())
+        h.update(np.ascontiguousarray(values[k]).tobytes())
+    return {
+        "n": int(n),
+        "seed": int(seed),
+        "t_final": float(t_final),
+        "chunk_size": int(chunk_size),
+        "names": list(samples),
+        "samplers": {
+            k: s.spec() if isinstance(s, Sampler) else "given" for k, s in samples.items()
+        },  # fmt: skip
+        "values_hash": h.hexdigest()[:16],
+        "system": system_hash(system)
+        if isinstance(system, ClosedLoop)
+        else getattr(system, "__qualname__", type(system).__name__),  # fmt: skip
+        "metrics": list(metric_names),
+    }
+
+
+def run(
+    system_or_make,
+    samples: dict,
+    t_final: float,
+    *,
+    n: int | None = None,
+    seed: int = 0,
+    keys=None,
+    metrics: dict | None = None,
+    chunk_size: int | None = None,
+    store=None,
+    progress: bool = True,
+    on_chunk: Callable | None = None,
+    executor=None,
+    devices=None,
+    layout: str = "auto",
+) -> Study:
+    r"""Run a Monte Carlo study and return its `Study`.
+
+    Arguments:
+        system_or_make: a `ClosedLoop` (the names of `samples` are its `parameters()`, set per
+            run with `replace`), or a function ``make(values) -> ClosedLoop`` of a dict of one
+            run's values (then the names are the function's own, unchecked).
+        samples: ``{name: sampler or per-run values}``: a `Sampler` (``uniform(0.5, 1.5)``, …,
+            drawn `n` times, or a `grid`), or an array of shape `(n, *shape)`.
+        t_final: the horizon (s).
+        n: the number of runs (None when given values or grids fix it).
+        seed: seeds the samplers (per name) and the noise keys (per run).
+        keys: one key per run instead (default: run i gets `fold_in(key(seed), i)`).
+        metrics: the user's metrics by name (`jaxmrac.sim.metrics`), recorded with `METRICS`.
+        chunk_size: runs per compiled call (default `default_chunk_size(n)`: at most 16384,
+            the chunks of equal size); with a `store`, the unit that is written and resumed.
+        store: a folder for the results (zarr through xarray, `open_store`); an existing store
+            of the same study resumes, skipping its finished chunks; one of another study is
+            refused.
+        progress: show a tqdm bar (runs/s, the fraction stopped so far).
+        on_chunk: called as ``on_chunk(index, lo, hi)`` after chunk `index` (runs `lo:hi`)
+            finished (and was written).
+        executor: a Dask `distributed.Client`: each chunk becomes a task that runs the
+            compiled runner on a worker (compiled once per worker process) and writes its
+            chunk to the `store`, which must be a folder every worker reaches (a shared
+            filesystem). A worker that dies loses nothing: its chunk is rescheduled, and a
+            chunk is recorded once. (`pip install "jaxmrac[cluster]"`.)
+        devices, layout: as for `jaxmrac.sim.compile_batch` (on a worker: its devices).
+
+    Returns:
+        The `Study` (read back from the store if there is one).
+    """
+    values, n = draw(system_or_make, samples, n, seed)
+    t_final = _validate.number("t_final", t_final, what="the horizon (s)")
+    if chunk_size is None:
+        chunk_size = default_chunk_size(n)
+    chunk_size = _validate.positive_int("chunk_size", chunk_size)
+    chunk_size = min(chunk_size, n)
+    user = {} if metrics is None else dict(metrics)
+    names = METRICS + tuple(k for k in user if k not in METRICS)
+    spec = specification(system_or_make, samples, n, seed, t_final, chunk_size, names, values)
+    st = None
+    if store is not None:
+        from ._store import open_store
+
+        st = open_store(store, spec, values, names)
+    if keys is None:
+        keys = run_keys(seed, n)
+    elif len(keys) != n:
+        raise ValueError(f"keys must hold one key per run ({n}), got {len(keys)}")
+    if isinstance(system_or_make, ClosedLoop):
+        make, shared = _Replace(tuple(samples)), system_or_make
+    elif callable(system_or_make):
+        make, shared = _Make(system_or_make), None
+    else:
+        raise ValueError(
+            "system_or_make must be a ClosedLoop or a function values -> ClosedLoop, got "
+            f"{type(system_or_make).__name__}"
+        )
+    n_chunks = math.ceil(n / chunk_size)
+    done = set() if st is None else st.done()
+    if executor is not None:
+        if st is None:
+            raise ValueError(
+                "executor= needs store= (a folder on a filesystem every worker can reach): the "
+                "workers write their chunks there"
+            )
+        job = dict(make=make, shared=shared, t_final=t_final, chunk_size=chunk_size,
+                   metrics=user or None, names=names, layout=layout, spec=spec,
+                   path=str(st.path))  # fmt: skip
+        todo = [c for c in range(n_chunks) if c not in done]
+        bar = _bar(progress, n, n - sum(min(chunk_size, n - c * chunk_size) for c in todo))
+        _run_on(executor, job, values, keys, todo, n, chunk_size, bar, on_chunk)
+        return st.read()
+    runner = BatchRunner(make, t_final, chunk_size, None, False, 1, False, user or None,
+                         devices, layout)  # fmt: skip
+    out = {k: np.full(n, np.nan) for k in names}
+    bar = _bar(progress, n, sum(min(chunk_size, n - c * chunk_size) for c in done))
+    n_stopped = 0
+    for c in range(n_chunks):
+        lo, hi = c * chunk_size, min(n, (c + 1) * chunk_size)
+        if c in done:
+            continue
+        params = {k: jnp.asarray(values[k][lo:hi]) for k in samples}
+        res = runner._call(shared, params, keys[lo:hi])
+        chunk = _metrics_of(res.metrics, names)
+        for k in names:
+            out[k][lo:hi] = chunk[k]
+        if st is not None:
+            st.write(c, lo, hi, chunk)
+        n_stopped += int(np.sum(chunk["status"] != int(Status.ok)))
+        if bar is not None:
+            bar.update(hi - lo)
+            bar.set_postfix(stopped=f"{n_stopped / max(bar.n, 1):.1%}")
+        if on_chunk is not None:
+            on_chunk(c, lo, hi)
+    if bar is not None:
+        bar.close()
+    if st is not None:
+        return st.read()
+    out["status"] = out["status"].astype(np.int32)
+    return Study(values, out, spec)
+
+
+MAX_CHUNK = 16384
+
+
+def default_chunk_size(n: int) -> int:
+    """Equal chunks of at most `MAX_CHUNK` runs, rounded up to a multiple of 128 (the device
+    chunks of two devices): a short last chunk would be padded to a whole one, and computed."""
+    k = math.ceil(n / MAX_CHUNK)
+    size = math.ceil(n / k)
+    return min(n, 128 * math.ceil(size / 128))
+
+
+def _metrics_of(m, names) -> dict:
+    got = {}
+    for k in names:
+        v = np.asarray(m[k])
+        got[k] = v.astype(np.int32) if k == "status" else v.astype(float)
+    return got
+
+
+def _bar(progress, n, initial):
+    if not progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=n, initial=initial, unit="run", desc="study", smoothing=0.1)
+
+
+@dataclasses.dataclass
+class Comparison:
+    """What `compare` returns: per arm, the fraction stopped (Wilson interval) and quantiles of
+    `metric` over its bounded runs; per pair against the first arm, the runs only one of the two
+    stopped and the paired difference of `metric` over the runs bounded in both."""
+
+    metric: str
+    arms: dict
+    paired: dict
+
+    def __str__(self):
+        lines = [f"paired comparison on {self.metric}:"]
+        for name, a in self.arms.items():
+            lo, hi = a["stopped_ci"]
+            lines.append(
+                f"  {name:28s} stopped {100 * a['stopped']:6.2f} % [{100 * lo:.2f}, "
+                f"{100 * hi:.2f}]  median {a['median']:.4g}  q95 {a['q95']:.4g}"
+            )
+        for name, p in self.paired.items():
+            lines.append(
+                f"  {name}: only it stopped {p['only_this_stopped']}, only the reference "
+                f"{p['only_reference_stopped']}; median paired difference "
+                f"{p['median_difference']:.4g} over {p['both_bounded']} runs bounded in both"
+            )
+        return "\n".join(lines)
+
+
+def compare(arms: dict, metric: str = "ise") -> Comparison:
+    """Compare arms (e.g. nominal, delay-line adaptive, a baseline) run on the **same**
+    samples and keys (same names, values, seed): run i of every arm saw the same uncertainty
+    and noise, so differences are paired. The first arm is the reference."""
+    if len(arms) < 2:
+        raise ValueError("compare needs at least two arms {name: Study}")
+    names = list(arms)
+    ref = arms[names[0]]
+    for k in names[1:]:
+        s = arms[k]
+        same = (
+            s.n == ref.n
+            and s.settings.get("seed") == ref.settings.get("seed")
+            and set(s.samples) == set(ref.samples)
+            and all(np.array_equal(s.samples[v], ref.samples[v]) for v in ref.samples)
+        )
+        if not same:
+            raise ValueError(
+                f"arm {k!r} was not run on the same samples and seed as {names[0]!r}: a paired "
+                "comparison needs both"
+            )
+        if metric not in s.metrics:
+            raise ValueError(f"metric {metric!r} is not in arm {k!r}: {sorted(s.metrics)}")
+    out, paired = {}, {}
+    for k in names:
+        s = arms[k]
+        n_stop = int(np.sum(~s.bounded))
+        v = np.asarray(s.metrics[metric], dtype=float)[s.bounded]
+        out[k] = dict(
+            stopped=n_stop / s.n, stopped_ci=wilson(n_stop, s.n),
+            median=float(np.median(v)) if v.size else float("nan"),
+            q95=float(np.quantile(v, 0.95)) if v.size else float("nan"),
+        )  # fmt: skip
+    for k in names[1:]:
+        s = arms[k]
+        both = s.bounded & ref.bounded
+        d = np.asarray(s.metrics[metric])[both] - np.asarray(ref.metrics[metric])[both]
+        paired[k] = dict(
+            only_this_stopped=int(np.sum(~s.bounded & ref.bounded)),
+            only_reference_stopped=int(np.sum(s.bounded & ~ref.bounded)),
+            both_bounded=int(np.sum(both)),
+            median_difference=float(np.median(d)) if d.size else float("nan"),
+        )
+    return Comparison(metric, out, paired)
+
+
+# --------------------------------------------------------------------------------------------
+# the Dask engine: one task per chunk
+# --------------------------------------------------------------------------------------------
+
+_WORKER_RUNNERS: dict = {}
+
+
+def _run_on(client, job, values, keys, todo, n, chunk_size, bar, on_chunk):
+    """Submit one task per chunk of `todo` to a `distributed.Client` and wait for them."""
+    import pickle
+
+    from distributed import as_completed
+
+    x64 = bool(jax.config.jax_enable_x64)
+    blob = pickle.dumps(job)
+    token = hashlib.sha256(blob).hexdigest()[:16]
+    typed = jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)
+    key_data = np.asarray(jax.random.key_data(keys) if typed else keys)
+    futures = []
+    for c in todo:
+        lo, hi = c * chunk_size, min(n, (c + 1) * chunk_size)
+        chunk_vals = {k: v[lo:hi] for k, v in values.items()}
+        futures.append(client.submit(_chunk_task, x64, token, blob, c, lo, hi, chunk_vals,
+                                     key_data[lo:hi], typed, pure=False, retries=3,
+                                     key=f"jaxmrac-{token}-chunk-{c}"))  # fmt: skip
+    n_stopped = 0
+    for fut in as_completed(futures):
+        c, lo, hi, stopped = fut.result()
+        n_stopped += stopped
+        if bar is not None:
+            bar.update(hi - lo)
+            bar.set_postfix(stopped=f"{n_stopped / max(bar.n, 1):.1%}")
+        if on_chunk is not None:
+            on_chunk(c, lo, hi)
+    if bar is not None:
+        bar.close()
+
+
+def _chunk_task(x64, token, blob, c, lo, hi, chunk_vals, key_data, typed):
+    """On a worker: run chunk `c` with this process's compiled runner, write it to the store
+    and record it. Returns `(c, lo, hi, number stopped)`."""
+    import pickle
+
+    if x64:
+        jax.config.update("jax_enable_x64", True)
+    job = _WORKER_RUNNERS.get(token)
+    if job is None:
+        job = pickle.loads(blob)
+        job["runner"] = BatchRunner(job["make"], job["t_final"], job["chunk_size"], None, False,
+                                    1, False, job["metrics"], None, job["layout"])  # fmt: skip
+        _WORKER_RUNNERS[token] = job
+    from pathlib import Path
+
+    from ._store import Store
+
+    params = {k: jnp.asarray(v) for k, v in chunk_vals.items()}
+    keys = jnp.asarray(key_data)
+    keys = jax.random.wrap_key_data(keys) if typed else keys
+    res = job["runner"]._call(job["shared"], params, keys)
+    chunk = _metrics_of(res.metrics, job["names"])
+    Store(Path(job["path"]), job["spec"]).write(c, lo, hi, chunk)
+    return c, lo, hi, int(np.sum(chunk["status"] != int(Status.ok)))

@@ -1,0 +1,195 @@
+r"""Plots of Monte Carlo studies: robustness maps, CDFs, histograms and scatter plots.
+
+Every function draws on a matplotlib `Axes` (a new `matplotlib.figure.Figure` if none is
+given; nothing here imports `pyplot` or switches a backend) and returns the axes; `save`
+writes PNG, PDF or SVG by the file's suffix.
+
+**Stopped runs are never shown unmarked.** A run stopped by the divergence check has metrics
+truncated at its stop (`jaxmrac.sim.Metrics`): a map coloured by a metric draws stopped runs
+as crosses coloured by cause, a CDF counts them as $+\infty$ (the curve ends below 1, at the
+bounded fraction), a histogram leaves them out and says how many in its legend, a scatter puts
+them in a strip above the axes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+#: one colour per `Status` code (ok, error_bound, non_finite, state_bound, non_finite_input)
+STATUS_COLORS = ("#4c9a2a", "#d1495b", "#7b2cbf", "#edae49", "#555555")
+
+
+def _axes(ax, figsize=(6.5, 4.5)):
+    if ax is not None:
+        return ax
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig.subplots()
+
+
+def _status_names():
+    from .sim.status import Status
+
+    return [s.name for s in Status]
+
+
+def save(ax_or_fig, path, dpi: int = 150) -> Path:
+    """Save the figure of `ax_or_fig` to `path` (format from the suffix: .png, .pdf, .svg)."""
+    path = Path(path)
+    if path.suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise ValueError(f"path must end in .png, .pdf or .svg, got {path.name!r}")
+    fig = getattr(ax_or_fig, "figure", ax_or_fig)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", label="",
+                   log_x=False, log_y=False, cmap="viridis", vmin=None, vmax=None):  # fmt: skip
+    r"""A map of `value` over two sampled quantities.
+
+    On a grid (`x`, `y` 1-D of lengths `nx`, `ny` and `value` of shape `(nx, ny)`) it is a
+    `pcolormesh`; on scattered samples (`x`, `y`, `value` of one length) a scatter. With
+    `status` (`Status` codes of the same shape), stopped runs are drawn as crosses coloured by
+    cause instead of by their (truncated) value; ``value=None`` colours every run by status.
+    """
+    ax = _axes(ax)
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    names = _status_names()
+    gridded = value is not None and np.ndim(value) == 2
+    if value is None:
+        st = np.asarray(status)
+        for code in np.unique(st):
+            sel = st == code
+            ax.scatter(x[sel], y[sel], s=14, color=STATUS_COLORS[code % len(STATUS_COLORS)],
+                       label=names[code] if code < len(names) else str(code))  # fmt: skip
+        ax.legend(fontsize=8, title="status")
+    elif gridded:
+        v = np.array(value, dtype=float)
+        if status is not None:
+            v[np.asarray(status) != 0] = np.nan
+        im = ax.pcolormesh(x, y, v.T, shading="nearest", cmap=cmap, vmin=vmin, vmax=vmax)
+        ax.figure.colorbar(im, ax=ax, label=label)
+        if status is not None:
+            st = np.asarray(status)
+            X, Y = np.meshgrid(x, y, indexing="ij")
+            _stopped_crosses(ax, X.ravel(), Y.ravel(), st.ravel(), names)
+    else:
+        v = np.asarray(value, dtype=float)
+        ok = np.ones(v.shape, bool) if status is None else np.asarray(status) == 0
+        sc = ax.scatter(x[ok], y[ok], c=v[ok], s=14, cmap=cmap, vmin=vmin, vmax=vmax)
+        ax.figure.colorbar(sc, ax=ax, label=label)
+        if status is not None:
+            _stopped_crosses(ax, x, y, np.asarray(status), names)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if log_x:
+        ax.set_xscale("log")
+    if log_y:
+        ax.set_yscale("log")
+    return ax
+
+
+def _stopped_crosses(ax, x, y, st, names):
+    for code in np.unique(st[st != 0]):
+        sel = st == code
+        ax.scatter(x[sel], y[sel], marker="x", s=18, lw=1,
+                   color=STATUS_COLORS[code % len(STATUS_COLORS)],
+                   label=f"stopped: {names[code]}")  # fmt: skip
+    if np.any(st != 0):
+        ax.legend(fontsize=8, loc="best")
+
+
+def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_index=None,
+              ax=None, **kw):  # fmt: skip
+    """`robustness_map` of a study over two of its sampled names (`x_index`: the entry of a
+    name with entries, e.g. 0 for λ₁), coloured by ``"status"`` or by a metric. A grid study
+    (`jaxmrac.montecarlo.grid` over both names) draws a mesh, any other a scatter."""
+    xv, yv = _entry(study, x, x_index), _entry(study, y, y_index)
+    st = study.metrics["status"]
+    xl = x if x_index is None else f"{x}[{x_index}]"
+    yl = y if y_index is None else f"{y}[{y_index}]"
+    if color == "status":
+        return robustness_map(xv, yv, None, status=st, ax=ax, xlabel=xl, ylabel=yl, **kw)
+    if color not in study.metrics:
+        raise ValueError(
+            f"color must be 'status' or a metric of the study: {sorted(study.metrics)}"
+        )
+    v = np.asarray(study.metrics[color], float)
+    ux, uy = np.unique(xv), np.unique(yv)
+    if ux.size * uy.size == study.n and study.n > 1:  # a full factorial: draw it as a mesh
+        ix, iy = np.searchsorted(ux, xv), np.searchsorted(uy, yv)
+        V, S = np.full((ux.size, uy.size), np.nan), np.zeros((ux.size, uy.size), int)
+        V[ix, iy], S[ix, iy] = v, st
+        return robustness_map(ux, uy, V, status=S, ax=ax, xlabel=xl, ylabel=yl, label=color,
+                              **kw)  # fmt: skip
+    return robustness_map(xv, yv, v, status=st, ax=ax, xlabel=xl, ylabel=yl, label=color, **kw)
+
+
+def _entry(study, name, index):
+    if name not in study.samples:
+        raise ValueError(f"{name!r} is not a sampled name of the study: {sorted(study.samples)}")
+    v = np.asarray(study.samples[name])
+    if v.ndim > 1:
+        if index is None:
+            raise ValueError(f"{name!r} has entries {v.shape[1:]}: pass its index")
+        v = v.reshape(v.shape[0], -1)[:, index]
+    return v
+
+
+def _arms(arms):
+    return arms if isinstance(arms, dict) else {"study": arms}
+
+
+def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False):
+    """Empirical CDFs of `metric`, one per arm (``{name: Study}`` or one `Study`); stopped runs
+    count as +inf, so each curve ends at its arm's bounded fraction."""
+    ax = _axes(ax)
+    for name, s in _arms(arms).items():
+        v = np.sort(np.asarray(s.metrics[metric], float)[s.bounded])
+        k = int(np.sum(~s.bounded))
+        ax.step(v, np.arange(1, v.size + 1) / s.n, where="post",
+                label=f"{name} ({k} of {s.n} stopped)")  # fmt: skip
+    ax.set_xlabel(metric)
+    ax.set_ylabel("fraction of runs")
+    ax.set_ylim(0, 1.02)
+    if log_x:
+        ax.set_xscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def histogram(arms, metric: str = "ise", bins=40, ax=None):
+    """Histograms of `metric` over each arm's bounded runs (the stopped ones are counted in the
+    legend, not drawn)."""
+    ax = _axes(ax)
+    for name, s in _arms(arms).items():
+        v = np.asarray(s.metrics[metric], float)[s.bounded]
+        k = int(np.sum(~s.bounded))
+        ax.hist(v, bins=bins, alpha=0.6, label=f"{name} ({k} stopped, not shown)")
+    ax.set_xlabel(metric)
+    ax.set_ylabel("runs")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def scatter(study, x: str, metric: str = "ise", *, x_index=None, ax=None):
+    """`metric` against a sampled name; stopped runs as crosses in a strip above the bounded
+    runs' range, coloured by cause."""
+    ax = _axes(ax)
+    xv = _entry(study, x, x_index)
+    v = np.asarray(study.metrics[metric], float)
+    ok = study.bounded
+    ax.scatter(xv[ok], v[ok], s=10, label="bounded")
+    if np.any(~ok):
+        top = np.nanmax(v[ok]) * 1.1 if np.any(ok) else 1.0
+        st = study.metrics["status"]
+        _stopped_crosses(ax, xv[~ok], np.full(int(np.sum(~ok)), top), st[~ok], _status_names())
+    ax.set_xlabel(x if x_index is None else f"{x}[{x_index}]")
+    ax.set_ylabel(metric)
+    ax.grid(True, alpha=0.3)
+    return ax

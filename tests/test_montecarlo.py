@@ -1,0 +1,307 @@
+"""Monte Carlo studies (`jaxmrac.montecarlo`): samplers against their definitions, a study
+against `simulate_batch` with the same values and keys, chunking, the store (resume, refusal,
+a SIGKILL mid-way), summaries against closed forms, and bad input."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmrac as jm
+from jaxmrac import montecarlo as mc
+
+T = 3.0
+
+
+@pytest.fixture(scope="module")
+def wr():
+    return jm.scenarios.wing_rock(mu=85.0)
+
+
+SAMPLES = {"d0": mc.uniform(0.7, 1.3), "gamma": mc.loguniform(200.0, 2000.0)}
+
+
+# ------------------------------------------------------------------------------ samplers
+
+
+def test_samplers_are_seeded_per_name_and_within_their_definitions():
+    rng = lambda name: mc._samplers.name_rng(7, name)  # noqa: E731
+    u = mc.uniform([0.5, 1.0, 2.0], 3.0).draw(4000, (3,), rng("Lambda"))
+    assert u.shape == (4000, 3) and np.all(u >= [0.5, 1.0, 2.0]) and np.all(u <= 3.0)
+    np.testing.assert_array_equal(u, mc.uniform([0.5, 1.0, 2.0], 3.0).draw(4000, (3,),
+                                                                         rng("Lambda")))  # fmt: skip
+    assert not np.array_equal(u, mc.uniform([0.5, 1.0, 2.0], 3.0).draw(4000, (3,), rng("x")))
+    lg = mc.loguniform(1.0, 100.0).draw(20000, (), rng("g"))
+    assert abs(np.mean(np.log10(lg)) - 1.0) < 0.02  # uniform in log10 over [0, 2]
+    tn = mc.truncnormal(1.0, 0.5, 0.2, 1.5).draw(20000, (), rng("t"))
+    assert tn.min() >= 0.2 and tn.max() <= 1.5
+    import scipy.stats
+
+    want = scipy.stats.truncnorm.mean((0.2 - 1) / 0.5, (1.5 - 1) / 0.5, loc=1.0, scale=0.5)
+    assert abs(tn.mean() - want) < 0.01
+    nm = mc.normal(2.0, 3.0).draw(20000, (), rng("n"))
+    assert abs(nm.mean() - 2.0) < 0.1 and abs(nm.std() - 3.0) < 0.1
+    # Latin hypercube: each of n strata of each entry holds exactly one run
+    lh = mc.latin_hypercube(0.0, 1.0).draw(50, (2,), rng("l"))
+    for j in range(2):
+        assert sorted(np.floor(lh[:, j] * 50).astype(int).tolist()) == list(range(50))
+    sb = mc.sobol([0.0, 10.0], [1.0, 20.0]).draw(64, (2,), rng("s"))
+    assert np.all(sb[:, 0] < 1) and np.all((sb[:, 1] >= 10) & (sb[:, 1] < 20))
+    for j, lo in enumerate((0.0, 10.0)):  # balanced: 64 points put 8 in each eighth
+        w = (1.0, 10.0)[j]
+        assert np.all(np.bincount(((sb[:, j] - lo) / w * 8).astype(int), minlength=8) == 8)
+
+
+def test_grids_make_a_full_factorial_and_adding_a_name_leaves_the_others(wr):
+    mus, ds = [60.0, 80.0, 100.0], [0.8, 1.2]
+    vals, n = mc._study.draw(wr, {"mu": mc.grid(mus), "d0": mc.grid(ds)}, None, 0)
+    assert n == 6
+    assert vals["mu"].tolist() == [60, 60, 80, 80, 100, 100]  # first name slowest
+    assert vals["d0"].tolist() == [0.8, 1.2] * 3
+    a, _ = mc._study.draw(wr, {"d0": mc.uniform(0.5, 1.5)}, 10, 3)
+    b, _ = mc._study.draw(wr, {"d0": mc.uniform(0.5, 1.5), "gamma": mc.uniform(1, 2)}, 10, 3)
+    np.testing.assert_array_equal(a["d0"], b["d0"])
+
+
+# ------------------------------------------------------------------------------ running
+
+
+def test_study_equals_simulate_batch_with_the_same_values_and_keys(wr):
+    study = mc.run(wr, SAMPLES, T, n=40, seed=5, chunk_size=16, progress=False)
+    vals = study.samples
+    make = lambda p: wr.replace(d0=p["d0"], gamma=p["gamma"])  # noqa: E731
+    res = jm.simulate_batch(make, T, mc.run_keys(5, 40),
+                            params={k: jnp.asarray(v) for k, v in vals.items()})  # fmt: skip
+    # (chunks of 16 and one batch of 40 are different compiled programs: equal to round-off)
+    for k in ("ise", "max_abs_error", "max_abs_u", "control_rate_rms", "t_diverged"):
+        np.testing.assert_allclose(study.metrics[k], np.asarray(res.metrics[k]), rtol=1e-13,
+                                   atol=0, err_msg=k)  # fmt: skip
+    np.testing.assert_array_equal(study.metrics["status"], np.asarray(res.metrics.status))
+    # the chunking does not change a run (per-run keys, padded chunks)
+    other = mc.run(wr, SAMPLES, T, n=40, seed=5, chunk_size=40, progress=False)
+    for k in study.metrics:
+        np.testing.assert_allclose(study.metrics[k], other.metrics[k], rtol=1e-13, atol=0,
+                                   err_msg=k)  # fmt: skip
+    # the function form gives the same numbers
+    fn = mc.run(make, {k: vals[k] for k in vals}, T, seed=5, chunk_size=16, progress=False)
+    np.testing.assert_array_equal(fn.metrics["ise"], study.metrics["ise"])
+
+
+def test_user_metrics_and_tables(wr):
+    hp = jm.sim.metrics.MaxAbs("u_ad")
+    study = mc.run(wr, {"Lambda": mc.uniform(0.6, 1.4)}, T, n=12, metrics={"uad": hp},
+                   progress=False)  # fmt: skip
+    assert study.metrics["uad"].shape == (12,) and np.all(study.metrics["uad"] > 0)
+    ds = study.to_xarray()
+    assert ds.sizes["run"] == 12 and set(mc.METRICS) <= set(ds.data_vars)
+    assert json.loads(ds.attrs["jaxmrac_study"])["n"] == 12
+    df = study.to_pandas()
+    assert len(df) == 12 and set(df["status"]) <= {s.name for s in jm.sim.Status}
+
+
+def test_summary_against_closed_forms(wr):
+    study = mc.run(wr, {"d0": mc.uniform(0.5, 1.5)}, 8.0, n=60, seed=1, progress=False)
+    s = study.summary(quantiles=(0.5,))
+    st = study.metrics["status"]
+    k = int(np.sum(st != 0))
+    assert 0 < k < 60  # some runs stop (d0 far below 1), some do not
+    assert s.stopped["any"][0] == k
+    # Wilson: against the closed form of the 95 % score interval
+    z = 1.959964
+    p = k / 60
+    c = (p + z * z / 120) / (1 + z * z / 60)
+    h = z * math.sqrt(p * (1 - p) / 60 + z * z / (4 * 3600)) / (1 + z * z / 60)
+    assert s.stopped["any"][2] == pytest.approx((c - h, c + h), rel=1e-12)
+    assert mc.wilson(0, 10)[1] == pytest.approx(z * z / (10 + z * z), rel=1e-6)
+    # the quantiles see the bounded runs only
+    ok = st == 0
+    assert s.quantiles["ise"][0.5] == pytest.approx(np.median(study.metrics["ise"][ok]))
+    assert all(study.metrics["status"][i] == 0 for i, _, _ in s.worst)
+    assert "stopped (any)" in str(s)
+
+
+# ------------------------------------------------------------------------------ the store
+
+
+def test_store_resumes_refuses_another_study_and_reads_back(wr, tmp_path):
+    path = tmp_path / "study"
+    seen = []
+    a = mc.run(wr, SAMPLES, T, n=40, chunk_size=16, store=path, progress=False,
+               on_chunk=lambda c, lo, hi: seen.append(c))  # fmt: skip
+    assert seen == [0, 1, 2]
+    again = []
+    b = mc.run(wr, SAMPLES, T, n=40, chunk_size=16, store=path, progress=False,
+               on_chunk=lambda c, lo, hi: again.append(c))  # fmt: skip
+    assert again == []  # every chunk was done: nothing runs
+    for k in a.metrics:
+        np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
+    c = mc.open_study(path)
+    np.testing.assert_array_equal(c.samples["d0"], a.samples["d0"])
+    with pytest.raises(ValueError, match=r"holds a different study \(it differs in .*n"):
+        mc.run(wr, SAMPLES, T, n=48, chunk_size=16, store=path, progress=False)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="is a file"):
+        mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "file", progress=False)
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("x")
+    with pytest.raises(ValueError, match="holds something else"):
+        mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "other", progress=False)
+
+
+KILLED = textwrap.dedent(
+    """
+    import sys, time, jax
+    jax.config.update("jax_enable_x64", True)
+    import jaxmrac as jm
+    from jaxmrac import montecarlo as mc
+    wr = jm.scenarios.wing_rock(mu=85.0)
+    slow = sys.argv[2] == "slow"
+    mc.run(wr, {"d0": mc.uniform(0.7, 1.3), "gamma": mc.loguniform(200.0, 2000.0)}, 3.0,
+           n=160, seed=2, chunk_size=16, store=sys.argv[1], progress=False,
+           on_chunk=lambda c, lo, hi: (print("chunk", c, flush=True),
+                                       time.sleep(0.4 if slow else 0)))
+    """
+)
+
+
+def test_a_study_killed_mid_way_resumes_to_the_uninterrupted_result(wr, tmp_path):
+    script = tmp_path / "study.py"
+    script.write_text(KILLED)
+    path = tmp_path / "killed"
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    p = subprocess.Popen([sys.executable, str(script), str(path), "slow"], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        if len(mc._store.done_chunks(path)) >= 3:
+            break
+        time.sleep(0.05)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    done = sorted(mc._store.done_chunks(path))
+    assert 3 <= len(done) < 10, done  # killed mid-way
+    part = mc.open_study(path)
+    written = np.zeros(160, bool)
+    for c in done:
+        written[16 * c : 16 * (c + 1)] = True
+    assert np.all(part.metrics["status"][written] >= 0)  # recorded chunks are complete
+    out = subprocess.run([sys.executable, str(script), str(path), "fast"], env=env,
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    resumed_chunks = [int(line.split()[1]) for line in out.stdout.split("\n") if line]
+    assert set(resumed_chunks) == set(range(10)) - set(done)  # only the missing ones ran
+    resumed = mc.open_study(path)
+    whole = mc.run(wr, {"d0": mc.uniform(0.7, 1.3), "gamma": mc.loguniform(200.0, 2000.0)},
+                   3.0, n=160, seed=2, chunk_size=16, progress=False)  # fmt: skip
+    for k in whole.metrics:
+        np.testing.assert_array_equal(resumed.metrics[k], whole.metrics[k], err_msg=k)
+    for k in whole.samples:
+        np.testing.assert_array_equal(resumed.samples[k], whole.samples[k])
+
+
+# ------------------------------------------------------------------------------ bad input
+
+
+def test_bad_input_is_a_clear_error_before_anything_runs(wr):
+    sc = jm.scenarios.spacecraft(4)
+    with pytest.raises(ValueError, match=r"samples\['Lambda'\] must be a finite number > 0"):
+        mc.run(sc, {"Lambda": mc.uniform(-0.5, 1.5)}, T, n=50, progress=False)
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['lambda'\]; this system has"):
+        mc.run(wr, {"lambda": mc.uniform(0.5, 1.5)}, T, n=4, progress=False)
+    with pytest.raises(ValueError, match="has 3 runs, the study has n=4"):
+        mc.run(wr, {"d0": mc.uniform(0.5, 1.5), "gamma": np.ones(3)}, T, n=4, progress=False)
+    with pytest.raises(ValueError, match="chunk_size"):
+        mc.run(wr, SAMPLES, T, n=4, chunk_size=0, progress=False)
+    with pytest.raises(ValueError, match="samples must be a non-empty dict"):
+        mc.run(wr, {}, T, n=4, progress=False)
+    with pytest.raises(ValueError, match="n is needed"):
+        mc.run(wr, SAMPLES, T, progress=False)
+    with pytest.raises(ValueError, match="n must be"):
+        mc.run(wr, SAMPLES, T, n=0, progress=False)
+    with pytest.raises(ValueError, match=r"must have shape \(n, \*\(3,\)\)"):
+        mc.run(sc, {"Lambda": np.ones(5)}, T, progress=False)
+    with pytest.raises(ValueError, match="low must not exceed high"):
+        mc.uniform(2.0, 1.0)
+    with pytest.raises(ValueError, match="low"):
+        mc.loguniform(0.0, 1.0)
+    with pytest.raises(ValueError, match="full factorial of 3 runs"):
+        mc.run(wr, {"mu": mc.grid([60.0, 70.0, 80.0])}, T, n=4, progress=False)
+
+
+# ------------------------------------------------------------------------------ plots, CLI
+
+
+def test_plots_mark_the_stopped_runs_and_save_every_format(wr, tmp_path):
+    from jaxmrac import plotting
+
+    study = mc.run(wr, {"d0": mc.grid([0.5, 0.8, 1.0, 1.2]), "gamma": mc.grid([300.0, 1000.0])},
+                   8.0, progress=False)  # fmt: skip
+    k = int(np.sum(~study.bounded))
+    assert 0 < k < study.n
+    ax = plotting.study_map(study, "d0", "gamma", "ise")
+    crosses = sum(len(c.get_offsets()) for c in ax.collections[1:])
+    assert crosses == k  # every stopped run drawn as a cross, none by its truncated ISE
+    mesh = np.ma.masked_invalid(ax.collections[0].get_array())
+    assert int(np.sum(~np.ma.getmaskarray(mesh))) == study.n - k
+    ax = plotting.cdf({"a": study}, "ise")
+    y = ax.lines[0].get_ydata()
+    assert y[-1] == pytest.approx((study.n - k) / study.n)  # ends at the bounded fraction
+    ax = plotting.histogram(study, "ise")
+    assert f"{k} stopped, not shown" in ax.get_legend().get_texts()[0].get_text()
+    plotting.scatter(study, "d0", "ise")
+    plotting.study_map(study, "d0", "gamma")  # by status
+    for suffix in ("png", "pdf", "svg"):
+        p = plotting.save(ax, tmp_path / f"h.{suffix}")
+        assert p.stat().st_size > 1000
+    with pytest.raises(ValueError, match="must end in .png, .pdf or .svg"):
+        plotting.save(ax, tmp_path / "h.jpg")
+    with pytest.raises(ValueError, match="not a sampled name"):
+        plotting.study_map(study, "mu", "gamma")
+
+
+def test_paired_comparison_needs_the_same_samples(wr):
+    a = mc.run(wr, SAMPLES, T, n=16, seed=1, progress=False)
+    b = mc.run(wr.replace(mu=60.0), SAMPLES, T, n=16, seed=1, progress=False)
+    c = mc.compare({"mu 85": a, "mu 60": b})
+    both = a.bounded & b.bounded
+    d = b.metrics["ise"][both] - a.metrics["ise"][both]
+    assert c.paired["mu 60"]["median_difference"] == pytest.approx(np.median(d))
+    assert c.paired["mu 60"]["both_bounded"] == int(both.sum())
+    other = mc.run(wr, SAMPLES, T, n=16, seed=2, progress=False)
+    with pytest.raises(ValueError, match="not run on the same samples and seed"):
+        mc.compare({"a": a, "b": other})
+
+
+def test_cli_runs_a_study_and_prints_its_summary(tmp_path, capsys):
+    from jaxmrac import cli
+
+    store = tmp_path / "cli_study"
+    rc = cli.main(["montecarlo", "wing_rock", "--set", "mu=85.0", "--n", "24", "--sample",
+                   "d0=uniform(0.7, 1.3)", "--t-final", "2", "--store", str(store),
+                   "--no-progress", "--no-cache", "--chunk-size", "8"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert rc == 0 and "24 runs" in out and "stopped (any)" in out
+    assert mc.open_study(store).n == 24
+    assert cli.main(["montecarlo", "wing_rock", "--n", "4", "--sample", "d0=exp(1)"]) == 2
+    assert "unknown sampler 'exp'" in capsys.readouterr().err
+    assert cli.main(["montecarlo", "wing_rock", "--n", "4", "--sample", "lam=uniform(1, 2)",
+                     "--no-progress", "--no-cache"]) == 2  # fmt: skip
+    assert "unknown parameter(s) ['lam']" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_example_maps(tmp_path):
+    from jaxmrac.figures import montecarlo_maps
+
+    r = montecarlo_maps.reproduce_maps(tmp_path)
+    assert len(r.paths) == 4 and all(p.stat().st_size > 10_000 for p in r.paths)
+    frac = {c.name: c.value for c in r.claims}
+    assert 0.2 < frac["wing rock, mu x b-scale: fraction of the grid stopped"] < 0.9
