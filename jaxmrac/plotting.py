@@ -8,7 +8,8 @@ writes PNG, PDF or SVG by the file's suffix.
 truncated at its stop (`jaxmrac.sim.Metrics`): a map coloured by a metric draws stopped runs
 as crosses coloured by cause, a CDF counts them as $+\infty$ (the curve ends below 1, at the
 bounded fraction), a histogram leaves them out and says how many in its legend, a scatter puts
-them in a strip above the axes.
+them in a strip above the axes. Runs that have not run yet (status −1, a study read from its
+store before it finished) are left out everywhere.
 """
 
 from __future__ import annotations
@@ -113,14 +114,19 @@ def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_i
     xl = x if x_index is None else f"{x}[{x_index}]"
     yl = y if y_index is None else f"{y}[{y_index}]"
     if color == "status":
-        return robustness_map(xv, yv, None, status=st, ax=ax, xlabel=xl, ylabel=yl, **kw)
+        r = study.ran
+        return robustness_map(xv[r], yv[r], None, status=st[r], ax=ax, xlabel=xl, ylabel=yl,
+                              **kw)  # fmt: skip
     if color not in study.metrics:
         raise ValueError(
             f"color must be 'status' or a metric of the study: {sorted(study.metrics)}"
         )
-    v = np.asarray(study.metrics[color], float)
+    ran = study.ran
+    xv, yv, st = xv[ran], yv[ran], st[ran]
+    v = np.asarray(study.metrics[color], float)[ran]
     ux, uy = np.unique(xv), np.unique(yv)
-    if ux.size * uy.size == study.n and study.n > 1:  # a full factorial: draw it as a mesh
+    pairs = np.unique(np.stack([xv, yv], axis=1), axis=0).shape[0]
+    if ux.size * uy.size == xv.size == pairs and xv.size > 1:  # a full factorial: a mesh
         ix, iy = np.searchsorted(ux, xv), np.searchsorted(uy, yv)
         V, S = np.full((ux.size, uy.size), np.nan), np.zeros((ux.size, uy.size), int)
         V[ix, iy], S[ix, iy] = v, st
@@ -150,9 +156,10 @@ def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False):
     ax = _axes(ax)
     for name, s in _arms(arms).items():
         v = np.sort(np.asarray(s.metrics[metric], float)[s.bounded])
-        k = int(np.sum(~s.bounded))
-        ax.step(v, np.arange(1, v.size + 1) / s.n, where="post",
-                label=f"{name} ({k} of {s.n} stopped)")  # fmt: skip
+        n = int(np.sum(s.ran))
+        k = n - v.size
+        ax.step(v, np.arange(1, v.size + 1) / n, where="post",
+                label=f"{name} ({k} of {n} stopped)")  # fmt: skip
     ax.set_xlabel(metric)
     ax.set_ylabel("fraction of runs")
     ax.set_ylim(0, 1.02)
@@ -169,7 +176,7 @@ def histogram(arms, metric: str = "ise", bins=40, ax=None):
     ax = _axes(ax)
     for name, s in _arms(arms).items():
         v = np.asarray(s.metrics[metric], float)[s.bounded]
-        k = int(np.sum(~s.bounded))
+        k = int(np.sum(s.ran)) - v.size
         ax.hist(v, bins=bins, alpha=0.6, label=f"{name} ({k} stopped, not shown)")
     ax.set_xlabel(metric)
     ax.set_ylabel("runs")
@@ -183,12 +190,18 @@ def scatter(study, x: str, metric: str = "ise", *, x_index=None, ax=None):
     ax = _axes(ax)
     xv = _entry(study, x, x_index)
     v = np.asarray(study.metrics[metric], float)
-    ok = study.bounded
+    ok, stopped = study.bounded, study.ran & ~study.bounded
     ax.scatter(xv[ok], v[ok], s=10, label="bounded")
-    if np.any(~ok):
-        top = np.nanmax(v[ok]) * 1.1 if np.any(ok) else 1.0
+    if np.any(stopped):  # in a strip just above the axes (x in data, y in axes coordinates)
         st = study.metrics["status"]
-        _stopped_crosses(ax, xv[~ok], np.full(int(np.sum(~ok)), top), st[~ok], _status_names())
+        names = _status_names()
+        for code in np.unique(st[stopped]):
+            sel = stopped & (st == code)
+            ax.scatter(xv[sel], np.full(int(sel.sum()), 1.03), marker="x", s=18, lw=1,
+                       color=STATUS_COLORS[code % len(STATUS_COLORS)],
+                       transform=ax.get_xaxis_transform(), clip_on=False,
+                       label=f"stopped: {names[code]}")  # fmt: skip
+        ax.legend(fontsize=8, loc="best")
     ax.set_xlabel(x if x_index is None else f"{x}[{x_index}]")
     ax.set_ylabel(metric)
     ax.grid(True, alpha=0.3)

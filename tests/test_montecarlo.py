@@ -276,7 +276,7 @@ def test_paired_comparison_needs_the_same_samples(wr):
     assert c.paired["mu 60"]["median_difference"] == pytest.approx(np.median(d))
     assert c.paired["mu 60"]["both_bounded"] == int(both.sum())
     other = mc.run(wr, SAMPLES, T, n=16, seed=2, progress=False)
-    with pytest.raises(ValueError, match="not run on the same samples and seed"):
+    with pytest.raises(ValueError, match="not run on the same samples, seed"):
         mc.compare({"a": a, "b": other})
 
 
@@ -305,3 +305,72 @@ def test_example_maps(tmp_path):
     assert len(r.paths) == 4 and all(p.stat().st_size > 10_000 for p in r.paths)
     frac = {c.name: c.value for c in r.claims}
     assert 0.2 < frac["wing rock, mu x b-scale: fraction of the grid stopped"] < 0.9
+
+
+def test_quasi_random_designs_are_joint_over_names(wr):
+    """Two Sobol names fill their square evenly (drawn one name at a time, each name's
+    sequence would start alike and the pairs would be correlated)."""
+    vals, _ = mc._study.draw(wr, {"d0": mc.sobol(0.0, 1.0), "gamma": mc.sobol(0.0, 1.0)}, 256, 0)
+    cells = np.floor(vals["d0"] * 4).astype(int) * 4 + np.floor(vals["gamma"] * 4).astype(int)
+    assert np.all(np.bincount(cells, minlength=16) == 16)
+    assert abs(np.corrcoef(vals["d0"], vals["gamma"])[0, 1]) < 0.05
+    lh, _ = mc._study.draw(wr, {"d0": mc.latin_hypercube(0, 1), "mu": mc.latin_hypercube(0, 1)},
+                           40, 0)  # fmt: skip
+    for k in ("d0", "mu"):
+        assert sorted(np.floor(lh[k] * 40).astype(int).tolist()) == list(range(40))
+
+
+def test_a_partial_store_counts_the_runs_not_yet_run_apart(wr, tmp_path):
+    path = tmp_path / "partial"
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_first(c, lo, hi):
+        raise Stop
+
+    with pytest.raises(Stop):
+        mc.run(wr, SAMPLES, T, n=32, chunk_size=16, store=path, progress=False,
+               on_chunk=stop_after_first)  # fmt: skip
+    part = mc.open_study(path)
+    assert not part.complete and int(part.ran.sum()) == 16
+    s = part.summary()
+    assert s.n == 16 and s.not_run == 16 and "not run yet" in str(s)
+    assert (part.to_pandas()["status"] == "not_run").sum() == 16
+    from jaxmrac import plotting
+
+    ax = plotting.cdf(part, "ise")
+    k = int(np.sum(part.ran & ~part.bounded))
+    assert ax.lines[0].get_ydata()[-1] == pytest.approx((16 - k) / 16)
+
+
+class _Scale:
+    def __init__(self, base, s):
+        self.base, self.s = base, s
+
+    def __call__(self, v):
+        return self.base.replace(d0=v["d0"] * self.s)
+
+
+def test_the_specification_tells_make_functions_apart(wr, tmp_path):
+    vals = {"d0": np.linspace(0.8, 1.2, 8)}
+    mc.run(_Scale(wr, 1.0), vals, T, store=tmp_path / "a", progress=False)
+    with pytest.raises(ValueError, match=r"holds a different study \(it differs in \['system'\]"):
+        mc.run(_Scale(wr, 1.1), vals, T, store=tmp_path / "a", progress=False)
+    lam = lambda v: wr.replace(d0=v["d0"])  # noqa: E731
+    with pytest.raises(ValueError, match="cannot be pickled"):
+        mc.run(lam, vals, T, store=tmp_path / "b", progress=False)
+    s = mc.run(lam, vals, T, store=tmp_path / "b", study_id="d0 line", progress=False)
+    assert s.settings["study_id"] == "d0 line"
+
+
+def test_more_bad_input(wr):
+    with pytest.raises(ValueError, match="seed must be a nonnegative integer"):
+        mc.run(wr, SAMPLES, T, n=4, seed=-1, progress=False)
+    with pytest.raises(ValueError, match="low must be below high"):
+        mc.truncnormal(1.0, 0.1, 1.0, 1.0)
+    sc = jm.scenarios.spacecraft(4)
+    with pytest.raises(ValueError, match=r"do not fit the parameter's shape \(3,\)"):
+        mc.run(sc, {"Lambda": mc.grid(np.ones((2, 2)))}, T, progress=False)
+    with pytest.raises(ValueError, match="keys must hold one key per run"):
+        mc.run(wr, SAMPLES, T, n=4, keys=mc.run_keys(0, 3), progress=False)

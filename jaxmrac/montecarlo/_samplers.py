@@ -9,6 +9,11 @@ study's `seed` and the name (`name_rng`), so adding a name does not change the o
 
 `grid` is the one sampler that sets the number of runs: all grid names of a study form their
 full factorial (``grid(mus) × grid(kappas)`` runs, the first name slowest), for robustness maps.
+
+`latin_hypercube` and `sobol` are designs over *all* the names that use them: the study draws
+one design of dimension Σ (entries of those names) (`joint_design`) and gives each name its
+columns, so that two Sobol names fill their square evenly (drawn name by name, each name's
+Sobol sequence would start alike and the pairs would be strongly correlated).
 """
 
 from __future__ import annotations
@@ -109,7 +114,7 @@ class truncnormal(Sampler):
 
     def __post_init__(self):
         _validate.check("std", np.asarray(self.std, dtype=float))
-        _ordered(self.low, self.high)
+        _ordered(self.low, self.high, strict=True)
 
     def draw(self, n, shape, rng):
         import scipy.stats
@@ -132,13 +137,18 @@ class latin_hypercube(Sampler):
     def __post_init__(self):
         _ordered(self.low, self.high)
 
-    def draw(self, n, shape, rng):
+    def unit(self, n, d, rng):
         import scipy.stats.qmc as qmc
 
-        d = max(int(np.prod(shape)), 1)
-        u = qmc.LatinHypercube(d=d, rng=rng).random(n).reshape((n, *shape))
+        return qmc.LatinHypercube(d=d, rng=rng).random(n)
+
+    def draw(self, n, shape, rng):
+        return self.scale(self.unit(n, _size(shape), rng), shape)
+
+    def scale(self, u, shape):
+        """Unit-cube columns `u` `(n, prod(shape))` mapped onto the box."""
         lo, hi = _b(self.low, shape, "low"), _b(self.high, shape, "high")
-        return lo + (hi - lo) * u
+        return lo + (hi - lo) * u.reshape((u.shape[0], *shape))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,17 +162,21 @@ class sobol(Sampler):
     def __post_init__(self):
         _ordered(self.low, self.high)
 
-    def draw(self, n, shape, rng):
+    def unit(self, n, d, rng):
         import warnings
 
         import scipy.stats.qmc as qmc
 
-        d = max(int(np.prod(shape)), 1)
         with warnings.catch_warnings():  # "not a power of 2": documented above
             warnings.simplefilter("ignore", UserWarning)
-            u = qmc.Sobol(d=d, scramble=True, rng=rng).random(n).reshape((n, *shape))
+            return qmc.Sobol(d=d, scramble=True, rng=rng).random(n)
+
+    def draw(self, n, shape, rng):
+        return self.scale(self.unit(n, _size(shape), rng), shape)
+
+    def scale(self, u, shape):
         lo, hi = _b(self.low, shape, "low"), _b(self.high, shape, "high")
-        return lo + (hi - lo) * u
+        return lo + (hi - lo) * u.reshape((u.shape[0], *shape))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,13 +192,42 @@ class grid(Sampler):
 
     def points(self, shape) -> np.ndarray:
         v = np.asarray(self.values, dtype=float)
-        return np.broadcast_to(v.reshape(v.shape[:1] + (1,) * len(shape)) if v.ndim == 1
-                               and shape else v, (v.shape[0], *shape))  # fmt: skip
+        src = v.reshape(v.shape[:1] + (1,) * len(shape)) if v.ndim == 1 and shape else v
+        try:
+            return np.broadcast_to(src, (v.shape[0], *shape))
+        except ValueError:
+            raise ValueError(
+                f"grid values of shape {v.shape} do not fit the parameter's shape {shape}: give "
+                f"a sequence of numbers or of arrays of shape {shape}"
+            ) from None
 
 
-def _ordered(low, high):
+QMC = (latin_hypercube, sobol)
+
+
+def joint_design(kind, n: int, shapes: dict, seed: int) -> dict:
+    """One `kind` design (a `QMC` class) of dimension Σ entries over the names of `shapes`
+    (name -> (sampler, shape)), split into each name's values."""
+    d = sum(_size(shape) for _, shape in shapes.values())
+    first = next(iter(shapes.values()))[0]
+    u = first.unit(n, d, name_rng(seed, kind.__name__))
+    out, j = {}, 0
+    for name, (smp, shape) in shapes.items():
+        k = _size(shape)
+        out[name] = smp.scale(u[:, j : j + k], shape)
+        j += k
+    return out
+
+
+def _size(shape) -> int:
+    return max(int(np.prod(shape)), 1)
+
+
+def _ordered(low, high, strict=False):
     lo, hi = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise ValueError(f"low and high must be finite, got {lo.tolist()}, {hi.tolist()}")
-    if np.any(np.broadcast_arrays(lo, hi)[0] > np.broadcast_arrays(lo, hi)[1]):
-        raise ValueError(f"low must not exceed high, got low={lo.tolist()}, high={hi.tolist()}")
+    a, b = np.broadcast_arrays(lo, hi)
+    if np.any(a > b) or (strict and np.any(a >= b)):
+        word = "be below" if strict else "not exceed"
+        raise ValueError(f"low must {word} high, got low={lo.tolist()}, high={hi.tolist()}")

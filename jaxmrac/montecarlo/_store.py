@@ -14,9 +14,11 @@ atomically (written under a temporary name, then `os.replace`); one marker per c
 several processes (the Dask workers of `run(..., executor=client)`) record their chunks without
 a shared file to race on. A study killed at any moment
 leaves every recorded chunk complete; a chunk it was writing is not recorded, so a rerun writes
-it again (with the same values: the runs are deterministic). The specification is written
-last when the store is created, so a folder without it is an interrupted creation and is
-started afresh; a folder that holds a different study (its specification differs) is refused.
+it again (with the same values: the runs are deterministic). This holds for a killed process
+(SIGKILL, a crash): the files are not fsynced, so after a power loss or on a filesystem that
+reorders writes a marked chunk could still be incomplete. A store being created carries a
+marker file until its specification is written, so an interrupted creation is started afresh;
+a folder that holds a different study (its specification differs) or anything else is refused.
 
 Everything in the store is plain arrays and JSON: opening it (`open_study`, `xarray.open_zarr`)
 runs no code.
@@ -35,6 +37,7 @@ import numpy as np
 SPEC = "jaxmrac_study.json"
 DONE = "done"
 ZARR = "results.zarr"
+CREATING = ".jaxmrac_creating"  # present while a store is being created
 
 
 def _atomic_json(path: Path, obj) -> None:
@@ -98,13 +101,12 @@ def open_store(store, spec: dict, values: dict, names) -> Store:
             )
         return Store(path, spec)
     if path.exists() and any(path.iterdir()):
-        ours = {ZARR, DONE}
-        if not all(p.name in ours or p.name.endswith(".tmp") for p in path.iterdir()):
+        if not (path / CREATING).exists():
             raise ValueError(
                 f"store={str(path)!r} is a folder that holds something else; give a new or empty "
                 "folder"
             )
-        shutil.rmtree(path)  # an interrupted creation (no specification): start afresh
+        shutil.rmtree(path)  # an interrupted creation (our marker, no specification): afresh
     _create(path, spec, values, names)
     return Store(path, spec)
 
@@ -125,9 +127,11 @@ def _create(path: Path, spec, values, names):
         enc[k] = {"chunks": (chunk,)}
     ds = xr.Dataset(data, coords={"run": np.arange(n)})
     path.mkdir(parents=True, exist_ok=True)
+    (path / CREATING).touch()
     ds.to_zarr(path / ZARR, mode="w", encoding=enc, consolidated=False)
     (path / DONE).mkdir()
-    _atomic_json(path / SPEC, spec)  # last: its presence means the store is complete
+    _atomic_json(path / SPEC, spec)  # its presence means the store is complete
+    (path / CREATING).unlink()
 
 
 def open_study(store):

@@ -77,6 +77,16 @@ class Study:
         """Which runs ran to the end (``status == Status.ok``)."""
         return self.metrics["status"] == int(Status.ok)
 
+    @property
+    def ran(self) -> np.ndarray:
+        """Which runs have results (a store read before its study finished has runs of chunks
+        not yet written: status -1, NaN metrics)."""
+        return self.metrics["status"] >= 0
+
+    @property
+    def complete(self) -> bool:
+        return bool(np.all(self.ran))
+
     def to_xarray(self):
         """An `xarray.Dataset` over the dimension ``run``: the samples (a parameter with
         entries gets dimensions ``{name}_0``, …), every metric, the settings as attributes."""
@@ -108,7 +118,8 @@ class Study:
         for name, v in self.metrics.items():
             cols[name] = v
         df = pd.DataFrame(cols)
-        df["status"] = [Status(int(s)).name for s in self.metrics["status"]]
+        df["status"] = [Status(int(s)).name if s >= 0 else "not_run" for s in
+                        self.metrics["status"]]  # fmt: skip
         return df
 
     def summary(self, quantiles=(0.05, 0.5, 0.95), worst: int = 5, by: str = "ise"):
@@ -140,11 +151,12 @@ class Summary:
     quantiles: dict
     worst: list
     by: str
+    not_run: int = 0
 
     @classmethod
     def of(cls, study: Study, qs, n_worst, by):
-        st = study.metrics["status"]
-        n = study.n
+        st = study.metrics["status"][study.ran]  # (the runs of a partial store that ran)
+        n = int(st.shape[0])
         stopped = {}
         for s in Status:
             if s == Status.ok:
@@ -153,6 +165,7 @@ class Summary:
             stopped[s.name] = (k, k / n if n else float("nan"), wilson(k, n))
         k_all = int(np.sum(st != int(Status.ok)))
         stopped["any"] = (k_all, k_all / n if n else float("nan"), wilson(k_all, n))
+        not_run = int(study.n - n)
         ok = study.bounded
         quant = {}
         for name, v in study.metrics.items():
@@ -168,10 +181,12 @@ class Summary:
         worst = [(int(i), float(study.metrics[by][i]),
                   {k: np.asarray(v[i]).tolist() for k, v in study.samples.items()})
                  for i in order]  # fmt: skip
-        return cls(n, stopped, quant, worst, by)
+        return cls(n, stopped, quant, worst, by, not_run)
 
     def __str__(self):
         lines = [f"{self.n} runs"]
+        if self.not_run:
+            lines[0] += f" ({self.not_run} more not run yet: a partial store)"
         for cause, (k, f, (lo, hi)) in self.stopped.items():
             if k or cause == "any":
                 lines.append(f"  stopped ({cause}): {k} = {100 * f:.2f} % "
@@ -197,6 +212,8 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
     values each (with grids, `n` must be None or the factorial's size)."""
     if not isinstance(samples, dict) or not samples:
         raise ValueError("samples must be a non-empty dict {parameter name: values or sampler}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a nonnegative integer, got {seed!r}")
     shapes = _shapes(system, samples)
     grids = {k: s for k, s in samples.items() if isinstance(s, grid)}
     out = {}
@@ -227,8 +244,14 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
     if n is None:
         raise ValueError("n is needed when every name has a sampler (how many runs to draw)")
     n = _validate.integer("n", n, 1)
+    from ._samplers import QMC, joint_design
+
+    for kind in QMC:  # one design over all the names of each kind
+        named = {k: (s, shapes[k]) for k, s in samples.items() if isinstance(s, kind)}
+        if named:
+            out.update(joint_design(kind, n, named, seed))
     for k, s in samples.items():
-        if isinstance(s, Sampler) and not isinstance(s, grid):
+        if isinstance(s, Sampler) and not isinstance(s, (grid, *QMC)):
             out[k] = np.asarray(s.draw(n, shapes[k], name_rng(seed, k)), dtype=float)
     _check_ranges(system, out)
     return {k: out[k] for k in samples}, n
@@ -282,27 +305,58 @@ def system_hash(system) -> str:
     return h.hexdigest()[:16]
 
 
-def specification(system, samples, n, seed, t_final, chunk_size, metric_names, values) -> dict:
-    """The study's JSON specification (what the store checks before it resumes)."""
+def make_hash(make) -> str | None:
+    """A hash of a `make` function by its pickle (a module-level function, or an instance of a
+    class holding the system), or None if it cannot be pickled (a lambda, a local function)."""
+    import pickle
+
+    try:
+        return hashlib.sha256(pickle.dumps(make)).hexdigest()[:16]
+    except Exception:  # (pickle raises several kinds)
+        return None
+
+
+def _hash_arrays(arrays) -> str:
     h = hashlib.sha256()
-    for k in sorted(values):
-        h.update(k.encode())
-        h.update(np.ascontiguousarray(values[k]).tobytes())
+    for a in arrays:
+        a = np.asarray(a)
+        h.update(str((a.shape, a.dtype)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def specification(system, samples, n, seed, t_final, chunk_size, metrics, values, keys=None,
+                  study_id=None) -> dict:  # fmt: skip
+    """The study's JSON specification: what identifies it (the store refuses to resume a
+    study whose specification differs)."""
+    if isinstance(system, ClosedLoop):
+        ident = system_hash(system)
+    else:
+        ident = make_hash(system)
     return {
         "n": int(n),
         "seed": int(seed),
+        "keys": None
+        if keys is None
+        else _hash_arrays([jax.random.key_data(keys) if _typed(keys) else keys]),
         "t_final": float(t_final),
         "chunk_size": int(chunk_size),
         "names": list(samples),
         "samplers": {
             k: s.spec() if isinstance(s, Sampler) else "given" for k, s in samples.items()
         },  # fmt: skip
-        "values_hash": h.hexdigest()[:16],
-        "system": system_hash(system)
-        if isinstance(system, ClosedLoop)
-        else getattr(system, "__qualname__", type(system).__name__),  # fmt: skip
-        "metrics": list(metric_names),
+        "values_hash": _hash_arrays([values[k] for k in sorted(values)]),
+        "system": ident,
+        "study_id": study_id,
+        "metrics": list(metrics),
+        "metrics_hash": hashlib.sha256(
+            repr([(k, repr(metrics[k])) for k in metrics]).encode()
+        ).hexdigest()[:16],
     }
+
+
+def _typed(keys) -> bool:
+    return jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key)
 
 
 def run(
@@ -319,6 +373,7 @@ def run(
     progress: bool = True,
     on_chunk: Callable | None = None,
     executor=None,
+    study_id: str | None = None,
     devices=None,
     layout: str = "auto",
 ) -> Study:
@@ -348,6 +403,8 @@ def run(
             chunk to the `store`, which must be a folder every worker reaches (a shared
             filesystem). A worker that dies loses nothing: its chunk is rescheduled, and a
             chunk is recorded once. (`pip install "jaxmrac[cluster]"`.)
+        study_id: a name of your own in the specification (needed with a `store` when `make`
+            cannot be pickled, so cannot be told from another function).
         devices, layout: as for `jaxmrac.sim.compile_batch` (on a worker: its devices).
 
     Returns:
@@ -361,16 +418,26 @@ def run(
     chunk_size = min(chunk_size, n)
     user = {} if metrics is None else dict(metrics)
     names = METRICS + tuple(k for k in user if k not in METRICS)
-    spec = specification(system_or_make, samples, n, seed, t_final, chunk_size, names, values)
+    if keys is not None:
+        keys = jnp.asarray(keys)
+        if keys.shape[:1] != (n,):
+            raise ValueError(f"keys must hold one key per run ({n}), got shape {keys.shape}")
+    all_metrics = {k: user.get(k, k) for k in names}
+    spec = specification(system_or_make, samples, n, seed, t_final, chunk_size, all_metrics,
+                         values, keys, study_id)  # fmt: skip
     st = None
     if store is not None:
+        if spec["system"] is None and study_id is None:
+            raise ValueError(
+                "this make function cannot be pickled (a lambda or a local function), so a store "
+                "cannot tell its study from another's: pass study_id='a name of your own', or "
+                "define make at module level (or as a class instance)"
+            )
         from ._store import open_store
 
         st = open_store(store, spec, values, names)
     if keys is None:
         keys = run_keys(seed, n)
-    elif len(keys) != n:
-        raise ValueError(f"keys must hold one key per run ({n}), got {len(keys)}")
     if isinstance(system_or_make, ClosedLoop):
         make, shared = _Replace(tuple(samples)), system_or_make
     elif callable(system_or_make):
@@ -399,7 +466,7 @@ def run(
                          devices, layout)  # fmt: skip
     out = {k: np.full(n, np.nan) for k in names}
     bar = _bar(progress, n, sum(min(chunk_size, n - c * chunk_size) for c in done))
-    n_stopped = 0
+    n_stopped = n_ran = 0  # (this session's runs: a resumed study's earlier ones are not read)
     for c in range(n_chunks):
         lo, hi = c * chunk_size, min(n, (c + 1) * chunk_size)
         if c in done:
@@ -412,9 +479,10 @@ def run(
         if st is not None:
             st.write(c, lo, hi, chunk)
         n_stopped += int(np.sum(chunk["status"] != int(Status.ok)))
+        n_ran += hi - lo
         if bar is not None:
             bar.update(hi - lo)
-            bar.set_postfix(stopped=f"{n_stopped / max(bar.n, 1):.1%}")
+            bar.set_postfix(stopped=f"{n_stopped / n_ran:.1%}")
         if on_chunk is not None:
             on_chunk(c, lo, hi)
     if bar is not None:
@@ -487,18 +555,22 @@ def compare(arms: dict, metric: str = "ise") -> Comparison:
         raise ValueError("compare needs at least two arms {name: Study}")
     names = list(arms)
     ref = arms[names[0]]
+    if metric not in ref.metrics:
+        raise ValueError(f"metric {metric!r} is not in arm {names[0]!r}: {sorted(ref.metrics)}")
     for k in names[1:]:
         s = arms[k]
         same = (
             s.n == ref.n
             and s.settings.get("seed") == ref.settings.get("seed")
+            and s.settings.get("keys") == ref.settings.get("keys")
+            and s.settings.get("t_final") == ref.settings.get("t_final")
             and set(s.samples) == set(ref.samples)
             and all(np.array_equal(s.samples[v], ref.samples[v]) for v in ref.samples)
         )
         if not same:
             raise ValueError(
-                f"arm {k!r} was not run on the same samples and seed as {names[0]!r}: a paired "
-                "comparison needs both"
+                f"arm {k!r} was not run on the same samples, seed (or keys) and horizon as "
+                f"{names[0]!r}: a paired comparison needs them"
             )
         if metric not in s.metrics:
             raise ValueError(f"metric {metric!r} is not in arm {k!r}: {sorted(s.metrics)}")
@@ -534,13 +606,13 @@ _WORKER_RUNNERS: dict = {}
 
 def _run_on(client, job, values, keys, todo, n, chunk_size, bar, on_chunk):
     """Submit one task per chunk of `todo` to a `distributed.Client` and wait for them."""
-    import pickle
-
+    import cloudpickle  # (a dependency of distributed) pickles lambdas and local functions too
     from distributed import as_completed
 
     x64 = bool(jax.config.jax_enable_x64)
-    blob = pickle.dumps(job)
+    blob = cloudpickle.dumps(job)
     token = hashlib.sha256(blob).hexdigest()[:16]
+    keys = jnp.asarray(keys)
     typed = jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)
     key_data = np.asarray(jax.random.key_data(keys) if typed else keys)
     futures = []
@@ -550,15 +622,20 @@ def _run_on(client, job, values, keys, todo, n, chunk_size, bar, on_chunk):
         futures.append(client.submit(_chunk_task, x64, token, blob, c, lo, hi, chunk_vals,
                                      key_data[lo:hi], typed, pure=False, retries=3,
                                      key=f"jaxmrac-{token}-chunk-{c}"))  # fmt: skip
-    n_stopped = 0
-    for fut in as_completed(futures):
-        c, lo, hi, stopped = fut.result()
-        n_stopped += stopped
-        if bar is not None:
-            bar.update(hi - lo)
-            bar.set_postfix(stopped=f"{n_stopped / max(bar.n, 1):.1%}")
-        if on_chunk is not None:
-            on_chunk(c, lo, hi)
+    n_stopped = n_ran = 0
+    try:
+        for fut in as_completed(futures):
+            c, lo, hi, stopped = fut.result()
+            n_stopped += stopped
+            n_ran += hi - lo
+            if bar is not None:
+                bar.update(hi - lo)
+                bar.set_postfix(stopped=f"{n_stopped / n_ran:.1%}")
+            if on_chunk is not None:
+                on_chunk(c, lo, hi)
+    except BaseException:
+        client.cancel(futures)  # a chunk failed for good: stop the others
+        raise
     if bar is not None:
         bar.close()
 
