@@ -127,9 +127,8 @@ class truncnormal(Sampler):
 
 
 @dataclasses.dataclass(frozen=True)
-class latin_hypercube(Sampler):
-    """A Latin hypercube over the box $[\\text{low}, \\text{high}]$ of the parameter's entries
-    (`scipy.stats.qmc.LatinHypercube`): each entry's range cut into `n` strata, one run each."""
+class _Box(Sampler):
+    """A unit-cube design (`unit`) mapped onto the box $[\text{low}, \text{high}]$."""
 
     low: object
     high: object
@@ -137,10 +136,8 @@ class latin_hypercube(Sampler):
     def __post_init__(self):
         _ordered(self.low, self.high)
 
-    def unit(self, n, d, rng):
-        import scipy.stats.qmc as qmc
-
-        return qmc.LatinHypercube(d=d, rng=rng).random(n)
+    def unit(self, n, d, rng) -> np.ndarray:
+        raise NotImplementedError
 
     def draw(self, n, shape, rng):
         return self.scale(self.unit(n, _size(shape), rng), shape)
@@ -152,15 +149,20 @@ class latin_hypercube(Sampler):
 
 
 @dataclasses.dataclass(frozen=True)
-class sobol(Sampler):
-    """A scrambled Sobol' sequence over the box $[\\text{low}, \\text{high}]$
+class latin_hypercube(_Box):
+    """A Latin hypercube over the box $[\text{low}, \text{high}]$ of the parameter's entries
+    (`scipy.stats.qmc.LatinHypercube`): each entry's range cut into `n` strata, one run each."""
+
+    def unit(self, n, d, rng):
+        import scipy.stats.qmc as qmc
+
+        return qmc.LatinHypercube(d=d, rng=rng).random(n)
+
+
+@dataclasses.dataclass(frozen=True)
+class sobol(_Box):
+    """A scrambled Sobol' sequence over the box $[\text{low}, \text{high}]$
     (`scipy.stats.qmc.Sobol`; balanced when `n` is a power of 2)."""
-
-    low: object
-    high: object
-
-    def __post_init__(self):
-        _ordered(self.low, self.high)
 
     def unit(self, n, d, rng):
         import warnings
@@ -170,13 +172,6 @@ class sobol(Sampler):
         with warnings.catch_warnings():  # "not a power of 2": documented above
             warnings.simplefilter("ignore", UserWarning)
             return qmc.Sobol(d=d, scramble=True, rng=rng).random(n)
-
-    def draw(self, n, shape, rng):
-        return self.scale(self.unit(n, _size(shape), rng), shape)
-
-    def scale(self, u, shape):
-        lo, hi = _b(self.low, shape, "low"), _b(self.high, shape, "high")
-        return lo + (hi - lo) * u.reshape((u.shape[0], *shape))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -459,14 +459,14 @@ def run(
                    metrics=user or None, names=names, layout=layout, spec=spec,
                    path=str(st.path))  # fmt: skip
         todo = [c for c in range(n_chunks) if c not in done]
-        bar = _bar(progress, n, n - sum(min(chunk_size, n - c * chunk_size) for c in todo))
-        _run_on(executor, job, values, keys, todo, n, chunk_size, bar, on_chunk)
+        prog = _Progress(progress, n, n - _runs_in(todo, n, chunk_size), on_chunk)
+        _run_on(executor, job, values, keys, todo, n, chunk_size, prog)
         return st.read()
     runner = BatchRunner(make, t_final, chunk_size, None, False, 1, False, user or None,
                          devices, layout)  # fmt: skip
     out = {k: np.full(n, np.nan) for k in names}
-    bar = _bar(progress, n, sum(min(chunk_size, n - c * chunk_size) for c in done))
-    n_stopped = n_ran = 0  # (this session's runs: a resumed study's earlier ones are not read)
+    prog = _Progress(progress, n, n - _runs_in(set(range(n_chunks)) - done, n, chunk_size),
+                     on_chunk)  # fmt: skip
     for c in range(n_chunks):
         lo, hi = c * chunk_size, min(n, (c + 1) * chunk_size)
         if c in done:
@@ -478,15 +478,8 @@ def run(
             out[k][lo:hi] = chunk[k]
         if st is not None:
             st.write(c, lo, hi, chunk)
-        n_stopped += int(np.sum(chunk["status"] != int(Status.ok)))
-        n_ran += hi - lo
-        if bar is not None:
-            bar.update(hi - lo)
-            bar.set_postfix(stopped=f"{n_stopped / n_ran:.1%}")
-        if on_chunk is not None:
-            on_chunk(c, lo, hi)
-    if bar is not None:
-        bar.close()
+        prog.tick(c, lo, hi, int(np.sum(chunk["status"] != int(Status.ok))))
+    prog.close()
     if st is not None:
         return st.read()
     out["status"] = out["status"].astype(np.int32)
@@ -512,12 +505,35 @@ def _metrics_of(m, names) -> dict:
     return got
 
 
-def _bar(progress, n, initial):
-    if not progress:
-        return None
-    from tqdm.auto import tqdm
+def _runs_in(chunks, n, chunk_size) -> int:
+    return sum(min(chunk_size, n - c * chunk_size) for c in chunks)
 
-    return tqdm(total=n, initial=initial, unit="run", desc="study", smoothing=0.1)
+
+class _Progress:
+    """The study's tqdm bar (runs/s, the fraction stopped among this session's runs: a resumed
+    study's earlier chunks are not read back) and the user's `on_chunk`."""
+
+    def __init__(self, progress, n, initial, on_chunk):
+        self.bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=n, initial=initial, unit="run", desc="study", smoothing=0.1)
+        self.on_chunk = on_chunk
+        self.stopped = self.ran = 0
+
+    def tick(self, c, lo, hi, stopped):
+        self.stopped += stopped
+        self.ran += hi - lo
+        if self.bar is not None:
+            self.bar.update(hi - lo)
+            self.bar.set_postfix(stopped=f"{self.stopped / self.ran:.1%}")
+        if self.on_chunk is not None:
+            self.on_chunk(c, lo, hi)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
 
 
 @dataclasses.dataclass
@@ -604,7 +620,7 @@ def compare(arms: dict, metric: str = "ise") -> Comparison:
 _WORKER_RUNNERS: dict = {}
 
 
-def _run_on(client, job, values, keys, todo, n, chunk_size, bar, on_chunk):
+def _run_on(client, job, values, keys, todo, n, chunk_size, prog):
     """Submit one task per chunk of `todo` to a `distributed.Client` and wait for them."""
     import cloudpickle  # (a dependency of distributed) pickles lambdas and local functions too
     from distributed import as_completed
@@ -622,22 +638,13 @@ def _run_on(client, job, values, keys, todo, n, chunk_size, bar, on_chunk):
         futures.append(client.submit(_chunk_task, x64, token, blob, c, lo, hi, chunk_vals,
                                      key_data[lo:hi], typed, pure=False, retries=3,
                                      key=f"jaxmrac-{token}-chunk-{c}"))  # fmt: skip
-    n_stopped = n_ran = 0
     try:
         for fut in as_completed(futures):
-            c, lo, hi, stopped = fut.result()
-            n_stopped += stopped
-            n_ran += hi - lo
-            if bar is not None:
-                bar.update(hi - lo)
-                bar.set_postfix(stopped=f"{n_stopped / n_ran:.1%}")
-            if on_chunk is not None:
-                on_chunk(c, lo, hi)
+            prog.tick(*fut.result())
     except BaseException:
         client.cancel(futures)  # a chunk failed for good: stop the others
         raise
-    if bar is not None:
-        bar.close()
+    prog.close()
 
 
 def _chunk_task(x64, token, blob, c, lo, hi, chunk_vals, key_data, typed):
