@@ -17,6 +17,7 @@ from . import plants as plants
 from . import plotting as plotting
 from . import scenarios as scenarios
 from . import sim as sim
+from . import tuning as tuning
 from ._errors import NoSolutionError as NoSolutionError
 from ._params import Parameter as Parameter
 from ._xla import configure_cpu as configure_cpu
@@ -38,6 +39,7 @@ __all__ = [
     "plants",
     "scenarios",
     "sim",
+    "tuning",
     "simulate",
     "simulate_batch",
     "compile_batch",

@@ -7,6 +7,12 @@ import jax
 # by the tests that promise it.
 jax.config.update("jax_enable_x64", True)
 
+# The test process runs on XLA's default CPU setup (one device): start the backend now, so that
+# a CLI command called in-process (`jaxmrac tune` calls `jaxmrac.configure_cpu` when it can)
+# cannot change the flags, the device count or the numerics of the tests that follow. The
+# multi-device paths are tested in subprocesses of their own.
+jax.devices()
+
 sys.path.insert(0, os.path.dirname(__file__))  # `import helpers`
 
 # The persistent compilation cache (`jaxmrac.enable_compilation_cache`, called by the CLI and

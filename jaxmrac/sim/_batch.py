@@ -32,6 +32,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax._src.interpreters import ad, batching  # (JVPTracer, BatchTracer: no public names)
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .._validate import positive_int
@@ -123,7 +124,7 @@ class BatchRunner:
         # gradient back to where the caller's values were (one leaf at a time: the transpose of
         # a multi-leaf device_put mixes up its cotangents)
         on_mesh = NamedSharding(self._mesh, PartitionSpec(_AXIS))
-        put = lambda x: jax.device_put(_pad(x, self.padded_size), on_mesh)
+        put = lambda x: _place(_pad(x, self.padded_size), on_mesh)
         params = jax.tree_util.tree_map(put, params)
         keys = None if keys is None else put(keys)
         everywhere = NamedSharding(self._mesh, PartitionSpec())
@@ -359,6 +360,25 @@ def _warn_non_finite_inputs(status):
             RuntimeWarning,
             stacklevel=3,
         )
+
+
+def _place(x, sharding):
+    """`x` placed with `sharding`; under `vmap` (e.g. `jax.jit(jax.jacfwd(...))` of a caller,
+    as `jaxmrac.tuning` does in forward mode) left to `shard_map`, since the batching rule of
+    `device_put` applies the sharding of axis 0 to the new leading (vmapped) axis and fails on
+    several devices. (An eager `jax.jacfwd` has its tangents batched inside a JVP tracer.)"""
+    if _batched(x):
+        return x
+    return jax.device_put(x, sharding)
+
+
+def _batched(x) -> bool:
+    """Whether `x` carries a `vmap` batch, itself or in a JVP tracer's primal or tangent."""
+    if isinstance(x, batching.BatchTracer):
+        return True
+    if isinstance(x, ad.JVPTracer):
+        return _batched(x.primal) or _batched(x.tangent)
+    return False
 
 
 def _pad(x, n):

@@ -91,17 +91,20 @@ def check_trailing_plant(plant, x0):
             both, np.stack(one, axis=-1), rtol=1e-6, atol=1e-9, equal_nan=True
         )
 
-    try:  # all methods in one compiled program
-        outs = jax.jit(lambda: {k: compare(k, f) for k, f in methods.items()})()
-        bad = [k for k, (one, both) in outs.items() if not same(one, both)]
-    except Exception:  # e.g. a shape error from indexing the last axis: find which, eagerly
-        bad = []
-        for k, f in methods.items():
-            try:
-                if not same(*compare(k, f)):
+    # (concrete even when the caller is being traced, e.g. a runner first called inside a
+    # jitted optimiser step: the plant and the test states are constants)
+    with jax.ensure_compile_time_eval():
+        try:  # all methods in one compiled program
+            outs = jax.jit(lambda: {k: compare(k, f) for k, f in methods.items()})()
+            bad = [k for k, (one, both) in outs.items() if not same(one, both)]
+        except Exception:  # e.g. a shape error from indexing the last axis: find which, eagerly
+            bad = []
+            for k, f in methods.items():
+                try:
+                    if not same(*compare(k, f)):
+                        bad.append(k)
+                except Exception:
                     bad.append(k)
-            except Exception:
-                bad.append(k)
     if bad:
         raise ValueError(
             f"the plant {name} declares batch_trailing = True, but {name}.{bad[0]} does "

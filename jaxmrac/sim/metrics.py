@@ -153,6 +153,51 @@ class MaxAbs(AbstractMetric):
         return jnp.maximum(state, _from(k, self.t0, dt, v, 0.0))
 
 
+class IntegralSquare(AbstractMetric):
+    r"""$\int_{t_0}^{T} \|v\|_2^2\,dt$ of a vector signal $v$ (default the control $u$: the
+    control effort), by the rectangle rule over the samples $t_k \ge t_0$."""
+
+    signal: str = eqx.field(static=True, default="u")
+    t0: float = eqx.field(static=True, default=0.0)
+
+    def __check_init__(self):
+        _check_signal(self.signal)
+        _check_t0(self.t0)
+
+    def init(self, signals, dt):
+        return sum_init(_vector(signals, self.signal).dtype)
+
+    def update(self, state, signals, k, dt):
+        v = _vector(signals, self.signal)
+        return sum_add(state, _from(k, self.t0, dt, dt * sum0(v * v), 0.0))
+
+    def finalize(self, state, dt):
+        return sum_value(state)
+
+
+class ExcessSquare(AbstractMetric):
+    r"""$\int_{t_0}^{T} \max(0, \|y_r - y_m\|_\infty - \ell)^2\,dt$: how far and how long
+    the tracking error stays above the level $\ell$ (a barrier below the error bound, for
+    tuning costs; continuously differentiable in the error)."""
+
+    level: float = eqx.field(static=True)
+    t0: float = eqx.field(static=True, default=0.0)
+
+    def __check_init__(self):
+        _validate.number("level", self.level, "nonnegative", what="the barrier level")
+        _check_t0(self.t0)
+
+    def init(self, signals, dt):
+        return sum_init(signals.y_r.dtype)
+
+    def update(self, state, signals, k, dt):
+        over = jnp.maximum(max0(jnp.abs(_tracking_error(signals))) - self.level, 0.0)
+        return sum_add(state, _from(k, self.t0, dt, dt * over * over, 0.0))
+
+    def finalize(self, state, dt):
+        return sum_value(state)
+
+
 class RateSums(AbstractMetric):
     r"""$(\sum_{k\ge1} |(u_k - u_{k-1})/\Delta t|^2,\ \text{number of terms})$, the sums behind
     the RMS control rate (`Metrics.control_rate_rms`)."""

@@ -1,0 +1,661 @@
+r"""`tune`: gradient descent (optax) on named gains through a batch of closed-loop runs.
+
+One training step is one compiled program (`jax.jit` of the loss, its gradient by reverse mode
+through the block-checkpointed scan, and the optimiser's update), compiled once for the whole
+loop: the sampled values and noise keys are its arguments, the gains its unconstrained
+variables $z$ (`jaxmrac.tuning._constraints`). Every `validate_every` steps the current gains
+are evaluated on a held-out set (fresh uncertainty draws and noise keys), and at the end both
+the starting and the tuned system are reported on it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.sharding import NamedSharding, PartitionSpec
+
+from .. import _validate
+from .. import design as _design
+from ..montecarlo._samplers import Sampler, grid
+from ..montecarlo._study import draw, run_keys, wilson
+from ..sim._batch import compile_batch
+from ..sim.status import Status
+from ..sim.system import ClosedLoop
+from . import _constraints as C
+from ._costs import Cost
+
+#: in reverse mode, the largest plant state that runs in the batch-trailing layout: measured
+#: (docs/tuning.md, 64 runs x 6000 steps, 2 cores) 232 ms trailing vs 284 ms vmap for the
+#: 4-state wing rock, 3.0-5.2 s vs 0.8-1.8 s for the 13-state spacecraft
+GRAD_TRAILING_MAX_STATES = 8
+
+#: forward mode up to this many tuned scalars: measured (docs/tuning.md) for the wing rock, 64
+#: runs x 6000 steps, 2 cores: forward mode 46-62 ms for 1-3 scalars, reverse mode 105-232 ms
+FORWARD_MAX_SCALARS = 4
+
+MODES = ("auto", "forward", "reverse")
+
+#: seed offset of the held-out set (its uncertainty draws and its noise keys)
+VALIDATION_SEED_OFFSET = 1_000_003
+
+
+class _Make:
+    """``make(p) = system.replace(**p)``, one object per problem (compiled once for it)."""
+
+    def __init__(self, system: ClosedLoop):
+        self.system = system
+
+    def __call__(self, p):
+        return self.system.replace(**p)
+
+
+@dataclasses.dataclass
+class TuneResult:
+    """What `tune` returns.
+
+    Attributes:
+        system: the tuned `ClosedLoop`: the last iterate (no selection on the held-out set,
+            so that its report is unbiased), or, where a step reached a point whose cost or
+            gradient is not finite, the point before it (``settings["stopped_at"]``).
+        values, initial: the tuned and the starting values by name.
+        history: per step: ``cost`` (training), the cost's terms, the values by name,
+            ``grad_norm``, ``finite`` (whether the step was applied: `optax.apply_if_finite`),
+            ``stopped`` (fraction of training runs stopped); ``validation_step`` and
+            ``validation_cost`` every `validate_every` steps (NumPy arrays).
+        report: the held-out evaluation of ``"initial"`` and ``"tuned"`` (`evaluate`).
+        settings: the arguments (names, n, seed, horizon, layout, steps, seconds).
+    """
+
+    system: ClosedLoop
+    values: dict
+    initial: dict
+    history: dict
+    report: dict
+    settings: dict
+
+    def __str__(self):
+        how = self.settings.get("mode", "random search")
+        lines = [f"tuned {', '.join(self.values)} in {self.settings['steps']} steps "
+                 f"({self.settings['seconds']:.1f} s, {how}, layout {self.settings['layout']}):"]  # fmt: skip
+        for k in self.values:
+            lines.append(f"  {k:12s} {_fmt(self.initial[k])} -> {_fmt(self.values[k])}")
+        if self.report:
+            lines.append(f"held-out ({self.settings['n_validation']} runs):")
+            lines.append(format_report(self.report))
+        return "\n".join(lines)
+
+    def plot(self, path=None):
+        """Training and validation cost per step, and the tuned values (a figure; saved to
+        `path` when given)."""
+        return plot_history(self.history, path)
+
+
+def _fmt(v):
+    a = np.asarray(v)
+    return f"{float(a):.5g}" if a.ndim == 0 else np.array2string(a, precision=4)
+
+
+def tune(
+    system: ClosedLoop,
+    params=("gamma", "sigma", "mu"),
+    *,
+    t_final: float,
+    samples: dict | None = None,
+    n: int = 32,
+    seed: int = 0,
+    cost: Cost | None = None,
+    optimizer: optax.GradientTransformation | None = None,
+    steps: int = 100,
+    validation: int | None = None,
+    validate_every: int = 10,
+    constraints: dict | None = None,
+    bounds: dict | None = None,
+    mu_bar: float | None = None,
+    Q0=None,
+    block: int | None = None,
+    layout: str = "auto",
+    mode: str = "auto",
+    devices=None,
+    progress: bool = True,
+    callback: Callable | None = None,
+) -> TuneResult:
+    r"""Tune the named parameters of `system` by gradient descent through the simulation.
+
+    The training batch is `n` runs of `samples` (as for `jaxmrac.montecarlo.run`: samplers drawn
+    with `seed`, one noise key per run); the cost is `cost` (`Cost`: tracking by default, with
+    the stopped-run treatment that keeps it continuous) aggregated over the batch; each step is
+    ``optimizer`` (default ``adam(0.05)`` on the unconstrained variables) guarded by
+    ``optax.apply_if_finite``: a step whose gradient is not finite is skipped, never applied.
+
+    Arguments:
+        system: the closed loop to tune (its values are the starting point).
+        params: names of ``system.parameters()`` to tune (γ, σ, μ, τ, γ_W2, L, …).
+        t_final: the horizon of every run (s).
+        samples: ``{name: sampler or values}`` of the uncertainty (None: `n` runs of the
+            system itself, differing by their noise keys only).
+        n: training runs per step.
+        seed: seeds the training draws and keys; the held-out set uses
+            ``seed + VALIDATION_SEED_OFFSET``.
+        cost: a `Cost` (default ``Cost()``: the mean tracking term).
+        optimizer: an optax transformation of the unconstrained variables.
+        steps: optimiser steps.
+        validation: held-out runs (default `n`; 0 for none).
+        validate_every: evaluate the held-out cost every so many steps (and at the end).
+        constraints: ``{name: Constraint}`` instead of the defaults (`BelowMuBar` for μ, `Log`
+            for gains, `Affine` for real parameters).
+        bounds: ``{name: (lo, hi)}``, short for ``Interval(lo, hi)``.
+        mu_bar: μ̄ of the design for `BelowMuBar` (default: computed from the system's
+            observer and output map with `Q0`, `jaxmrac.design.mu_bar`; by
+            `jaxmrac.design.mu_bar_jax` in every step when ``"L"`` is tuned).
+        Q0: $Q_0$ of (2.24) for μ̄ (default the identity).
+        block: the checkpoint block (samples); default a divisor of the horizon near 50.
+        layout: the batch layout of the training runs (``"auto"``: trailing in forward mode
+            and, in reverse mode, for plants of at most `GRAD_TRAILING_MAX_STATES` states; vmap
+            otherwise: measured in docs/tuning.md).
+        mode: how the gradient is computed: ``"forward"`` (`jax.jacfwd`: one tangent per
+            tuned scalar, memory flat in the horizon), ``"reverse"`` (`jax.grad` through the
+            block-checkpointed scan: cost independent of the number of scalars, memory in the
+            number of blocks) or ``"auto"`` (forward for at most `FORWARD_MAX_SCALARS` scalars).
+        devices: devices to shard the batch over (default all).
+        progress: a tqdm bar (step, cost, held-out cost).
+        callback: called as ``callback(step, values, cost)`` after each step, with the values
+            the step's cost and gradient were computed at (before its update), as `history`.
+
+    Returns:
+        A `TuneResult`.
+    """
+    prob = _Problem(system, params, t_final, samples, n, seed, cost, constraints, bounds,
+                    mu_bar, Q0, block, layout, devices, mode)  # fmt: skip
+    steps = _validate.integer("steps", steps, 0)
+    validate_every = _validate.integer("validate_every", validate_every, 1)
+    n_val = n if validation is None else _validate.integer("validation", validation, 0)
+
+    train = prob.batch(seed, prob.n)
+    val = prob.batch(seed + VALIDATION_SEED_OFFSET, n_val, held_out=True) if n_val else None
+    val_loss = prob.forward_loss(n_val) if n_val else None
+    # never apply a non-finite update (optax applies one after `max_consecutive_errors`)
+    opt = optax.apply_if_finite(optax.adam(0.05) if optimizer is None else optimizer, 2**30)
+
+    @jax.jit
+    def step(z, state, batch):
+        value, aux, g = prob.value_and_grad(z, batch)
+        # a non-finite cost makes the whole gradient non-finite, so the step is not applied
+        g = jax.tree_util.tree_map(lambda x: jnp.where(jnp.isfinite(value), x, jnp.nan), g)
+        updates, state = opt.update(g, state, z)
+        gnorm = jnp.sqrt(sum(jnp.sum(x * x) for x in jax.tree_util.tree_leaves(g)))
+        new = optax.apply_updates(z, updates)
+        return new, state, value, aux, gnorm
+
+    # the variables live where the compiled step leaves them (replicated on the runner's
+    # mesh), from the start: otherwise the second step compiles again for the new placement
+    z = z_start = z_good = jax.device_put(prob.z0, prob.replicated)
+    state = jax.device_put(jax.jit(opt.init)(z), prob.replicated)
+    hist = {"cost": [], "grad_norm": [], "finite": [], "stopped": []}
+    hist.update({f"term_{k}": [] for k in prob.cost.terms_used()})
+    hist.update({f"value_{k}": [] for k in prob.names})
+    vsteps, vcost = [], []
+    bar = _bar(progress, steps)
+    t_start = time.perf_counter()
+    stopped_at = None
+    for i in range(steps):
+        if val is not None and i % validate_every == 0:
+            vsteps.append(i)
+            vcost.append(float(val_loss(z, val)))
+        new, state, value, aux, gnorm = step(z, state, train)
+        finite = bool(np.isfinite(float(value)) and np.isfinite(float(gnorm)))
+        values = {k: np.asarray(v) for k, v in aux["values"].items()}
+        hist["cost"].append(float(value))
+        hist["grad_norm"].append(float(gnorm))
+        hist["finite"].append(finite)
+        hist["stopped"].append(float(aux["stopped"]))
+        for k in prob.cost.terms_used():
+            hist[f"term_{k}"].append(float(aux[k]))
+        for k in prob.names:
+            hist[f"value_{k}"].append(values[k])
+        if bar is not None:
+            post = {"cost": f"{float(value):.4g}"}
+            if vcost:
+                post["held-out"] = f"{vcost[-1]:.4g}"
+            bar.set_postfix(post, refresh=False)
+            bar.update(1)
+        if callback is not None:
+            callback(i, values, float(value))
+        if not finite:
+            # the batch is fixed, so the same point would fail again: stop here, at the last
+            # point with a finite cost and gradient (e.g. a tuned observer gain that made
+            # A - LC unstable, where mu_bar does not exist)
+            stopped_at, z = i, z_good
+            warnings.warn(
+                f"tune stopped at step {i}: the cost or its gradient is not finite at the "
+                f"current values {_values_text(values)}; the result is the point before",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            break
+        z_good, z = z, new
+    if bar is not None:
+        bar.close()
+    seconds = time.perf_counter() - t_start
+    if stopped_at is None and steps:
+        # the last update was not evaluated: if it left the set where the cost exists,
+        # report the point before it
+        if not np.isfinite(float(prob.forward_loss(prob.n)(z, train))):
+            stopped_at, z = steps, z_good
+    final = {k: np.asarray(v) for k, v in prob.values_of(z).items()}
+    if val is not None:
+        vsteps.append(steps if stopped_at is None else stopped_at - 1)  # where z is
+        vcost.append(float(val_loss(z, val)))
+    history = {k: np.asarray(v) for k, v in hist.items()}
+    history["validation_step"] = np.asarray(vsteps, dtype=int)
+    history["validation_cost"] = np.asarray(vcost, dtype=float)
+    tuned = system.replace(**final)
+    report = {}
+    if val is not None:
+        report = {"initial": evaluate(prob, z_start, val), "tuned": evaluate(prob, z, val)}
+    settings = dict(
+        names=list(prob.names), n=prob.n, seed=seed, t_final=t_final, steps=steps,
+        stopped_at=stopped_at, n_validation=n_val, validate_every=validate_every,
+        layout=prob.runner_layout, mode=prob.mode,
+        block=prob.block if prob.mode == "reverse" else None,
+        optimizer="adam(0.05)" if optimizer is None else repr(optimizer),
+        samples={k: repr(v) for k, v in prob.samples.items()},
+        constraints={k: repr(c) for k, c in prob.constraints.items()},
+        mu_bar=prob.mu_bar, seconds=seconds, cost=_cost_settings(prob.cost),
+    )  # fmt: skip
+    initial = {k: np.asarray(v) for k, v in prob.values_of(z_start).items()}
+    return TuneResult(tuned, final, initial, history, report, settings)
+
+
+def _values_text(values: dict) -> str:
+    return ", ".join(f"{k} = {_fmt(v)}" for k, v in values.items())
+
+
+def _cost_settings(cost: Cost) -> dict:
+    return {f.name: getattr(cost, f.name) for f in dataclasses.fields(cost)}
+
+
+def _bar(progress, steps):
+    if not progress or steps == 0:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=steps, desc="tune", unit="step")
+
+
+def _divisor_near(n: int, target: int = 50) -> int:
+    """The divisor of `n` nearest `target` (the checkpoint block length)."""
+    divs = [d for d in range(1, min(n, 4 * target) + 1) if n % d == 0]
+    return min(divs, key=lambda d: (abs(d - target), -d))
+
+
+class _Problem:
+    """The checked pieces of a tuning problem: names, constraints, batches, runners, loss."""
+
+    def __init__(self, system, params, t_final, samples, n, seed, cost, constraints, bounds,
+                 mu_bar, Q0, block, layout, devices, mode="auto"):  # fmt: skip
+        if not isinstance(system, ClosedLoop):
+            raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
+        if isinstance(params, str):
+            params = (params,)
+        self.names = tuple(params)
+        if not self.names:
+            raise ValueError("params must name at least one parameter to tune")
+        specs = system.parameter_specs()
+        unknown = [k for k in self.names if k not in specs]
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}")
+        self.system = system
+        self.t_final = _validate.number("t_final", t_final, what="the horizon (s)")
+        self.n = _validate.integer("n", n, 1)
+        self.seed = seed
+        self.samples = dict(samples or {})
+        clash = [k for k in self.samples if k in self.names]
+        if clash:
+            raise ValueError(f"{clash} are both sampled and tuned: a name is one or the other")
+        self.fixed = [k for k, v in self.samples.items()
+                      if not isinstance(v, Sampler) or isinstance(v, grid)]  # fmt: skip
+        self.cost = Cost() if cost is None else cost
+        if not isinstance(self.cost, Cost):
+            raise ValueError(f"cost must be a jaxmrac.tuning.Cost, got {type(self.cost).__name__}")
+        self.cost.check(system, self.t_final)
+        self.level = self.cost.level(system) if self.cost.barrier > 0 else 0.0
+        n_steps = round(self.t_final / system.dt)
+        if not math.isclose(n_steps * system.dt, self.t_final, rel_tol=1e-9):
+            raise ValueError(f"t_final={t_final} must be a whole number of samples dt={system.dt}")
+        self.block = (
+            _divisor_near(n_steps) if block is None else _validate.integer("block", block, 1)
+        )
+        if n_steps % self.block:
+            raise ValueError(f"block={self.block} must divide the {n_steps} samples of t_final")
+        if self.block < 10 and n_steps > 100:
+            warnings.warn(f"the horizon's {n_steps} samples have no divisor near 50: reverse "
+                          f"mode checkpoints every {self.block} samples (slow); choose a "
+                          "horizon with a round number of samples", RuntimeWarning, stacklevel=3)  # fmt: skip
+        self.noise = system.noise is not None
+        self.observer_tuned = "L" in self.names
+        x0 = system.parameters()
+        self.constraints = {}
+        constraints = dict(constraints or {})
+        for k, (lo, hi) in dict(bounds or {}).items():
+            if k in constraints:
+                raise ValueError(f"{k} has both a constraint and bounds: give one")
+            constraints[k] = C.Interval(float(lo), float(hi))
+        for k in constraints:
+            if k not in self.names:
+                raise ValueError(f"constraint for {k!r}, which is not tuned (params={self.names})")
+        for k in self.names:
+            c = constraints.get(k) or C.default(k, specs[k], x0[k])
+            if not isinstance(c, C.Constraint):
+                raise ValueError(f"constraints[{k!r}] must be a jaxmrac.tuning constraint")
+            self.constraints[k] = C.resolve(c, x0[k])
+        self.Q0 = Q0
+        self.mu_bar = None
+        if any(isinstance(c, C.BelowMuBar) for c in self.constraints.values()):
+            if self.observer_tuned and mu_bar is not None:
+                raise ValueError("mu_bar= is computed in every step when L is tuned; leave it out")
+            if self.observer_tuned:  # the value every step computes, at the starting L
+                self.mu_bar = float(mu_bar_of(system, Q0, L=jnp.asarray(x0["L"])))
+            else:
+                self.mu_bar = float(mu_bar) if mu_bar is not None else mu_bar_of(system, Q0)
+        self.z0 = {
+            k: jnp.asarray(
+                self.constraints[k].start(np.asarray(x0[k], float), self.mu_bar)
+            )  # fmt: skip
+            for k in self.names
+        }
+        for k, v in self.z0.items():
+            if not np.all(np.isfinite(np.asarray(v))):
+                raise ValueError(
+                    f"{k} = {x0[k]} is not inside its constraint {self.constraints[k]}"
+                )
+        n_scalars = sum(int(np.size(v)) for v in self.z0.values())
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if mode == "auto":
+            mode = "forward" if n_scalars <= FORWARD_MAX_SCALARS else "reverse"
+        self.mode = mode
+        if layout == "auto" and mode == "reverse" and system.x0.size > GRAD_TRAILING_MAX_STATES:
+            layout = "vmap"  # (else "auto": trailing where every component allows it)
+        self.runner_layout = layout
+        self.metrics = self.cost.metrics(system)
+        self.make = _Make(system)
+        self._forward, self._forward_loss = {}, {}
+        self.runner = compile_batch(self.make, self.t_final, chunk_size=self.n,
+                                    checkpoint=True, save_every=self.block, metrics=self.metrics,
+                                    devices=devices, layout=layout)  # fmt: skip
+        self.devices = devices
+        self.replicated = NamedSharding(self.runner._mesh, PartitionSpec())
+        self.values_of = jax.jit(self.values)
+
+    def batch(self, seed: int, n: int, held_out: bool = False):
+        """(sampled values, keys) of `n` runs drawn with `seed`."""
+        if held_out and self.fixed:
+            raise ValueError(
+                f"samples {self.fixed} are given values or grids, which a held-out set would "
+                "repeat: give them as random samplers (jm.montecarlo.uniform, ...), or "
+                "validation=0"
+            )
+        if held_out and not self.samples and not self.noise:
+            warnings.warn("no samples and no noise: the held-out runs are the training runs",
+                          RuntimeWarning, stacklevel=3)  # fmt: skip
+        vals = {}
+        if self.samples:
+            vals, n2 = draw(self.system, self.samples, n, seed)
+            if n2 != n:
+                raise ValueError(f"samples give {n2} runs, tuning asks for {n}")
+        vals = {k: jnp.asarray(v) for k, v in vals.items()}
+        keys = run_keys(seed, n) if self.noise else None
+        return vals, keys
+
+    def values(self, z):
+        """The parameter values of the unconstrained variables `z`."""
+        mb = self.mu_bar
+        if self.observer_tuned and mb is not None:
+            L = self.constraints["L"].value(z["L"])
+            mb = mu_bar_of(self.system, self.Q0, L=L)
+        return {k: self.constraints[k].value(z[k], mb) for k in self.names}
+
+    def _run(self, runner, z, batch, n):
+        """(result, per-run terms, the values) of the runs of `batch` at `z`."""
+        vals, keys = batch
+        values = self.values(z)
+        p = dict(vals)
+        for k, v in values.items():
+            p[k] = jnp.broadcast_to(v, (n,) + jnp.shape(v))
+        res = runner(p, keys)
+        eb = p["error_bound"] if "error_bound" in p else self.system.error_bound
+        terms = self.cost.terms(res.metrics, eb, self.t_final, self.system.dt, self.level)
+        return res, terms, values
+
+    def value_and_grad(self, z, batch):
+        """(cost, aux, gradient) at `z`: forward mode (`jax.jacfwd`, one tangent per scalar,
+        no checkpointing needed) or reverse mode (through the block-checkpointed scan)."""
+        if self.mode == "forward":
+            fwd = self.forward_runner(self.n, self.runner_layout)
+
+            def f(z):
+                value, aux = self.loss(z, batch, fwd)
+                return value, (value, aux)
+
+            g, (value, aux) = jax.jacfwd(f, has_aux=True)(z)
+            return value, aux, g
+        (value, aux), g = jax.value_and_grad(self.loss, has_aux=True)(z, batch)
+        return value, aux, g
+
+    def loss(self, z, batch, runner=None):
+        """(batch cost, aux: the terms' means, the fraction stopped, the values) at `z`."""
+        res, terms, values = self._run(runner or self.runner, z, batch, self.n)
+        aux = {k: jnp.mean(v) for k, v in terms.items()}
+        aux["stopped"] = jnp.mean(res.metrics.status != Status.ok)
+        aux["values"] = jax.lax.stop_gradient(values)
+        value = self.cost.reduce(self.cost.per_run(terms))
+        if self.observer_tuned and self.mu_bar is not None:
+            # no mu_bar for this observer (A - LC not Hurwitz): the point is outside the design
+            # space, and its cost is NaN (not the finite price of runs stopped for a NaN mu)
+            value = jnp.where(jnp.all(jnp.isfinite(values["mu"])), value, jnp.nan)
+        return value, aux
+
+    def forward_runner(self, n: int, layout: str = "auto"):
+        """A runner of `n` runs without checkpointing (the held-out set, forward mode), made
+        once per size and layout."""
+        if (n, layout) not in self._forward:
+            self._forward[n, layout] = compile_batch(self.make, self.t_final, chunk_size=n,
+                                                     metrics=self.metrics, devices=self.devices,
+                                                     layout=layout)  # fmt: skip
+        return self._forward[n, layout]
+
+    def forward_loss(self, n: int):
+        """The batch cost of `n` runs, jitted once per size (the held-out curve, the check
+        of the last point, random search)."""
+        if n not in self._forward_loss:
+            runner = self.forward_runner(n, self.runner_layout)
+
+            @jax.jit
+            def f(z, batch):
+                return self.cost.reduce(self.cost.per_run(self._run(runner, z, batch, n)[1]))
+
+            self._forward_loss[n] = f
+        return self._forward_loss[n]
+
+
+def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
+    r"""μ̄ (Lemma 2.2.1) of the system's design: $A_e = A - LC$ of its observer, $B$, and
+    $C_e = M C$ with the output map $M$ of its error signal; $Q_0$ default the identity.
+    With `L` given (a traced value) it is `jaxmrac.design.mu_bar_jax`, differentiable."""
+    obs = system.observer
+    M = getattr(getattr(system.adaptive, "error", None), "M", None)
+    if M is None:
+        raise ValueError(
+            "this system has no output map M (no output-error signal): give mu_bar= to tune mu "
+            "below it, or tune mu with constraints={'mu': jm.tuning.Interval(lo, hi)}"
+        )
+    n_x = obs.A.shape[0]
+    Q0 = jnp.eye(n_x) if Q0 is None else jnp.asarray(Q0, dtype=float)
+    Lm = obs.L if L is None else L
+    try:
+        Ae, Ce = obs.A - Lm @ obs.C, M @ obs.C
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"cannot form A - LC and M C for mu_bar ({e}): give mu_bar=") from None
+    if Ce.shape[0] != obs.B.shape[1]:
+        raise ValueError(
+            f"M C has {Ce.shape[0]} rows but B has {obs.B.shape[1]} inputs: mu_bar of (2.24) "
+            "needs them equal; give mu_bar="
+        )
+    if L is not None:
+        # NaN where A - LC is not Hurwitz (or the search is not certified): the step's cost is
+        # then NaN and `optax.apply_if_finite` skips it
+        mb, ok = _design.mu_bar_jax(Ae, obs.B, Ce, Q0, return_info=True)
+        return jnp.where(ok, mb, jnp.nan)
+    return float(_design.mu_bar(np.asarray(Ae), np.asarray(obs.B), np.asarray(Ce), np.asarray(Q0)))
+
+
+def evaluate(prob: _Problem, z, batch) -> dict:
+    """The held-out report of the gains `z`: the cost and its terms, the fraction of runs
+    stopped (Wilson 95 %), and over the bounded runs the mean ISE of the window, the RMS control
+    rate and the overshoot."""
+    vals, keys = batch
+    n = len(keys) if keys is not None else len(next(iter(vals.values())))
+    runner = prob.forward_runner(n, prob.runner_layout)
+    res, terms, _ = prob._run(runner, z, batch, n)
+    m = res.metrics
+    status = np.asarray(m.status)
+    ok = status == Status.ok
+    per_run = np.asarray(prob.cost.per_run(terms))
+    n_stop = int(np.sum(~ok))
+    ise = np.asarray(prob.cost.window_ise(m))
+    out = dict(
+        values={k: np.asarray(v).tolist() for k, v in prob.values(z).items()},
+        cost=float(prob.cost.reduce(jnp.asarray(per_run))),
+        terms={k: float(np.mean(v)) for k, v in terms.items()},
+        stopped=n_stop / len(status),
+        stopped_ci=wilson(n_stop, len(status)),
+        by_cause={Status(c).name: int(np.sum(status == c)) for c in np.unique(status) if c != 0},
+        mean_ise_bounded=float(np.mean(ise[ok])) if ok.any() else float("nan"),
+        mean_tracking=float(np.mean(np.asarray(terms["tracking"]))) if "tracking" in terms
+        else float("nan"),
+        control_rate_rms=float(np.mean(np.asarray(m.control_rate_rms)[ok])) if ok.any()
+        else float("nan"),
+        n=len(status),
+    )  # fmt: skip
+    out["per_run_cost"] = per_run
+    out["ise"] = ise
+    out["status"] = status
+    return out
+
+
+def format_report(report: dict) -> str:
+    lines = []
+    for arm, r in report.items():
+        lo, hi = r["stopped_ci"]
+        lines.append(
+            f"  {arm:8s} cost {r['cost']:.4g}  stopped {100 * r['stopped']:.1f} % "
+            f"[{100 * lo:.1f}, {100 * hi:.1f}]  mean ISE (bounded) {r['mean_ise_bounded']:.4g}  "
+            f"rate RMS {r['control_rate_rms']:.4g}"
+        )
+    return "\n".join(lines)
+
+
+def plot_history(history: dict, path=None):
+    """The training cost per step, the held-out cost, and each tuned value (log scale where
+    positive)."""
+    import matplotlib.pyplot as plt
+
+    names = [k[len("value_") :] for k in history if k.startswith("value_")]
+    fig, axes = plt.subplots(1 + len(names), 1, figsize=(6.4, 2.2 * (1 + len(names))),
+                             sharex=True, layout="constrained")  # fmt: skip
+    axes = np.atleast_1d(axes)
+    ax = axes[0]
+    steps = np.arange(len(history["cost"]))
+    ax.plot(steps, history["cost"], label="training")
+    if len(history.get("validation_cost", [])):
+        ax.plot(history["validation_step"], history["validation_cost"], "o-", label="held-out")
+    ax.set_ylabel("cost (–)")
+    ax.legend(frameon=False)
+    for ax, k in zip(axes[1:], names):
+        v = np.asarray(history[f"value_{k}"]).reshape(len(steps), -1)
+        ax.plot(steps, v)
+        if np.all(v > 0):
+            ax.set_yscale("log")
+        ax.set_ylabel(k)
+    axes[-1].set_xlabel("optimiser step")
+    if path is not None:
+        fig.savefig(path, dpi=150)
+    return fig
+
+
+def random_search(
+    system: ClosedLoop,
+    ranges: dict,
+    *,
+    t_final: float,
+    budget: int,
+    samples: dict | None = None,
+    n: int = 32,
+    seed: int = 0,
+    cost: Cost | None = None,
+    validation: int | None = None,
+    devices=None,
+    progress: bool = True,
+) -> TuneResult:
+    r"""The black-box baseline: candidates drawn log-uniformly (uniformly where the range
+    includes 0 or negatives) in `ranges` ``{name: (lo, hi)}``, each evaluated on the same `n`
+    training runs as `tune` would use (same `samples`, `seed`), until `budget` forward runs
+    are spent (``budget // n`` candidates); the best on the training cost is reported on the
+    same held-out set as `tune`'s. Its `history` holds every candidate's cost and values."""
+    if not isinstance(ranges, dict) or not ranges:
+        raise ValueError("ranges must be a non-empty dict {name: (lo, hi)}")
+    prob = _Problem(system, tuple(ranges), t_final, samples, n, seed, cost, None, ranges,
+                    None, None, None, "auto", devices)  # fmt: skip
+    budget = _validate.integer("budget", budget, n)
+    n_val = n if validation is None else _validate.integer("validation", validation, 0)
+    train = prob.batch(seed, prob.n)
+    loss = prob.forward_loss(prob.n)
+    rng = np.random.default_rng(seed)
+    n_cand = budget // prob.n
+    hist = {"cost": []} | {f"value_{k}": [] for k in prob.names}
+    best, best_z = np.inf, None
+    bar = _bar(progress, n_cand)
+    t_start = time.perf_counter()
+    for _ in range(n_cand):
+        z = {}
+        for k in prob.names:
+            c = prob.constraints[k]
+            lo, hi = c.lo, c.hi
+            shape = np.shape(prob.z0[k])
+            u = rng.uniform(size=shape)
+            x = np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if lo > 0 else lo + u * (hi - lo)
+            z[k] = jax.device_put(jnp.asarray(c.start(x)), prob.replicated)
+        value = float(loss(z, train))
+        hist["cost"].append(value)
+        for k in prob.names:
+            hist[f"value_{k}"].append(np.asarray(prob.constraints[k].value(z[k])))
+        if value < best:
+            best, best_z = value, z
+        if bar is not None:
+            bar.set_postfix({"best": f"{best:.4g}"}, refresh=False)
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    seconds = time.perf_counter() - t_start
+    if best_z is None:
+        raise ValueError(f"budget={budget} buys no candidate of n={prob.n} runs")
+    values = {k: np.asarray(v) for k, v in prob.values(best_z).items()}
+    start = {k: np.asarray(v) for k, v in system.parameters().items() if k in prob.names}
+    report = {}
+    if n_val:
+        val = prob.batch(seed + VALIDATION_SEED_OFFSET, n_val, held_out=True)
+        z0 = jax.device_put(prob.z0, prob.replicated)
+        report = {"initial": evaluate(prob, z0, val), "tuned": evaluate(prob, best_z, val)}
+    history = {k: np.asarray(v) for k, v in hist.items()}
+    settings = dict(names=list(prob.names), n=prob.n, seed=seed, t_final=t_final,
+                    steps=n_cand, n_validation=n_val, layout=prob.forward_runner(prob.n).layout,
+                    budget=budget, seconds=seconds, cost=_cost_settings(prob.cost))  # fmt: skip
+    return TuneResult(system.replace(**values), values, start, history, report, settings)

@@ -1,0 +1,318 @@
+"""jaxmrac.tuning: constraints, costs (stopped runs keep the cost continuous), gradients against
+finite differences and forward mode, one compilation for the whole optimiser loop, errors."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmrac as jm
+from jaxmrac.sim import Status
+from jaxmrac.tuning import _constraints as C
+from jaxmrac.tuning._tune import _Problem
+
+
+def _problem(system, names, t_final, samples, n, cost=None, layout="vmap", **kw):
+    args = dict(constraints=None, bounds=None, mu_bar=None, Q0=None, block=None, devices=None,
+                mode="auto")  # fmt: skip
+    args.update(kw)
+    return _Problem(system, names, t_final, samples, n, 0, cost or jm.tuning.Cost(),
+                    args["constraints"], args["bounds"], args["mu_bar"], args["Q0"],
+                    args["block"], layout, args["devices"], args["mode"])  # fmt: skip
+
+
+# --- constraints and aggregates: closed forms
+
+
+@pytest.mark.parametrize(
+    "c, x",
+    [
+        (C.Log(scale=np.float64(1000.0)), 2500.0),
+        (C.Softplus(scale=np.float64(2.0)), 0.3),
+        (C.Interval(10.0, 1e4), 1000.0),
+        (C.Interval(-1.0, 3.0), 0.5),
+        (C.Affine(offset=1.0, scale=2.0), -4.0),
+    ],
+)
+def test_constraint_round_trip(c, x):
+    z = c.start(jnp.asarray(x))
+    assert np.isfinite(float(z))
+    np.testing.assert_allclose(float(c.value(z)), x, rtol=1e-12)
+
+
+def test_below_mu_bar_stays_inside():
+    c = C.BelowMuBar(fraction=0.99)
+    for z in (-30.0, 0.0, 30.0):
+        v = float(c.value(jnp.asarray(z), 87.57))
+        assert 0 < v < 0.99 * 87.57 + 1e-12
+    np.testing.assert_allclose(float(c.value(c.start(85.0, 87.57), 87.57)), 85.0, rtol=1e-12)
+    with pytest.raises(ValueError, match="mu_bar"):
+        c.start(90.0, 87.57)
+
+
+def test_cvar_closed_form():
+    x = jnp.arange(1.0, 11.0)
+    assert float(jm.tuning.cvar(x, 0.8)) == pytest.approx(9.5)  # mean of 9 and 10
+    assert float(jm.tuning.cvar(x, 0.0)) == pytest.approx(5.5)  # the mean
+    assert float(jm.tuning.cvar(x, 0.95)) == pytest.approx(10.0)  # the max
+
+
+def test_mu_bar_of_matches_the_scenario():
+    # the wing rock at kappa = 8: 87.57 (thesis 87.59), docs/wing_rock.md
+    mb = jm.tuning.mu_bar_of(jm.scenarios.wing_rock(mu=85.0))
+    assert mb == pytest.approx(87.57, abs=0.01)
+
+
+# --- the cost of stopped runs: continuous, its AD gradient agrees with a FD moving t_div
+
+
+def test_stopped_run_cost_gradient_matches_fd_that_moves_t_div():
+    # the printed mu = 70 loses the command (Status.error_bound) at 7.9-8.8 s
+    system = jm.scenarios.wing_rock(mu=70.0)
+    prob = _problem(
+        system, ("gamma",), 16.0, {"delta_gain": np.array([1.0, 1.1])}, 2, mode="reverse"
+    )
+    batch = prob.batch(0, 2)
+    vals, keys = batch
+
+    def metrics(z):
+        p = dict(vals)
+        p["gamma"] = jnp.broadcast_to(prob.values(z)["gamma"], (2,))
+        return prob.runner(p, keys).metrics
+
+    cost = jax.jit(lambda z: prob.loss(z, batch)[0])
+    naive = jax.jit(lambda z: jnp.mean(metrics(z).ise))
+    z0, h = prob.z0, 1e-2
+    zp, zm = {"gamma": z0["gamma"] + h}, {"gamma": z0["gamma"] - h}
+    mp, mm = metrics(zp), metrics(zm)
+    assert np.all(np.asarray(mp.status) == Status.error_bound)
+    assert not np.array_equal(np.asarray(mp.t_diverged), np.asarray(mm.t_diverged))  # moved
+    fd = float((cost(zp) - cost(zm)) / (2 * h))
+    for mode in ("reverse", "forward"):
+        prob.mode = mode
+        ad = float(jax.jit(prob.value_and_grad)(z0, batch)[2]["gamma"])
+        assert abs(ad - fd) < 1e-3 * abs(ad), mode
+    # the truncated ISE is a staircase: there AD and the same FD disagree, even in sign
+    ad_n = float(jax.grad(naive)(z0)["gamma"])
+    fd_n = float((naive(zp) - naive(zm)) / (2 * h))
+    assert abs(ad_n - fd_n) > 0.5 * abs(ad_n)
+
+
+def test_cost_of_a_stopped_run_counts_its_remaining_window():
+    # hand-made metrics of three 10 s runs (dt = 0.01): bounded; stopped by the error bound at
+    # 4 s (its sums cover [0, 4)); by the state bound flagged at 4 s (sums cover [0, 3.99))
+    S = Status
+    m = jm.sim.Metrics(
+        ise=jnp.array([1.0, 2.0, 2.0]), max_abs_error=jnp.zeros(3), max_abs_u=jnp.zeros(3),
+        sum_du2=jnp.array([8.0, 2.0, 2.0]), n_rate=jnp.array([999.0, 399.0, 398.0]),
+        status=jnp.array([S.ok, S.error_bound, S.state_bound]),
+        diverged=jnp.array([False, True, True]), t_diverged=jnp.array([jnp.inf, 4.0, 4.0]),
+        extra={},
+    )  # fmt: skip
+    cost = jm.tuning.Cost(tracking=1.0, rate=1.0)
+    t = cost.terms(m, jnp.asarray(0.5), 10.0, 0.01)
+    np.testing.assert_allclose(
+        np.asarray(t["tracking"]), [0.1, (2.0 + 0.25 * 6.0) / 10.0, (2.0 + 0.25 * 6.01) / 10.0]
+    )
+    np.testing.assert_allclose(np.asarray(t["rate"]), [8.0 / 1000, 2.0 / 1000, 2.0 / 1000])
+    # CVaR over the runs: the worst of three at alpha = 0.7 (ceil(0.3 * 3) = 1)
+    per_run = cost.per_run(t)
+    assert float(jm.tuning.Cost(aggregate="cvar", alpha=0.7).reduce(per_run)) == pytest.approx(
+        float(jnp.max(per_run))
+    )
+
+
+# --- gradients: reverse mode against central differences and forward mode, per tuned name
+
+
+@pytest.fixture(scope="module")
+def wing_rock_problems():
+    system = jm.scenarios.wing_rock(mu=85.0)
+    cost = jm.tuning.Cost(tracking=1.0, rate=1e-3, t0=1.0)
+    samples = {"delta_gain": np.array([0.9, 1.1])}
+    probs = {m: _problem(system, ("gamma", "sigma", "mu"), 4.0, samples, 2, cost, mode=m)
+             for m in ("forward", "reverse")}  # fmt: skip
+    return probs, probs["reverse"].batch(0, 2)
+
+
+@pytest.mark.parametrize("mode", ["forward", "reverse"])
+def test_gradient_matches_central_differences_for_each_name(wing_rock_problems, mode):
+    probs, batch = wing_rock_problems
+    prob = probs[mode]
+    f = jax.jit(lambda z: prob.loss(z, batch)[0])
+    value, _, g = jax.jit(prob.value_and_grad)(prob.z0, batch)
+    assert float(value) == pytest.approx(float(f(prob.z0)), rel=1e-12)
+    for k in prob.names:
+        h = 1e-4
+        zp = dict(prob.z0, **{k: prob.z0[k] + h})
+        zm = dict(prob.z0, **{k: prob.z0[k] - h})
+        fd = float((f(zp) - f(zm)) / (2 * h))
+        assert float(g[k]) == pytest.approx(fd, rel=1e-4, abs=1e-9), k
+        assert abs(fd) > 1e-8, k  # the name moves the cost
+
+
+def test_forward_mode_matches_reverse_mode(wing_rock_problems):
+    probs, batch = wing_rock_problems
+    _, _, gf = jax.jit(probs["forward"].value_and_grad)(probs["forward"].z0, batch)
+    _, _, gr = jax.jit(probs["reverse"].value_and_grad)(probs["reverse"].z0, batch)
+    for k in gf:
+        np.testing.assert_allclose(float(gf[k]), float(gr[k]), rtol=1e-9)
+    # and one directional derivative by jax.jvp against the reverse gradient
+    prob = probs["reverse"]
+    t = {k: jnp.asarray(0.3 + i) for i, k in enumerate(prob.names)}
+    _, jvp = jax.jvp(lambda z: prob.loss(z, batch)[0], (prob.z0,), (t,))
+    np.testing.assert_allclose(float(jvp), sum(float(gr[k] * t[k]) for k in prob.names),
+                               rtol=1e-9)  # fmt: skip
+
+
+# --- the tuning loop
+
+
+def test_tune_compiles_once_and_lowers_the_cost():
+    compiles = []
+
+    def listen(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(event)
+
+    seen = []
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        res = jm.tuning.tune(
+            jm.scenarios.wing_rock(mu=85.0), ("gamma", "mu"), t_final=4.0,
+            samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)}, n=4, steps=6,
+            validation=4, validate_every=100, progress=False,
+            callback=lambda i, v, c: seen.append((i, len(compiles))),
+        )  # fmt: skip
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    # every compilation happens before or during the first step
+    assert [c for _, c in seen[1:]] == [seen[0][1]] * (len(seen) - 1)
+    h = res.history
+    assert h["cost"].shape == (6,) and np.all(h["finite"])
+    assert h["cost"][-1] < h["cost"][0]
+    assert list(h["validation_step"]) == [0, 6]
+    assert set(res.report) == {"initial", "tuned"}
+    # the tuned system carries the tuned values; the last iterate is reported
+    p = res.system.parameters()
+    for k in ("gamma", "mu"):
+        np.testing.assert_allclose(np.asarray(p[k]), res.values[k])
+    assert res.values["mu"] < jm.tuning.mu_bar_of(res.system)
+    assert res.report["tuned"]["values"]["gamma"] == pytest.approx(float(res.values["gamma"]))
+    assert "held-out" in str(res)
+
+
+def test_tune_errors_before_tracing():
+    s = jm.scenarios.wing_rock(mu=85.0)
+    kw = dict(t_final=2.0, n=2, steps=1, progress=False)
+    with pytest.raises(ValueError, match="unknown parameter"):
+        jm.tuning.tune(s, ("gama",), **kw)
+    with pytest.raises(ValueError, match="both sampled and tuned"):
+        jm.tuning.tune(s, ("gamma",), samples={"gamma": jm.montecarlo.uniform(1, 2)}, **kw)
+    with pytest.raises(ValueError, match="t0"):
+        jm.tuning.tune(s, ("gamma",), cost=jm.tuning.Cost(t0=5.0), **kw)
+    with pytest.raises(ValueError, match="stop_rate"):
+        jm.tuning.tune(s.replace(error_bound=jnp.inf), ("gamma",), **kw)
+    with pytest.raises(ValueError, match="mu_bar"):
+        jm.tuning.tune(jm.scenarios.wing_rock(mu=86.0), ("mu",), mu_bar=80.0, **kw)
+    with pytest.raises(ValueError, match="whole number"):
+        jm.tuning.tune(s, ("gamma",), **dict(kw, t_final=2.0001))
+    with pytest.raises(ValueError, match="aggregate"):
+        jm.tuning.Cost(aggregate="median")
+
+
+def test_tuning_the_observer_keeps_mu_below_the_current_mu_bar():
+    # L tuned with mu: mu_bar follows the observer (mu_bar_jax in every step)
+    s = jm.scenarios.wing_rock(mu=85.0)
+    res = jm.tuning.tune(s, ("L", "mu"), t_final=2.0, n=2, steps=3, validation=0,
+                         progress=False)  # fmt: skip
+    assert np.all(res.history["finite"])
+    assert not np.allclose(res.values["L"], np.asarray(s.parameters()["L"]))
+    mb = jm.tuning.mu_bar_of(res.system)
+    assert mb != pytest.approx(jm.tuning.mu_bar_of(s), rel=1e-3)  # the design moved
+    assert 0 < float(res.values["mu"]) < mb
+
+
+def test_a_step_out_of_the_design_space_stops_at_the_point_before():
+    # an "optimiser" that moves every variable by -2 per step: L = L0 (1 - 2k) leaves the gains
+    # for which A - LC is Hurwitz at the first step, where mu_bar (and the cost) do not exist
+    import optax
+
+    jump = optax.GradientTransformation(
+        lambda p: optax.EmptyState(),
+        lambda g, s, p=None: (jax.tree_util.tree_map(lambda x: -2.0 * jnp.ones_like(x), g), s),
+    )
+    s = jm.scenarios.wing_rock(mu=85.0)
+    with pytest.warns(RuntimeWarning, match="not finite"):
+        res = jm.tuning.tune(s, ("L", "mu"), t_final=1.0, n=2, steps=4, validation=0,
+                             progress=False, optimizer=jump)  # fmt: skip
+    assert res.settings["stopped_at"] == 1
+    assert list(res.history["finite"]) == [True, False]
+    np.testing.assert_allclose(res.values["L"], np.asarray(s.parameters()["L"]))  # the start
+    assert np.isfinite(float(res.values["mu"]))
+
+
+def test_streaming_cost_metrics_match_the_histories():
+    # IntegralSquare, ExcessSquare and HighPassPower against sums over the saved samples
+    system = jm.scenarios.wing_rock(mu=85.0)
+    dt, t0, level = system.dt, 0.5, 0.05
+    metrics = {
+        "eff": jm.sim.metrics.IntegralSquare("u", t0=t0),
+        "exc": jm.sim.metrics.ExcessSquare(level, t0=t0),
+        "hp": jm.tuning._costs.HighPassPower("u", 5.0),
+        "hp_rms": jm.sim.metrics.HighPassRMS("u", 5.0),
+    }
+    res = jm.simulate(system, 2.0, metrics=metrics)
+    t = np.asarray(res.t)
+    after = t >= t0 - 1e-12
+    u = np.asarray(res.u)
+    e = np.max(np.abs(np.asarray(res.y_r) - np.asarray(res.y_m)), axis=1)
+    np.testing.assert_allclose(float(res.metrics["eff"]), dt * np.sum(u[after] ** 2), rtol=1e-12)
+    exc = dt * np.sum(np.maximum(e[after] - level, 0.0) ** 2)
+    assert exc > 0
+    np.testing.assert_allclose(float(res.metrics["exc"]), exc, rtol=1e-12)
+    np.testing.assert_allclose(float(res.metrics["hp"]), float(res.metrics["hp_rms"]) ** 2,
+                               rtol=1e-12)  # fmt: skip
+
+
+def test_random_search_keeps_the_best_candidate_of_its_budget():
+    s = jm.scenarios.wing_rock(mu=85.0)
+    ranges = {"gamma": (100.0, 5000.0), "mu": (10.0, 87.0)}
+    rs = jm.tuning.random_search(s, ranges, t_final=1.0, budget=6, n=2, progress=False,
+                                 samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)},
+                                 validation=2)  # fmt: skip
+    costs = rs.history["cost"]
+    assert costs.shape == (3,)  # budget 6 forward runs = 3 candidates of 2 runs
+    best = int(np.argmin(costs))
+    for k, (lo, hi) in ranges.items():
+        assert lo < float(rs.values[k]) < hi
+        assert float(rs.values[k]) == pytest.approx(float(rs.history[f"value_{k}"][best]))
+    assert set(rs.report) == {"initial", "tuned"}
+
+
+def test_forward_mode_tuning_on_two_devices(tmp_path):
+    # the batch sharded over 2 host devices (as `configure_cpu` sets up on the 2-core CI
+    # machine), gradients by jit(jacfwd): equal to the 1-device run of this process
+    import subprocess
+    import sys
+
+    code = """
+import jaxmrac as jm
+jm.configure_cpu(n_devices=2)
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+assert len(jax.devices()) == 2
+r = jm.tuning.tune(jm.scenarios.wing_rock(mu=85.0), ("gamma", "mu"), t_final=1.0, n=4, steps=2,
+                   validation=0, progress=False, mode="forward",
+                   samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)})
+print(repr(r.history["cost"].tolist()))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=600, env=dict(__import__("os").environ, JAXMRAC_NO_CACHE="1"))  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    two = eval(out.stdout.strip().splitlines()[-1])
+    one = jm.tuning.tune(jm.scenarios.wing_rock(mu=85.0), ("gamma", "mu"), t_final=1.0, n=4,
+                         steps=2, validation=0, progress=False, mode="forward",
+                         samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)})  # fmt: skip
+    np.testing.assert_allclose(two, one.history["cost"], rtol=1e-8)
