@@ -34,29 +34,50 @@ def main(argv=None):
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    measure(args.runs, t_final=args.t_final, chunk=args.chunk)
+    return 0
+
+
+def peak_rss_gib():
+    """The process's peak resident set size so far, GiB (`ru_maxrss`: KiB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+def measure(runs=(1000, 10000, 100000), *, t_final=30.0, chunk=None, verbose=True):
+    """For each size in `runs`, a first and a second study (store on, in a temporary folder):
+    one dict per study (wall s, runs/s, ns per run-step, the process's peak RSS so far in GiB,
+    the fraction of runs stopped), printed as a table row as it is measured when `verbose`."""
+    import jax
+
     import jaxmrac as jm
     from jaxmrac import montecarlo as mc
 
     wr = jm.scenarios.wing_rock(mu=85.0)
     samples = {"d0": mc.uniform(0.7, 1.3), "gamma": mc.loguniform(200.0, 2000.0)}
-    steps = round(args.t_final / wr.dt)
-    print(f"jax {jax.__version__}, {len(jax.devices())} devices, {os.cpu_count()} CPUs; "
-          f"T = {args.t_final:g} s ({steps} steps), float64, store on, chunk "
-          f"{args.chunk or 'default'}\n")  # fmt: skip
-    print(f"  {'runs':>8s} {'call':6s} {'wall':>8s} {'runs/s':>10s} {'ns/run-step':>12s} "
-          f"{'peak RSS':>9s}  stopped")  # fmt: skip
-    for n in args.runs:
+    steps = round(t_final / wr.dt)
+    if verbose:
+        print(f"jax {jax.__version__}, {len(jax.devices())} devices, {os.cpu_count()} CPUs; "
+              f"T = {t_final:g} s ({steps} steps), float64, store on, chunk "
+              f"{chunk or 'default'}\n")  # fmt: skip
+        print(f"  {'runs':>8s} {'call':6s} {'wall':>8s} {'runs/s':>10s} {'ns/run-step':>12s} "
+              f"{'peak RSS':>9s}  stopped")  # fmt: skip
+    rows = []
+    for n in runs:
         for call in ("first", "second"):
             with tempfile.TemporaryDirectory() as d:
                 t0 = time.perf_counter()
-                study = mc.run(wr, samples, args.t_final, n=n, seed=0, store=os.path.join(d, "s"),
-                               chunk_size=args.chunk, progress=False)  # fmt: skip
+                study = mc.run(wr, samples, t_final, n=n, seed=0, store=os.path.join(d, "s"),
+                               chunk_size=chunk, progress=False)  # fmt: skip
                 wall = time.perf_counter() - t0
-            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # GiB (Linux: KiB)
+            rss = peak_rss_gib()
             stopped = float((~study.bounded).mean())
-            print(f"  {n:8d} {call:6s} {wall:7.2f}s {n / wall:10.0f} "
-                  f"{wall / (n * steps) * 1e9:12.2f} {rss:8.2f}G  {stopped:.1%}")  # fmt: skip
-    return 0
+            rows.append(dict(runs=n, call=call, steps=steps, t_final_s=t_final, wall_s=wall,
+                             runs_per_s=n / wall, ns_per_run_step=wall / (n * steps) * 1e9,
+                             peak_rss_gib=rss, stopped_fraction=stopped))  # fmt: skip
+            if verbose:
+                print(f"  {n:8d} {call:6s} {wall:7.2f}s {n / wall:10.0f} "
+                      f"{wall / (n * steps) * 1e9:12.2f} {rss:8.2f}G  {stopped:.1%}")  # fmt: skip
+    return rows
 
 
 if __name__ == "__main__":

@@ -44,83 +44,18 @@ def main(argv=None):
 
         jaxmrac.configure_cpu()
 
-    import equinox as eqx
     import jax
-    import jax.numpy as jnp
-    import numpy as np
 
     jax.config.update("jax_enable_x64", True)
     import jaxmrac as jm
 
-    N, T, dt = args.runs, args.t_final, 0.005
-    n_steps = round(T / dt)
-    rng = np.random.default_rng(0)
-    lams = jnp.asarray(rng.uniform(0.6, 1.4, size=(N, 3)))
-    keys = jax.random.split(jax.random.key(0), N)
-    scales = jnp.asarray(rng.uniform(0.8, 1.2, size=(N, 6)))
-    sc = jm.scenarios.spacecraft(4, noise=True)
-    wr = jm.scenarios.wing_rock(mu=85.0)
-
-    # each `make` is defined once: simulate_batch compiles per (make, structure), like jax.jit
-    class SetLambda:
-        def __init__(self, system):
-            self.system = system
-
-        def __call__(self, lam):
-            return eqx.tree_at(lambda m: m.plant.Lambda, self.system, lam)
-
-    class ScaleB:
-        def __call__(self, s):
-            return eqx.tree_at(lambda m: m.plant.b, wr, wr.plant.b * s)
-
-    def timed(fn, repeat):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        first = time.perf_counter() - t0
-        times = []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            out = jax.block_until_ready(fn())
-            times.append(time.perf_counter() - t0)
-        return first - min(times), min(times), float(np.median(times)), out
-
+    N, T = args.runs, args.t_final
     print(f"jax {jax.__version__}, {len(jax.devices())} {jax.devices()[0].platform} devices, "
           f"{os.cpu_count()} CPUs, XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")  # fmt: skip
-    print(f"batch {N} runs x {n_steps} steps (T = {T:g} s, dt = {dt}), float64, save=False\n")
-    cases = [
-        ("wing rock", "trailing", ScaleB(), scales, None),
-        ("spacecraft", "trailing", SetLambda(sc), lams, keys),
-        ("wing rock", "vmap", ScaleB(), scales, None),
-        ("spacecraft", "vmap", SetLambda(sc), lams, keys),
-        ("spacecraft, no noise", "trailing", SetLambda(jm.scenarios.spacecraft(4)), lams, None),
-        (
-            "spacecraft, nominal only",
-            "trailing",
-            SetLambda(jm.scenarios.spacecraft(4, adaptive=False)),
-            lams,
-            None,
-        ),
-    ]
-    ns = {}
-    print(
-        f"  {'system':26s} {'layout':9s} {'compile':>8s} {'best':>9s} {'ns/run-step':>12s} "
-        f"{'median':>7s}  diverged"
-    )
-    for name, layout, make, params, k in cases:
-
-        def call(make=make, params=params, k=k, layout=layout):
-            return jm.sim.simulate_batch(make, T, k, params=params, layout=layout).metrics
-
-        # a wing-rock call takes only ~35 ms: 5x the repeats, so its best is not one lucky call
-        repeat = args.repeat * (5 if name == "wing rock" else 1)
-        comp, best, med, out = timed(call, repeat)
-        ns[name, layout] = best / (N * n_steps) * 1e9
-        med_ns = med / (N * n_steps) * 1e9
-        div = int(np.sum(np.asarray(out.diverged)))
-        print(
-            f"  {name:26s} {layout:9s} {comp:7.2f}s {best:8.3f}s {ns[name, layout]:12.1f} "
-            f"{med_ns:7.1f}  {div}/{N}"
-        )
+    print(f"batch {N} runs x {round(T / 0.005)} steps (T = {T:g} s, dt = 0.005), float64, "
+          f"save=False\n")  # fmt: skip
+    rows = measure(CASES, runs=N, t_final=T, repeat=args.repeat)
+    ns = {(r["system"], r["layout"]): r["ns_per_run_step"] for r in rows}
     r_t = ns["spacecraft", "trailing"] / ns["wing rock", "trailing"]
     r_v = ns["spacecraft", "vmap"] / ns["wing rock", "vmap"]
     print(f"\n  ratio spacecraft / wing rock per run-step, trailing: {r_t:.1f}x (target <= 4x: "
@@ -128,8 +63,9 @@ def main(argv=None):
     for name in ("wing rock", "spacecraft"):
         speed = ns[name, "vmap"] / ns[name, "trailing"]
         print(f"  {name}: trailing layout {speed:.1f}x faster than vmap")
+    sc, wr, lams, keys, scales = _inputs(N)
     if not args.no_parts:
-        parts(jm, sc, wr, ScaleB(), scales, SetLambda(sc), lams, keys, T, timed, args.repeat)
+        parts(jm, sc, wr, ScaleB(wr), scales, SetLambda(sc), lams, keys, T, _timed, args.repeat)
     w_wr, w_sc = step_work(wr), step_work(sc)
     print(
         f"  work per step (XLA cost analysis of one step, one run): wing rock {w_wr[0]:.0f} "
@@ -138,6 +74,126 @@ def main(argv=None):
         f"transcendentals"
     )
     return 0
+
+
+# (system, layout) rows of `main`, in this order
+CASES = (
+    ("wing rock", "trailing"),
+    ("spacecraft", "trailing"),
+    ("wing rock", "vmap"),
+    ("spacecraft", "vmap"),
+    ("spacecraft, no noise", "trailing"),
+    ("spacecraft, nominal only", "trailing"),
+)
+
+
+class SetLambda:
+    """Λ of the plant per run. Each `make` is defined once: simulate_batch compiles per (make,
+    structure), like jax.jit."""
+
+    def __init__(self, system):
+        self.system = system
+
+    def __call__(self, lam):
+        import equinox as eqx
+
+        return eqx.tree_at(lambda m: m.plant.Lambda, self.system, lam)
+
+
+class ScaleB:
+    """The wing rock's b-coefficients scaled per run."""
+
+    def __init__(self, system):
+        self.system = system
+
+    def __call__(self, s):
+        import equinox as eqx
+
+        return eqx.tree_at(lambda m: m.plant.b, self.system, self.system.plant.b * s)
+
+
+def _timed(fn, repeat):
+    """(compile s = first call - best, best s, median s, output) of `repeat` calls after one."""
+    import jax
+    import numpy as np
+
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t0)
+    return first - min(times), min(times), float(np.median(times)), out
+
+
+def _inputs(N):
+    """The systems and the seeded per-run inputs: (spacecraft, wing rock, Λ, keys, b-scalings)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxmrac as jm
+
+    rng = np.random.default_rng(0)
+    lams = jnp.asarray(rng.uniform(0.6, 1.4, size=(N, 3)))
+    keys = jax.random.split(jax.random.key(0), N)
+    scales = jnp.asarray(rng.uniform(0.8, 1.2, size=(N, 6)))
+    sc = jm.scenarios.spacecraft(4, noise=True)
+    wr = jm.scenarios.wing_rock(mu=85.0)
+    return sc, wr, lams, keys, scales
+
+
+def measure(cases=CASES, *, runs=256, t_final=60.0, repeat=10, verbose=True):
+    """Time `cases` ((system, layout) pairs of `CASES`) on a batch of `runs` runs × `t_final` s,
+    float64, save=False; one dict per case (compile and wall times in s, ns per run-step, runs
+    diverged), printed as a table row as it is measured when `verbose`."""
+    import numpy as np
+
+    import jaxmrac as jm
+
+    N, T, dt = runs, t_final, 0.005
+    n_steps = round(T / dt)
+    sc, wr, lams, keys, scales = _inputs(N)
+    # one `make` per system, as in a study (simulate_batch compiles once per make function)
+    systems = {
+        "wing rock": (ScaleB(wr), scales, None),
+        "spacecraft": (SetLambda(sc), lams, keys),
+        "spacecraft, no noise": (SetLambda(jm.scenarios.spacecraft(4)), lams, None),
+        "spacecraft, nominal only": (
+            SetLambda(jm.scenarios.spacecraft(4, adaptive=False)),
+            lams,
+            None,
+        ),
+    }
+    if verbose:
+        print(
+            f"  {'system':26s} {'layout':9s} {'compile':>8s} {'best':>9s} {'ns/run-step':>12s} "
+            f"{'median':>7s}  diverged"
+        )
+    rows = []
+    for name, layout in cases:
+        make, params, k = systems[name]
+
+        def call(make=make, params=params, k=k, layout=layout):
+            return jm.sim.simulate_batch(make, T, k, params=params, layout=layout).metrics
+
+        # a wing-rock call takes only ~35 ms: 5x the repeats, so its best is not one lucky call
+        rep = repeat * (5 if name == "wing rock" else 1)
+        comp, best, med, out = _timed(call, rep)
+        ns = best / (N * n_steps) * 1e9
+        med_ns = med / (N * n_steps) * 1e9
+        div = int(np.sum(np.asarray(out.diverged)))
+        rows.append(dict(system=name, layout=layout, runs=N, steps=n_steps, t_final_s=T,
+                         compile_s=comp, best_s=best, median_s=med, ns_per_run_step=ns,
+                         ns_per_run_step_median=med_ns, diverged=div, repeats=rep))  # fmt: skip
+        if verbose:
+            print(
+                f"  {name:26s} {layout:9s} {comp:7.2f}s {best:8.3f}s {ns:12.1f} "
+                f"{med_ns:7.1f}  {div}/{N}"
+            )
+    return rows
 
 
 def parts(jm, sc, wr, make_wr, scales, make_sc, lams, keys, T, timed, repeat, B=64):

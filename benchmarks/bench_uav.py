@@ -34,15 +34,38 @@ def main(argv=None):
 
         jaxmrac.configure_cpu()
 
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    rows = measure(args.runs, t_final=args.t_final, repeat=args.repeat)
+    per_weight = {(r["system"], r["runs"], r["layout"]): r["ns_per_run_step_weight"] for r in rows}
+    for N in args.runs:
+        for layout in ("trailing", "vmap"):
+            r = per_weight["UAV 45-sur.", N, layout] / per_weight["wing rock", N, layout]
+            print(f"  {N} runs, {layout}: UAV / wing rock per weight updated = {r:.2f}x")
+    return 0
+
+
+def _weights(system):
+    import numpy as np
+
+    return sum(int(np.prod(w.shape)) for w in system.adaptive.init_weights())
+
+
+def measure(runs=(64, 256), *, t_final=10.0, repeat=3, layouts=("trailing", "vmap"),
+            systems=("wing rock", "UAV 45-sur."), verbose=True):  # fmt: skip
+    """Time the wing rock and the UAV surrogate batches of each size in `runs`, each layout in
+    `layouts`, float64, save=False; one dict per row (compile and best wall time in s, ns per
+    run-step and per run-step and weight, runs diverged), printed as it is measured when
+    `verbose`."""
     import equinox as eqx
     import jax
     import jax.numpy as jnp
     import numpy as np
 
-    jax.config.update("jax_enable_x64", True)
     import jaxmrac as jm
 
-    T = args.t_final
+    T = t_final
     uav = jm.scenarios.flexible_uav("45-surrogate", coupling=0.01)
     wr = jm.scenarios.wing_rock(mu=85.0)
 
@@ -53,9 +76,6 @@ def main(argv=None):
     class ScaleB:
         def __call__(self, s):
             return eqx.tree_at(lambda m: m.plant.b, wr, wr.plant.b * s)
-
-    def weights(system):
-        return sum(int(np.prod(w.shape)) for w in system.adaptive.init_weights())
 
     def timed(fn, repeat):
         t0 = time.perf_counter()
@@ -68,40 +88,42 @@ def main(argv=None):
             times.append(time.perf_counter() - t0)
         return first - min(times), min(times), out
 
-    print(f"jax {jax.__version__}, {len(jax.devices())} {jax.devices()[0].platform} devices, "
-          f"{os.cpu_count()} CPUs, XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")  # fmt: skip
-    print(f"T = {T:g} s, float64, save=False; UAV {weights(uav)} weights, {uav.plant.n_state} "
-          f"plant states; wing rock {weights(wr)} weights\n")  # fmt: skip
-    print(f"  {'system':12s} {'runs':>5s} {'layout':9s} {'compile':>8s} {'best':>8s} "
-          f"{'ns/run-step':>12s} {'ns/(step*weight)':>17s}  diverged")  # fmt: skip
+    if verbose:
+        print(f"jax {jax.__version__}, {len(jax.devices())} {jax.devices()[0].platform} devices, "
+              f"{os.cpu_count()} CPUs, XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")  # fmt: skip
+        print(f"T = {T:g} s, float64, save=False; UAV {_weights(uav)} weights, "
+              f"{uav.plant.n_state} plant states; wing rock {_weights(wr)} weights\n")  # fmt: skip
+        print(f"  {'system':12s} {'runs':>5s} {'layout':9s} {'compile':>8s} {'best':>8s} "
+              f"{'ns/run-step':>12s} {'ns/(step*weight)':>17s}  diverged")  # fmt: skip
     rng = np.random.default_rng(0)
-    per_weight = {}
-    for N in args.runs:
-        ks = jnp.asarray(rng.uniform(0.0, 0.01, N))
-        scales = jnp.asarray(rng.uniform(0.8, 1.2, size=(N, 6)))
-        for name, make, params, system in (
-            ("wing rock", ScaleB(), scales, wr),
-            ("UAV 45-sur.", SetCoupling(), ks, uav),
-        ):
+    makes = {"wing rock": (ScaleB(), wr), "UAV 45-sur.": (SetCoupling(), uav)}
+    rows = []
+    for N in runs:
+        params = {
+            "UAV 45-sur.": jnp.asarray(rng.uniform(0.0, 0.01, N)),
+            "wing rock": jnp.asarray(rng.uniform(0.8, 1.2, size=(N, 6))),
+        }
+        for name in systems:
+            make, system = makes[name]
             n_steps = round(T / system.dt)
-            for layout in ("trailing", "vmap"):
+            for layout in layouts:
 
-                def call(make=make, params=params, layout=layout):
+                def call(make=make, params=params[name], layout=layout):
                     return jm.sim.simulate_batch(make, T, params=params, layout=layout).metrics
 
-                rep = args.repeat * (5 if name == "wing rock" else 1)
+                rep = repeat * (5 if name == "wing rock" else 1)
                 comp, best, out = timed(call, rep)
                 ns = best / (N * n_steps) * 1e9
-                npw = ns / weights(system)
-                per_weight[name, N, layout] = npw
+                npw = ns / _weights(system)
                 div = int(np.sum(np.asarray(out.diverged)))
-                print(f"  {name:12s} {N:5d} {layout:9s} {comp:7.2f}s {best:7.3f}s {ns:12.1f} "
-                      f"{npw:17.3f}  {div}/{N}")  # fmt: skip
-    for N in args.runs:
-        for layout in ("trailing", "vmap"):
-            r = per_weight["UAV 45-sur.", N, layout] / per_weight["wing rock", N, layout]
-            print(f"  {N} runs, {layout}: UAV / wing rock per weight updated = {r:.2f}x")
-    return 0
+                rows.append(dict(system=name, runs=N, layout=layout, steps=n_steps, t_final_s=T,
+                                 weights=_weights(system), compile_s=comp, best_s=best,
+                                 ns_per_run_step=ns, ns_per_run_step_weight=npw, diverged=div,
+                                 repeats=rep))  # fmt: skip
+                if verbose:
+                    print(f"  {name:12s} {N:5d} {layout:9s} {comp:7.2f}s {best:7.3f}s {ns:12.1f} "
+                          f"{npw:17.3f}  {div}/{N}")  # fmt: skip
+    return rows
 
 
 if __name__ == "__main__":

@@ -32,6 +32,10 @@ import time
 
 import jaxmrac as jm
 
+# `baselines` lives next to this file (also when this module is imported by `python -m benchmarks`)
+if os.path.dirname(os.path.abspath(__file__)) not in sys.path:
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
 T_FINAL = 30.0
 NUMPY_BATCH = "NumPy loop, vectorised over N"
 NUMPY_SINGLE = "NumPy loop, N = 1"
@@ -58,8 +62,7 @@ def main():
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from baselines import loop_args, numba_wing_rock, numpy_wing_rock
+    from baselines import loop_args
 
     n, n_steps = args.n, round(T_FINAL / 0.005)
     base = jm.scenarios.wing_rock(mu=85.0)
@@ -74,16 +77,9 @@ def main():
     results = {}
     for layout in ("trailing", "vmap"):
         for name, dtype in (("float64", jnp.float64), ("float32", jnp.float32)):
-            make = Make(jm.sim.astype(base, dtype))
-            p = {k: jnp.asarray(v, dtype) for k, v in params.items()}
-
-            def call(make=make, p=p, layout=layout):
-                return jm.sim.simulate_batch(
-                    make, T_FINAL, params=p, chunk_size=args.chunk_size, layout=layout
-                )
-
-            first, _, res = timed(call)
-            runs = [timed(call)[:2] for _ in range(args.repeat)]
+            first, runs, res = time_batch(
+                base, params, dtype, layout=layout, chunk_size=args.chunk_size, repeat=args.repeat
+            )
             label = f"jaxmrac simulate_batch, {name}" + ("" if layout == "trailing" else ", vmap")
             rows.append((label, runs, n * n_steps, "batch"))
             compile_s = first - min(r[0] for r in runs)
@@ -114,12 +110,7 @@ def main():
 
     # ---- jaxmrac, one run
     for save in (True, False):
-
-        def one(save=save):
-            return jm.simulate(base, T_FINAL, save=save)
-
-        first, _, _ = timed(one)
-        runs = [timed(one)[:2] for _ in range(max(4 * args.repeat, 20))]
+        first, runs = time_single(base, save, max(4 * args.repeat, 20))
         rows.append((f"jaxmrac simulate, N = 1, save={save}", runs, n_steps, "single"))
         notes.append(f"compile, simulate save={save}: {first - min(r[0] for r in runs):.2f} s")
 
@@ -128,27 +119,20 @@ def main():
         kw = loop_args(base, **{k: np.asarray(v) for k, v in params.items()})
         reps = max(1, min(args.repeat, 3))  # a NumPy or Numba call at N = 8192 takes seconds
         phi_chk = check_numpy(base, params, kw, min(n, 256), n_steps, notes)
-        with np.errstate(all="ignore"):  # diverging runs overflow in the plain loops
-            runs = [timed(lambda: numpy_wing_rock(n_steps, **kw))[:2] for _ in range(reps)]
-            rows.append((NUMPY_BATCH, runs, n * n_steps, "batch"))
-            # at N = 1 the NumPy loop is all interpreter overhead: 500 steps show it
-            runs = [timed(lambda: numpy_wing_rock(500, **_take(kw, 1)))[:2] for _ in range(reps)]
-            rows.append((NUMPY_SINGLE, runs, 500, "single"))
+        rows.append((NUMPY_BATCH, time_numpy(kw, n_steps, reps), n * n_steps, "batch"))
+        # at N = 1 the NumPy loop is all interpreter overhead: 500 steps show it
+        rows.append((NUMPY_SINGLE, time_numpy(_take(kw, 1), 500, reps), 500, "single"))
         try:
-            import numba
+            import numba  # noqa: F401
         except ImportError:
             notes.append("numba is not installed: Numba baselines skipped")
         else:
             for threads in (1, 2):
-                run = numba_wing_rock(parallel=threads > 1)
-                if threads > 1:
-                    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-                with np.errstate(all="ignore"):
-                    if threads == 1:
+                run, _ = numba_loop(threads, kw)
+                if threads == 1:
+                    with np.errstate(all="ignore"):
                         check_numba(run, kw, phi_chk, n_steps, notes)
-                    run(*_numba_args(10, kw))  # compile
-                    full = _numba_args(n_steps, kw)
-                    runs = [timed(lambda r=run, a=full: r(*a))[:2] for _ in range(reps)]
+                runs = time_numba(run, kw, n_steps, threads, reps)
                 name = NUMBA_1 if threads == 1 else f"Numba loop, {threads} threads (prange)"
                 rows.append((name, runs, n * n_steps, "batch"))
 
@@ -156,6 +140,78 @@ def main():
     for note in notes:
         print("  " + note)
     print_targets(rows)
+
+
+def time_batch(
+    base, params, dtype, *, layout="trailing", chunk_size=None, repeat=5, t_final=T_FINAL
+):
+    """`jaxmrac.sim.simulate_batch` of the runs `params` (NumPy arrays, `sample_params`) in
+    `dtype`: (wall s of the first call, [(wall s, CPU s)] of `repeat` more calls, the result).
+    The first call compiles (a new `Make`, so a new program): its extra time is the compile
+    time."""
+    import jax.numpy as jnp
+
+    make = Make(jm.sim.astype(base, dtype))
+    p = {k: jnp.asarray(v, dtype) for k, v in params.items()}
+
+    def call():
+        return jm.sim.simulate_batch(make, t_final, params=p, chunk_size=chunk_size, layout=layout)
+
+    first, _, res = timed(call)
+    runs = [timed(call)[:2] for _ in range(repeat)]
+    return first, runs, res
+
+
+def time_single(base, save, repeat, t_final=T_FINAL):
+    """`jaxmrac.simulate` of one run: (wall s of the first call, [(wall s, CPU s)] of `repeat`
+    more)."""
+
+    def one():
+        return jm.simulate(base, t_final, save=save)
+
+    first, _, _ = timed(one)
+    return first, [timed(one)[:2] for _ in range(repeat)]
+
+
+def time_numpy(kw, n_steps, repeat):
+    """The vectorised NumPy loop (`baselines.numpy_wing_rock`) over the runs of `kw`:
+    [(wall s, CPU s)] of `repeat` calls."""
+    import numpy as np
+    from baselines import numpy_wing_rock
+
+    with np.errstate(all="ignore"):  # diverging runs overflow in the plain loops
+        return [timed(lambda: numpy_wing_rock(n_steps, **kw))[:2] for _ in range(repeat)]
+
+
+def numba_loop(threads, kw):
+    """The Numba loop (`baselines.numba_wing_rock`) for `threads` threads (1: no prange),
+    compiled on a short call: (run, compile wall s)."""
+    import numpy as np
+    from baselines import numba_wing_rock
+
+    run = numba_wing_rock(parallel=threads > 1)
+    _numba_threads(threads)
+    t0 = time.perf_counter()
+    with np.errstate(all="ignore"):
+        run(*_numba_args(10, _take(kw, 1)))
+    return run, time.perf_counter() - t0
+
+
+def time_numba(run, kw, n_steps, threads, repeat):
+    """[(wall s, CPU s)] of `repeat` calls of a `numba_loop` over the runs of `kw`."""
+    import numpy as np
+
+    _numba_threads(threads)
+    full = _numba_args(n_steps, kw)
+    with np.errstate(all="ignore"):
+        return [timed(lambda: run(*full))[:2] for _ in range(repeat)]
+
+
+def _numba_threads(threads):
+    import numba
+
+    if threads > 1:
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
 
 
 class Make:

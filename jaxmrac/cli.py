@@ -1,5 +1,12 @@
-"""Command line: `jaxmrac reproduce --figure N --out DIR`, `jaxmrac reproduce --all --out DIR`,
-and `jaxmrac montecarlo SCENARIO --n N --sample NAME=DIST(...) --store PATH`."""
+"""The jaxmrac command line (every command has ``--help``):
+
+- ``jaxmrac reproduce --all --out DIR``: the thesis figures, the claims report
+  (``claims.md``, ``claims.json``); ``--figure N``, ``--list``, ``--format``, ``--dpi``;
+- ``jaxmrac mubar SCENARIO``: μ̄ of Lemma 2.2.1 for a scenario's design;
+- ``jaxmrac montecarlo SCENARIO --n N --sample NAME=DIST(...) --store PATH``: a study;
+- ``jaxmrac tune SCENARIO --params gamma,mu --n-train N --steps K --out DIR``: gradient tuning;
+- ``jaxmrac bench [--quick]``: the benchmark set (``python -m benchmarks``).
+"""
 
 from __future__ import annotations
 
@@ -27,6 +34,10 @@ def _parser():
         help="do not use the persistent compilation cache (default: on, in "
         "$JAXMRAC_CACHE_DIR or ~/.cache/jaxmrac/xla; JAXMRAC_NO_CACHE=1 also switches it off)",
     )
+    r.add_argument("--format", default="png", choices=("png", "pdf", "svg"),
+                   help="file format of the figures (default: png)")  # fmt: skip
+    r.add_argument("--dpi", type=int, default=200,
+                   help="resolution of PNG figures, dots per inch (default: 200)")  # fmt: skip
     m = sub.add_parser(
         "montecarlo",
         help="a Monte Carlo study of a scenario over sampled parameters",
@@ -53,6 +64,13 @@ def _parser():
     m.add_argument("--store", default=None, help="a folder for the results (resumes)")
     m.add_argument("--no-progress", action="store_true")
     m.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
+    from . import _cli_mubar, _cli_tune
+
+    _cli_mubar.add_parser(sub, SCENARIOS)
+    _cli_tune.add_parser(sub, SCENARIOS)
+    from . import _cli_bench
+
+    _cli_bench.add_parser(sub)
     return p
 
 
@@ -144,8 +162,21 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "montecarlo":
         return _montecarlo(args)
+    if args.command == "tune":
+        from . import _cli_tune
+
+        return _cli_tune.run(args, _literal, _sampler, _check_out)
+    if args.command == "mubar":
+        from . import _cli_mubar
+
+        return _cli_mubar.run(args, _literal)
+    if args.command == "bench":
+        from . import _cli_bench
+
+        return _cli_bench.run(args)
     if not args.list:
-        problem = _check_out(args.out)
+        bad_dpi = f"--dpi {args.dpi}: give a positive resolution, e.g. --dpi 300"
+        problem = bad_dpi if args.dpi <= 0 else _check_out(args.out)
         if problem:
             print(f"jaxmrac: {problem}", file=sys.stderr)
             return 2
@@ -162,9 +193,9 @@ def main(argv=None) -> int:
 
     if args.list:
         for n in sorted(figures.FIGURES):
-            print(f"figure {n}: {figures.FIGURES[n]}")
-        for name, target in figures.EXTRAS.items():
-            print(f"extra {name}: {target}")
+            print(f"figure {n}: {figures.CATALOG[n].caption}")
+        for name in figures.EXTRAS:
+            print(f"extra {name}: {figures.EXTRA_CAPTIONS[name]}")
         return 0
     if args.all:
         targets = [figures.FIGURES[n] for n in sorted(figures.FIGURES)]
@@ -188,21 +219,16 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     todo = [t for t in targets if not (t in seen or seen.add(t))]
-    for target in tqdm(todo, desc="reproducing", unit="fig", disable=len(todo) < 2):
-        t0 = time.perf_counter()
-        report = figures.load(target)(args.out)
-        reports.append(report)
-        tqdm.write("\n".join(report.lines()) + f"\n  ({time.perf_counter() - t0:.1f} s)")
-    claims = [c for r in reports for c in r.claims]
-    own = [c for c in claims if not c.surrogate]
-    sur = [c for c in claims if c.surrogate]
-    line = f"\n{sum(c.reproduces for c in own)} of {len(own)} claims reproduce"
-    if sur:  # a surrogate model's numbers are not a reproduction of the thesis' model
-        line += (
-            f"; on surrogate models (not the thesis' own), {sum(c.reproduces for c in sur)}"
-            f" of {len(sur)} hold"
-        )
-    print(f"{line}; figures in {Path(args.out)}/")
+    with figures.save_options(args.format, dpi=args.dpi):
+        for target in tqdm(todo, desc="reproducing", unit="fig", disable=len(todo) < 2):
+            t0 = time.perf_counter()
+            report = figures.load(target)(args.out)
+            reports.append(report)
+            tqdm.write("\n".join(report.lines()) + f"\n  ({time.perf_counter() - t0:.1f} s)")
+    # substitute settings and surrogate-model numbers are counted apart from reproductions
+    pj, pm = figures.write_claims(reports, args.out, figures.CATALOG)
+    print(f"\n{figures.summary_line(reports)}; figures and the claims report ({pm.name}, "
+          f"{pj.name}) in {Path(args.out)}/")  # fmt: skip
     return 0
 
 

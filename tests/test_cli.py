@@ -35,3 +35,26 @@ def test_cli_out_is_checked_before_any_simulation(tmp_path, capsys, monkeypatch)
         assert main(["reproduce", "--figure", "9", "--out", out]) == 2, out
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
+
+
+def test_cli_lists_captions_not_module_paths(capsys):
+    assert main(["reproduce", "--list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 30 + 2 and out[0].startswith("figure 6: Limit μ̄")
+    assert not any("jaxmrac." in line or ":reproduce" in line for line in out)
+
+
+def test_cli_writes_the_claims_report_and_the_chosen_format(tmp_path, capsys):
+    import json
+
+    args = ["reproduce", "--figure", "6", "--out", str(tmp_path), "--format", "svg"]
+    assert main([*args, "--dpi", "100"]) == 0
+    assert (tmp_path / "fig06_mu_bar_vs_kappa.svg").read_bytes().startswith(b"<?xml")
+    assert not (tmp_path / "fig06_mu_bar_vs_kappa.png").exists()
+    doc = json.loads((tmp_path / "claims.json").read_text())
+    assert doc["figures"]["6"]["statuses"] == ["reproduces"]
+    assert doc["figures"]["6"]["files"] == ["fig06_mu_bar_vs_kappa.svg"]
+    assert "### Fig. 6: Limit" in (tmp_path / "claims.md").read_text()
+    assert "1 of 2 thesis claims reproduce as printed" in capsys.readouterr().out
+    assert main([*args, "--dpi", "0"]) == 2
+    assert "--dpi 0" in capsys.readouterr().err

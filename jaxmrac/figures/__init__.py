@@ -3,14 +3,30 @@
 Each entry of `FIGURES` maps a figure number to a function `reproduce(out_dir) -> FigureReport`
 that writes the figure(s) into `out_dir` and returns the numbers behind the thesis' claims.
 Several thesis figures may share one reproduction (e.g. Figs. 7–12 come from one set of runs).
+
+`CATALOG` gives each thesis figure its caption and the statuses of its claims (what the docs
+say, no simulation needed); `write_claims` writes a run's claims report (`claims.json`,
+`claims.md`), and `save_options` sets the format and resolution the figures are saved in:
+
+    with figures.save_options("pdf", dpi=300):
+        reports = [figures.get(9)(out_dir)]
+    figures.write_claims(reports, out_dir, figures.CATALOG)
 """
 
 from __future__ import annotations
 
 import importlib
 
+from ._catalog import CATALOG as CATALOG
+from ._catalog import EXTRA_CAPTIONS as EXTRA_CAPTIONS
+from ._catalog import FigureInfo as FigureInfo
+from ._plot import FORMATS as FORMATS
+from ._plot import save_options as save_options
+from ._report import STATUSES as STATUSES
 from ._report import Claim as Claim
 from ._report import FigureReport as FigureReport
+from ._report import summary_line as summary_line
+from ._report import write_claims as write_claims
 
 # figure number -> "module:function"; modules import lazily so `--figure 6` does not pay for
 # compiling the closed loop.

@@ -3,14 +3,50 @@
 Figures are made with matplotlib's object-oriented API (`matplotlib.figure.Figure`), not
 `pyplot`: nothing here selects or switches a backend, so importing `jaxmrac.figures` leaves a
 notebook's or a user's matplotlib setup as it was.
+
+Figures are drawn for a paper: no title naming the figure (the caption is in the claims report,
+`jaxmrac.figures.CATALOG`), constrained layout with aligned y labels, and a unit in every axis
+label ("(–)" for a dimensionless quantity). `save` writes the format and resolution of the
+innermost `save_options` (PNG at 200 dpi by default).
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+
+#: the formats `save` writes
+FORMATS = ("png", "pdf", "svg")
+DEFAULT_FORMAT = "png"
+DEFAULT_DPI = 200
+
+_OPTIONS = contextvars.ContextVar("jaxmrac_figure_save", default=(DEFAULT_FORMAT, DEFAULT_DPI))
+
+
+def _check(format: str, dpi) -> tuple[str, int]:
+    fmt = str(format).lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {FORMATS}, got {format!r}")
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, np.integer)) or dpi <= 0:
+        raise ValueError(f"dpi must be a positive integer, got {dpi!r}")
+    return fmt, int(dpi)
+
+
+@contextlib.contextmanager
+def save_options(format: str = DEFAULT_FORMAT, dpi: int = DEFAULT_DPI):
+    """Within the block, the figure reproductions save as `format` (``"png"``, ``"pdf"`` or
+    ``"svg"``) at `dpi` (for PNG; PDF and SVG are vector, `dpi` only sets their raster parts):
+    ``with save_options("pdf"): figures.get(9)(out_dir)``."""
+    token = _OPTIONS.set(_check(format, dpi))
+    try:
+        yield
+    finally:
+        _OPTIONS.reset(token)
 
 
 def figure(nrows: int = 1, ncols: int = 1, *, figsize=(7.0, 4.0), **kw):
@@ -19,9 +55,9 @@ def figure(nrows: int = 1, ncols: int = 1, *, figsize=(7.0, 4.0), **kw):
     return fig, fig.subplots(nrows, ncols, **kw)
 
 
-def new_axes(title: str, xlabel: str, ylabel: str, *, figsize=(7.0, 4.0)):
+def new_axes(xlabel: str, ylabel: str, *, figsize=(7.0, 4.0)):
+    """`(fig, ax)`: one gridded axes with its labels (each with its unit)."""
     fig, ax = figure(figsize=figsize)
-    ax.set_title(title)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
@@ -37,24 +73,51 @@ def until_divergence(t, x, t_div):
     return x
 
 
-def mark_divergence(ax, t_div, label, color):
-    if np.isfinite(t_div):
-        ax.axvline(t_div, color=color, ls=":", lw=1)
-        ax.annotate(
-            f"{label} diverges, t = {t_div:.2f} s",
-            xy=(t_div, 0.95),
-            xycoords=("data", "axes fraction"),
-            ha="right",
-            va="top",
-            fontsize=8,
-            color=color,
-            rotation=90,
-        )
+def mark_divergence(ax, t_div, label, color, t=None):
+    """A dotted line at the divergence time and a horizontal label beside it at the top of the
+    axes (not rotated: it would cross the curves), stacked below the axes' earlier ones, on
+    the left of the line when it is in the right part of the time axis `t` (the run's times;
+    the data drawn so far if None)."""
+    if not np.isfinite(t_div):
+        return
+    ax.axvline(t_div, color=color, ls=":", lw=1)
+    x0, x1 = ax.dataLim.intervalx if t is None else (float(np.min(t)), float(np.max(t)))
+    right = x1 > x0 and (t_div - x0) / (x1 - x0) > 0.7
+    n = sum(t.get_gid() == "divergence" for t in ax.texts)
+    ax.annotate(
+        f"{label} diverges, t = {t_div:.2f} s",
+        xy=(t_div, 1.0),
+        xycoords=("data", "axes fraction"),
+        xytext=(-4 if right else 4, -4 - 12 * n),
+        textcoords="offset points",
+        ha="right" if right else "left",
+        va="top",
+        fontsize=8,
+        color=color,
+        gid="divergence",
+        bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8),
+    )
 
 
-def save(fig, out_dir, name, dpi: int = 120) -> Path:
+def save(fig, out_dir, name: str, *, format: str | None = None, dpi: int | None = None) -> Path:
+    """Write `fig` to `out_dir`/`name` with the suffix of its format; returns the path.
+
+    `name` without a suffix (a ``.png``, ``.pdf`` or ``.svg`` one is replaced). `format` and
+    `dpi` default to the innermost `save_options` (PNG, 200 dpi). The y labels of stacked axes
+    are aligned; PDFs embed TrueType fonts (not Type 3) and carry no creation date, so the same
+    figure gives the same file.
+    """
+    fmt0, dpi0 = _OPTIONS.get()
+    fmt, dpi = _check(fmt0 if format is None else format, dpi0 if dpi is None else dpi)
+    stem = name
+    for suffix in FORMATS:
+        if stem.lower().endswith("." + suffix):
+            stem = stem[: -len(suffix) - 1]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / name
-    fig.savefig(path, dpi=dpi)
+    path = out / f"{stem}.{fmt}"
+    fig.align_ylabels()
+    metadata = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt)
+    with matplotlib.rc_context({"pdf.fonttype": 42, "svg.hashsalt": "jaxmrac"}):
+        fig.savefig(path, format=fmt, dpi=dpi, metadata=metadata)
     return path

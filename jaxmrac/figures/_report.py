@@ -1,24 +1,48 @@
-"""What a figure reproduction returns: the files it wrote and the numbers behind its claims."""
+"""What a figure reproduction returns (the files it wrote and the numbers behind its claims), and
+the claims report (`claims.json`, `claims.md`) written from a run's reports."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
+import numbers
+import re
 from pathlib import Path
+
+import numpy as np
+
+#: the statuses of a claim, in the order the report lists them
+STATUSES = ("reproduces", "substitute", "does-not-reproduce", "surrogate")
 
 
 @dataclasses.dataclass(frozen=True)
 class Claim:
-    """One number-backed statement about a thesis figure.
+    """One number-backed statement about a thesis figure or a printed design number.
 
     Arguments:
-        name: what is claimed, in words ("mu_bar at kappa = 8").
+        name: what is claimed, in words ("mu_bar at kappa = 8"). A name that starts with
+            "Fig. N" is about figure N ("Fig. 18/17: ..." is about Fig. 18, compared with 17);
+            "Figs. a / b" names several; see `figures` for the rest.
         value: what jaxmrac computed.
-        thesis: the thesis' printed value or statement (None if the thesis prints none).
-        reproduces: whether the computed value supports the thesis' statement.
-        note: how it was checked, and the explanation when it does not reproduce.
+        thesis: the thesis' printed value or statement (None if the thesis prints none: then
+            the claim is a *diagnostic*, a number that explains the others, not a thesis claim,
+            and the summary does not count it).
+        reproduces: whether the computed value supports the thesis' statement (on the
+            surrogate model for a `surrogate` claim: whether it *holds there*).
+        note: how it was checked.
         surrogate: the number comes from a surrogate model standing in for one the thesis
             does not print completely (the flexible UAV's 44-state model, Figs. 28–35), not
             from the thesis' own model.
+        substitute: the setting, different from the printed one, at which the number was
+            computed (e.g. "mu = 85 instead of the printed mu = 70"); None when it was computed
+            as printed. A claim that holds only at a substitute setting has the status
+            ``"substitute"``.
+        reason: why the claim does not reproduce (``note`` is used where it is empty).
+        figures: the thesis figures the claim is about; empty: read from the name ("Fig. N"),
+            else every figure of its report.
+        design: a printed design number (a gain, a bound, a table), listed apart from the
+            figures' claims.
     """
 
     name: str
@@ -27,6 +51,31 @@ class Claim:
     reproduces: bool = True
     note: str = ""
     surrogate: bool = False
+    substitute: str | None = None
+    reason: str = ""
+    figures: tuple[int, ...] = ()
+    design: bool = False
+
+    @property
+    def status(self) -> str:
+        """One of `STATUSES`: ``"surrogate"`` for a surrogate-model number (whether it holds
+        there is `reproduces`), else ``"does-not-reproduce"`` if it fails, ``"substitute"`` if
+        it holds only at the `substitute` setting, ``"reproduces"`` if it holds as printed."""
+        if self.surrogate:
+            return "surrogate"
+        if not self.reproduces:
+            return "does-not-reproduce"
+        return "substitute" if self.substitute else "reproduces"
+
+    @property
+    def diagnostic(self) -> bool:
+        """No thesis statement behind it: it explains the other numbers."""
+        return self.thesis is None
+
+    @property
+    def why_not(self) -> str:
+        """The reason it does not reproduce (or hold), '' if it does."""
+        return "" if self.reproduces else (self.reason or self.note)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,15 +84,40 @@ class FigureReport:
     paths: list[Path]
     claims: list[Claim]
 
+    @property
+    def numbers(self) -> list[int]:
+        """The thesis figures this report reproduces ("13-16" -> [13, 14, 15, 16]); [] for
+        reproductions that are not thesis figures."""
+        m = re.fullmatch(r"\s*(\d+)\s*(?:[-–]\s*(\d+))?\s*", self.figure)
+        if not m:
+            return []
+        lo = int(m.group(1))
+        return list(range(lo, int(m.group(2) or lo) + 1))
+
+    def figures_of(self, claim: Claim) -> list[int]:
+        """The thesis figures `claim` is about (see `Claim.name`, `Claim.figures`)."""
+        mine = self.numbers
+        if claim.figures:
+            return [n for n in claim.figures if n in mine]
+        m = re.match(r"\s*Fig\.\s*(\d+)", claim.name)
+        named = [int(m.group(1))] if m else []
+        m = re.search(r"Figs\.\s*([\d\s/,–-]+)", claim.name)
+        if m:
+            named += [int(x) for x in re.findall(r"\d+", m.group(1))]
+        named = [n for n in named if n in mine]
+        return named or mine
+
     def lines(self) -> list[str]:
         out = [f"Figure {self.figure}: " + ", ".join(str(p) for p in self.paths)]
         for c in self.claims:
-            mark = "ok " if c.reproduces else "NO "
-            if c.surrogate:
-                mark += "surrogate "
+            mark = {"reproduces": "ok ", "substitute": "sub", "does-not-reproduce": "NO "}.get(
+                c.status, "surrogate " + ("ok" if c.reproduces else "NO")
+            )
             thesis = "" if c.thesis is None else f" (thesis: {c.thesis})"
-            note = f" — {c.note}" if c.note else ""
-            out.append(f"  [{mark}] {c.name}: {_fmt(c.value)}{thesis}{note}")
+            sub = f" [at a substitute setting: {c.substitute}]" if c.substitute else ""
+            note = " — ".join(x for x in (c.reason if not c.reproduces else "", c.note) if x)
+            note = f" — {note}" if note else ""
+            out.append(f"  [{mark}] {c.name}: {_fmt(c.value)}{thesis}{sub}{note}")
         return out
 
 
@@ -51,3 +125,224 @@ def _fmt(v: object) -> str:
     if isinstance(v, float):
         return f"{v:.6g}"
     return str(v)
+
+
+# ------------------------------------------------------------------------------------------
+# the claims report
+# ------------------------------------------------------------------------------------------
+
+
+def _json_value(v):
+    """`v` as strict JSON: finite numbers as numbers, ±inf and NaN as strings, bools as bools,
+    anything else as its text."""
+    if v is None:
+        return None
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    if isinstance(v, numbers.Real):
+        v = float(v)
+        return v if math.isfinite(v) else str(v)
+    return str(v)
+
+
+def claim_record(claim: Claim, figures: list[int]) -> dict:
+    """One claim of `claims.json`."""
+    return {
+        "claim": claim.name,
+        "value": _json_value(claim.value),
+        "value_text": _fmt(claim.value),
+        "thesis": _json_value(claim.thesis),
+        "status": claim.status,
+        "holds": bool(claim.reproduces),
+        "substitute": claim.substitute,
+        "reason": claim.why_not or None,
+        "note": claim.note,
+        "surrogate": bool(claim.surrogate),
+        "diagnostic": claim.diagnostic,
+        "design_number": bool(claim.design),
+        "figures": figures,
+    }
+
+
+def counts(reports) -> dict:
+    """Counts of a run's thesis claims (figures and design numbers; diagnostics apart) by
+    status, and how many of the surrogate claims hold."""
+    claims = [c for r in reports for c in r.claims]
+    thesis = [c for c in claims if not c.diagnostic]
+    out = {s: sum(c.status == s for c in thesis) for s in STATUSES}
+    out["surrogate_holding"] = sum(bool(c.reproduces) for c in thesis if c.surrogate)
+    out["thesis_claims"] = len(thesis)
+    out["diagnostics"] = len(claims) - len(thesis)
+    return out
+
+
+def summary_line(reports) -> str:
+    """The one-line summary the command line prints."""
+    n = counts(reports)
+    own = n["reproduces"] + n["substitute"] + n["does-not-reproduce"]
+    parts = []
+    if own:
+        parts.append(
+            f"{n['reproduces']} of {own} thesis claims reproduce as printed, {n['substitute']} "
+            f"only at a substitute setting, {n['does-not-reproduce']} do not"
+        )
+    if n["surrogate"]:  # a surrogate model's numbers are not a reproduction of the thesis' model
+        parts.append(
+            f"on the surrogate UAV model (not the thesis' own), {n['surrogate_holding']} of "
+            f"{n['surrogate']} claims hold"
+        )
+    if n["diagnostics"]:
+        k = n["diagnostics"]
+        parts.append(f"{k} diagnostic number{'s' * (k != 1)} (no thesis statement) not counted")
+    return "; ".join(parts) or "no claims"
+
+
+def _relative(path, out_dir) -> str:
+    """`path` relative to the report's folder where it lies in it (the folder can move)."""
+    if out_dir is not None:
+        try:
+            return str(Path(path).resolve().relative_to(Path(out_dir).resolve()))
+        except ValueError:
+            pass
+    return str(path)
+
+
+def claims_document(reports, catalog=None, out_dir=None) -> dict:
+    """The content of `claims.json`: per thesis figure run, its caption, the statuses of its
+    claims and the claims; the printed design numbers; the other reproductions; the counts.
+
+    `catalog`: figure number -> an object with ``caption``, ``statuses`` and ``verdict`` (the
+    static table `jaxmrac.figures.CATALOG`, what the docs say); its entries are compared with
+    the statuses computed here (``matches_docs``). `out_dir`: file paths are given relative
+    to it."""
+    figures: dict[str, dict] = {}
+    design, other = [], []
+    for r in reports:
+        if not r.numbers:
+            files = [_relative(p, out_dir) for p in r.paths]
+            other.append({"reproduction": r.figure, "files": files, "claims": []})
+        for n in r.numbers:
+            files = [_relative(p, out_dir) for p in r.paths]
+            own = [f for f in files if re.match(rf"fig0*{n}(?!\d)", Path(f).name)]
+            figures[str(n)] = {"figure": n, "report": r.figure, "files": own or files,
+                               "report_files": files, "claims": []}  # fmt: skip
+        for c in r.claims:
+            figs = r.figures_of(c)
+            rec = claim_record(c, figs)
+            if not r.numbers:
+                other[-1]["claims"].append(rec)
+            elif c.design:
+                design.append({"report": r.figure, **rec})
+            else:
+                for n in figs:
+                    figures[str(n)]["claims"].append(rec)
+    for key, entry in figures.items():
+        statuses = sorted(
+            {c["status"] for c in entry["claims"] if not c["diagnostic"]}, key=STATUSES.index
+        )
+        entry["statuses"] = statuses
+        info = (catalog or {}).get(int(key))
+        if info is not None:
+            entry["caption"] = info.caption
+            entry["docs_statuses"] = list(info.statuses)
+            entry["docs_verdict"] = info.verdict
+            entry["matches_docs"] = set(statuses) == set(info.statuses)
+    ordered = {k: figures[k] for k in sorted(figures, key=int)}
+    return {
+        "statuses": {
+            "reproduces": "reproduces as printed",
+            "substitute": "holds only at a documented substitute setting (see 'substitute')",
+            "does-not-reproduce": "does not reproduce (see 'reason')",
+            "surrogate": "runs on the labelled 45-state surrogate UAV model (Figs. 28-35), not "
+            "the thesis' own; 'holds' says whether it holds there",
+        },
+        "summary": {**counts(reports), "line": summary_line(reports)},
+        "figures": ordered,
+        "design_numbers": design,
+        "other_reproductions": other,
+    }
+
+
+def _md_cell(text) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _md_statuses(f: dict) -> str:
+    parts = []
+    for s in f["statuses"]:
+        if s == "surrogate":
+            sur = [c for c in f["claims"] if c["surrogate"] and not c["diagnostic"]]
+            s += f" ({sum(c['holds'] for c in sur)} of {len(sur)} hold there)"
+        parts.append(s)
+    return ", ".join(parts) or "no thesis claim"
+
+
+def _md_claim_row(c: dict) -> str:
+    status = c["status"]
+    if c["diagnostic"]:
+        status = f"diagnostic ({status})" if status == "surrogate" else "diagnostic"
+    elif status == "surrogate":
+        status += ", holds" if c["holds"] else ", does not hold"
+    detail = []
+    if c["substitute"]:
+        detail.append(f"substitute: {c['substitute']}")
+    if c["reason"]:
+        detail.append(f"reason: {c['reason']}")
+    if c["note"] and c["note"] != c["reason"]:
+        detail.append(c["note"])
+    thesis = "" if c["thesis"] is None else c["thesis"]
+    cells = (c["claim"], c["value_text"], thesis, status, "; ".join(detail))
+    return "| " + " | ".join(_md_cell(x) for x in cells) + " |"
+
+
+def claims_markdown(doc: dict) -> str:
+    """`claims.md` from the `claims_document` `doc`."""
+    head = (
+        "| claim | jaxmrac | thesis | status | substitute / reason / note |\n|---|---|---|---|---|"
+    )
+    out = ["# Claims report", "", doc["summary"]["line"] + ".", ""]
+    out += [f"- **{k}**: {v}" for k, v in doc["statuses"].items()]
+    out += ["- **diagnostic**: a number with no thesis statement behind it (not counted)", ""]
+    if doc["figures"]:
+        out += ["## Thesis figures", "", "| Fig. | caption | status |", "|---|---|---|"]
+        for key, f in doc["figures"].items():
+            out.append(f"| {key} | {_md_cell(f.get('caption', ''))} | {_md_statuses(f)} |")
+        out.append("")
+    for key, f in doc["figures"].items():
+        out += [f"### Fig. {key}: {f.get('caption', '')}", ""]
+        out.append(f"Status: **{_md_statuses(f)}**. Files: "
+                   + ", ".join(f"`{p}`" for p in f["files"]) + ".")  # fmt: skip
+        shared = [p for p in f["report_files"] if not re.match(r"fig\d", Path(p).name)]
+        if shared:  # files of the report that belong to no one figure
+            out[-1] += " With them: " + ", ".join(f"`{p}`" for p in shared) + "."
+        if "docs_verdict" in f:
+            flag = "" if f["matches_docs"] else (
+                f" **The statuses differ from the docs' ({', '.join(f['docs_statuses'])}).**")  # fmt: skip
+            out.append(f"Docs: {f['docs_verdict']}{flag}")
+        out += ["", head, *(_md_claim_row(c) for c in f["claims"]), ""]
+    if doc["design_numbers"]:
+        out += ["## Printed design numbers", "", head]
+        out += [_md_claim_row(c) for c in doc["design_numbers"]]
+        out.append("")
+    if doc["other_reproductions"]:
+        out += ["## Other reproductions (not thesis figures)", ""]
+        for o in doc["other_reproductions"]:
+            out += [f"### {o['reproduction']}", ""]
+            out += ["Files: " + ", ".join(f"`{p}`" for p in o["files"]) + ".", ""]
+            out += [head, *(_md_claim_row(c) for c in o["claims"]), ""]
+    return "\n".join(out)
+
+
+def write_claims(reports, out_dir, catalog=None) -> tuple[Path, Path]:
+    """Write `claims.json` and `claims.md` for `reports` into `out_dir`; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = claims_document(reports, catalog, out)
+    pj, pm = out / "claims.json", out / "claims.md"
+    pj.write_text(
+        json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False, default=_json_value) + "\n"
+    )
+    pm.write_text(claims_markdown(doc) + "\n")
+    return pj, pm

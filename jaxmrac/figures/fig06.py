@@ -61,7 +61,8 @@ def mu_bar_vs_kappa(kappas, Q0=None, *, rtol=1e-6) -> np.ndarray:
 
 
 def reproduce(out_dir) -> FigureReport:
-    """Write `fig06_mu_bar_vs_kappa.png` into `out_dir` and check the thesis' §2.4 numbers.
+    """Write `fig06_mu_bar_vs_kappa` (PNG, or the format of `save_options`) into `out_dir` and
+    check the thesis' §2.4 numbers.
 
     Arguments:
         out_dir: directory to write into (created if missing).
@@ -99,16 +100,13 @@ def reproduce(out_dir) -> FigureReport:
         arrowprops=dict(arrowstyle="->", color="C3"),
         color="C3",
     )
-    ax.set_xlabel(
-        r"observer speed-up $\kappa$ (poles of $A-LC$ = $\kappa\cdot$ poles of $A_m$) [–]"
-    )
-    ax.set_ylabel(r"$\bar\mu$ [–] (bound on $\mu$ in (2.23)–(2.24))")
-    ax.set_title(r"Fig. 6: limit $\bar\mu$ vs $\kappa$, wing rock, $Q_0=I_2$, $M=1$")
+    ax.set_xlabel(r"observer speed-up $\kappa$ (–)")
+    ax.set_ylabel(r"limit $\bar\mu$ on $\mu$ of (2.23)–(2.24) (–)")
     ax.set_xlim(kappas[0], kappas[-1])
     ax.set_ylim(0.5 * float(mubars.min()), 2.0 * float(mubars.max()))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="lower right")
-    path = save(fig, out_dir, "fig06_mu_bar_vs_kappa.png", dpi=150)
+    path = save(fig, out_dir, "fig06_mu_bar_vs_kappa")
 
     claims = [
         Claim(
@@ -124,8 +122,10 @@ def reproduce(out_dir) -> FigureReport:
             value=f"kappa=8: [{L8[0]:.4f}, {L8[1]:.4f}]; kappa=10: [{L10[0]:.4f}, {L10[1]:.4f}]",
             thesis="L = [20.9762, 200.0000] for kappa = 8",
             reproduces=False,
-            note="the printed gain is the kappa = 10 gain; mu_bar = 87.59 belongs to kappa = 8 "
-            f"(the printed gain would give mu_bar = {float(mu_bar_vs_kappa([10.0])[0]):.2f})",
+            reason="the printed gain is the kappa = 10 gain (a typo); mu_bar = 87.59 belongs to "
+            f"kappa = 8 (the printed gain would give mu_bar = "
+            f"{float(mu_bar_vs_kappa([10.0])[0]):.2f})",
+            design=True,
         ),
         Claim(
             name="mu_bar increases monotonically with kappa on [1, 20]",

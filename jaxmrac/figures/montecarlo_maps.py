@@ -43,6 +43,15 @@ class _Lambda12:
         )
 
 
+def _label(ax, xlabel, ylabel, colorbar_label):
+    """The axis labels of a `plotting.study_map`, with units, and its colour bar's."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    for artist in ax.collections:  # the mesh or scatter its colour bar was drawn for
+        if getattr(artist, "colorbar", None) is not None:
+            artist.colorbar.set_label(colorbar_label)
+
+
 def reproduce_maps(out_dir) -> FigureReport:
     wr = scenarios.wing_rock(mu=85.0, allow_mu_above_mu_bar=True)
     mus = np.geomspace(20.0, 200.0, 16)
@@ -59,25 +68,28 @@ def reproduce_maps(out_dir) -> FigureReport:
     nominal = mc.run(_Lambda12(scenarios.spacecraft(4, adaptive=False)), grid, T_SC,
                      progress=False)  # fmt: skip
     paths = []
+    ise = f"ISE over {T_WR:g} s (rad² s)"  # φ in rad
+    err = "max |q − q_m| (–)"  # the quaternion vector part: dimensionless
     fig, ax = figure(figsize=(6.5, 4.8))
     plotting.study_map(m1, "mu", "b_scale", "ise", ax=ax, log_x=True)
-    ax.set_title(f"Wing rock (delay-line law): ISE over {T_WR:g} s; crosses: stopped")
-    paths.append(save(fig, out_dir, "mc_wing_rock_mu_b.png"))
+    _label(ax, "μ (–)", "scale of the Δ coefficients b (–)", ise)
+    paths.append(save(fig, out_dir, "mc_wing_rock_mu_b"))
     fig, ax = figure(figsize=(6.5, 4.8))
     plotting.study_map(m2, "delta_gain", "xd_gain", "ise", ax=ax)
-    ax.set_title(f"Wing rock: ISE over {T_WR:g} s against the Δ and x_d scales")
-    paths.append(save(fig, out_dir, "mc_wing_rock_delta_xd.png"))
+    _label(ax, "scale of Δ(x) (–)", "scale of the unmodeled coupling x_d (–)", ise)
+    paths.append(save(fig, out_dir, "mc_wing_rock_delta_xd"))
     fig, (a1, a2) = figure(1, 2, figsize=(11.0, 4.6))
-    plotting.study_map(nominal, "lambda1", "lambda2", "max_abs_error", ax=a1)
-    a1.set_title("Spacecraft Ch. 4, nominal: max |q - q_m|")
-    plotting.study_map(adaptive, "lambda1", "lambda2", "max_abs_error", ax=a2)
-    a2.set_title("Spacecraft Ch. 4, adaptive (Fig. 23's law)")
-    paths.append(save(fig, out_dir, "mc_spacecraft_lambda.png"))
+    for ax, study, what in ((a1, nominal, "nominal"), (a2, adaptive, "adaptive (Fig. 23's law)")):
+        plotting.study_map(study, "lambda1", "lambda2", "max_abs_error", ax=ax)
+        _label(ax, "λ₁ (–)", "λ₂ (–)", err)
+        ax.set_title(what, fontsize=10)  # the panel's loop
+    paths.append(save(fig, out_dir, "mc_spacecraft_lambda"))
     cmp_ = mc.compare({"nominal": nominal, "adaptive": adaptive}, metric="max_abs_error")
     fig, ax = figure(figsize=(6.5, 4.2))
     plotting.cdf({"nominal": nominal, "adaptive": adaptive}, "max_abs_error", ax=ax, log_x=True)
-    ax.set_title("Spacecraft Ch. 4 over the λ₁ × λ₂ grid")
-    paths.append(save(fig, out_dir, "mc_spacecraft_cdf.png"))
+    ax.set_xlabel(err)
+    ax.set_ylabel("fraction of runs (–)")
+    paths.append(save(fig, out_dir, "mc_spacecraft_cdf"))
     frac = lambda s: float(np.mean(~s.bounded))  # noqa: E731
     p = cmp_.paired["adaptive"]
     claims = [

@@ -128,40 +128,47 @@ def _noise_stats(runs, dt):
 # ------------------------------------------------------------------------------------------
 
 
-def _plot_response(
-    run, title, out_dir, name, *, ref=None, ref_label="reference model", u_label="torque u"
-):
+#: axis labels, with their units: the torque of Ch. 2–3 (J in kg m², (2.77)) and the
+#: pseudo-control of Ch. 4 (ż₂ = Λu₁, z₂ = Q̄ω in rad/s); the weights multiply dimensionless
+#: basis functions, so they carry the unit of the input (D̂ multiplies u_r: dimensionless)
+U_TORQUE = "torque u (N m)"
+U_PSEUDO = "pseudo-control $u_1$ (rad/s²)"
+NOISE_CH2 = dict(u_label=U_TORQUE, uad_label="$u_{ad}$ (N m)", w_label="weights $\\hat W$ (N m)")
+NOISE_CH4 = dict(u_label=U_PSEUDO, uad_label="$u_{ad}$ (rad/s²)",
+                 w_label="$\\hat W_1, \\hat W_2$ (rad/s²), $\\hat D$ (–)")  # fmt: skip
+
+
+def _plot_response(run, out_dir, name, *, ref=None, ref_label="reference model", u_label=U_TORQUE):
     fig, (ax1, ax2) = figure(2, 1, sharex=True, figsize=(8.0, 6.0))
     ref_y = run["y_m"] if ref is None else ref
     for i, c in enumerate(("C0", "C1", "C2")):
         ax1.plot(run["t"], run["y"][:, i], color=c, label=AXES[i])
         ax1.plot(run["t"], ref_y[:, i], color=c, ls="--", lw=1, label=f"{ref_label} {AXES[i]}")
-    ax1.set_ylabel("attitude q")
-    ax1.set_title(title)
-    ax1.legend(fontsize=7, ncol=2, loc="lower right")
+    ax1.set_ylabel("attitude q (–)")
+    ax1.legend(fontsize=7, ncol=2, loc="center right")
     ax1.grid(True, alpha=0.3)
     ax2.plot(run["t"], run["u"], lw=1)
     ax2.set_ylabel(u_label)
-    ax2.set_xlabel("time (s)")
+    ax2.set_xlabel("t (s)")
     ax2.grid(True, alpha=0.3)
     return save(fig, out_dir, name)
 
 
-def _plot_noise(run, title, out_dir, name):
+def _plot_noise(run, out_dir, name, *, u_label, uad_label, w_label):
     fig, axs = figure(4, 1, sharex=True, figsize=(8.0, 8.0))
     for i, c in enumerate(("C0", "C1", "C2")):
-        axs[0].plot(run["t"], run["y"][:, i], color=c, label=AXES[i])
+        axs[0].plot(run["t"], run["y"][:, i], color=c, label=f"{AXES[i]} (reference: dashed)")
         axs[0].plot(run["t"], run["y_m"][:, i], color=c, ls="--", lw=1)
-    axs[0].set_ylabel("q (— plant, -- ref.)")
-    axs[0].set_title(title)
+    axs[0].set_ylabel("attitude q (–)")
     axs[0].legend(fontsize=7, loc="lower right")
-    axs[1].plot(run["t"], run["u"], lw=0.5)
-    axs[1].set_ylabel("control u")
-    axs[2].plot(run["t"], run["u_ad"], lw=0.5)
-    axs[2].set_ylabel("$u_{ad}$")
-    axs[3].plot(run["t"], np.concatenate(run["W"], axis=1), lw=0.3)
-    axs[3].set_ylabel("weights $\\hat W$")
-    axs[3].set_xlabel("time (s)")
+    dense = dict(rasterized=True)  # noisy full-rate traces: pixels in a PDF/SVG, axes vector
+    axs[1].plot(run["t"], run["u"], lw=0.5, **dense)
+    axs[1].set_ylabel(u_label)
+    axs[2].plot(run["t"], run["u_ad"], lw=0.5, **dense)
+    axs[2].set_ylabel(uad_label)
+    axs[3].plot(run["t"], np.concatenate(run["W"], axis=1), lw=0.3, **dense)
+    axs[3].set_ylabel(w_label)
+    axs[3].set_xlabel("t (s)")
     for ax in axs:
         ax.grid(True, alpha=0.3)
     return save(fig, out_dir, name)
@@ -180,26 +187,20 @@ def reproduce_fig13_16(out_dir) -> FigureReport:
     f14 = _run(spacecraft(2, rigid=True), T)
     f15 = _run(spacecraft(2, basis="observer-states"), T)
     f16 = _run(spacecraft(2), T)
-    paths = [
-        _plot_response(f13, "Fig. 13: rigid spacecraft, nominal control", out_dir, "fig13.png"),
-        _plot_response(
-            f14, "Fig. 14: rigid spacecraft, delay-line adaptive control", out_dir, "fig14.png"
-        ),
-        _plot_response(
-            f15, "Fig. 15: flexible spacecraft, Kim et al. [41] adaptive control", out_dir,
-            "fig15.png",
-        ),
-        _plot_response(
-            f16, "Fig. 16: flexible spacecraft, delay-line adaptive control", out_dir,
-            "fig16.png",
-        ),
-    ]  # fmt: skip
+    paths = [_plot_response(run, out_dir, f"fig{n}") for n, run in
+             ((13, f13), (14, f14), (15, f15), (16, f16))]  # fmt: skip
     d = spacecraft_design(2)
     mb = design.mu_bar(d["Ae"], d["B"], d["C"], np.eye(6))
     e13 = _err(f13, t0=T / 2)
     e15 = _err(f15, t0=T / 2)
     claims = [
-        Claim("mu_bar for M = I3 (Lemma 2.2.1)", mb, 14160, abs(mb - 14160) / 14160 < 1e-3),
+        Claim(
+            "mu_bar for M = I3 (Lemma 2.2.1)",
+            mb,
+            14160,
+            abs(mb - 14160) / 14160 < 1e-3,
+            design=True,
+        ),
         Claim(
             "Kr giving zero steady-state error",
             float(d["Kr"][0, 0]),
@@ -207,6 +208,7 @@ def reproduce_fig13_16(out_dir) -> FigureReport:
             True,
             "Kr = -(C A_m^-1 B)^-1 = 31.62 I3; the printed -(C_r A_m B)^-1 is -2J (a negative "
             "gain), read as a typo",
+            design=True,
         ),
         Claim(
             "Fig. 13 nominal, rigid: max |q - q_m| over t in [100, 200] s",
@@ -262,11 +264,8 @@ def reproduce_fig17_18(out_dir) -> FigureReport:
     clean = _run(spacecraft(2), T)
     dt = 0.005
     su, sf = _noise_stats(unf, dt), _noise_stats(fil, dt)
-    paths = [
-        _plot_noise(unf[0], "Fig. 17: noise, weight update (2.23)", out_dir, "fig17.png"),
-        _plot_noise(fil[0], "Fig. 18: noise, filtered update (3.1), tau = 0.5", out_dir,
-                    "fig18.png"),
-    ]  # fmt: skip
+    paths = [_plot_noise(unf[0], out_dir, "fig17", **NOISE_CH2),
+             _plot_noise(fil[0], out_dir, "fig18", **NOISE_CH2)]  # fmt: skip
     e_unf = [_err(r, t0=50.0) for r in unf]
     e_fil = [_err(r, t0=50.0) for r in fil]
     rms_unf = [_rms_err(r, t0=50.0) for r in unf]
@@ -352,20 +351,13 @@ def reproduce_fig19_23(out_dir) -> FigureReport:
     l21 = _run(spacecraft(4, gamma_W2=0.0, gamma_d=0.0, **lin), T)
     l22 = _run(spacecraft(4, gamma_W2=0.0, gamma_d=0.0, Lambda=lam, **lin), T)
     l23 = _run(spacecraft(4, Lambda=lam, **lin), T)
-    ref = dict(ref=y19, ref_label="Fig. 19", u_label="pseudo-control $u_1$")
+    ref = dict(ref=y19, ref_label="Fig. 19 response", u_label=U_PSEUDO)
     paths = [
-        _plot_response(f19, "Fig. 19: linear rigid model, nominal control", out_dir, "fig19.png",
-                       u_label="pseudo-control $u_1$"),
-        _plot_response(f20, "Fig. 20: nonlinear flexible model, nominal control", out_dir,
-                       "fig20.png", **ref),
-        _plot_response(f21, "Fig. 21: adaptive, gamma_d = gamma_W2 = 0, Lambda = I", out_dir,
-                       "fig21.png", **ref),
-        _plot_response(f22, "Fig. 22: adaptive, gamma_d = gamma_W2 = 0, Lambda = diag(1.2, 0.6, 1.2)",
-                       out_dir, "fig22.png", **ref),
-        _plot_response(f23, "Fig. 23: adaptive, gamma_d = 10, gamma_W2 = 5, Lambda = diag(1.2, 0.6, 1.2)",
-                       out_dir, "fig23.png", **ref),
-        _plot_response(l20, "Fig. 20 with the inversion linearised (Qbar = I)", out_dir,
-                       "fig20_linearised_inversion.png", **ref),
+        _plot_response(f19, out_dir, "fig19", u_label=U_PSEUDO),
+        *(_plot_response(run, out_dir, f"fig{n}", **ref)
+          for n, run in ((20, f20), (21, f21), (22, f22), (23, f23))),
+        # Fig. 20 with the inversion linearised (Qbar = I): the reading under which it diverges
+        _plot_response(l20, out_dir, "fig20_linearised_inversion", **ref),
     ]  # fmt: skip
     dev = {k: _err(v, ref=y19) for k, v in dict(f20=f20, f21=f21, f22=f22, f23=f23).items()}
     rms = {k: _rms_err(v, ref=y19) for k, v in dict(f21=f21, f22=f22, f23=f23).items()}
@@ -379,13 +371,20 @@ def reproduce_fig19_23(out_dir) -> FigureReport:
     }
     claims = [
         Claim("M0 of (2.29)", float(M0[0, 0]), "-0.9659 I3", abs(M0[0, 0] + 0.9659) < 1e-3,
-              f"computed {np.round(np.diag(M0), 5).tolist()} (off-diagonal < 1e-9)"),
+              f"computed {np.round(np.diag(M0), 5).tolist()} (off-diagonal < 1e-9)",
+              reason="with the Kalman gain as specified A_e is block-diagonal with identical "
+              "2 x 2 blocks and M0 = -I3 exactly: the design differs in a detail the thesis "
+              "does not print", design=True),
         Claim("mu_bar for M = M0", mb, 5.42, abs(mb - 5.42) < 0.01,
-              "with M = -0.9659 I3 instead, mu_bar = 5.30"),
+              reason="M0 differs (above); with M = -0.9659 I3 instead, mu_bar = 5.30, not 5.42 "
+              "either", design=True),
         Claim("c of (4.32), mu = 3, lambda_max = 1.5", c_minus, 0.6991,
               abs(c_minus - 0.6991) < 1e-3,
               f"c = lambda_min(Q0) - mu ||N (Lambda - I) N^T||; the printed '+' sign gives "
-              f"{c_printed:.4f}; either way c > 0 (Theorem 4.3.1 holds)"),
+              f"{c_printed:.4f}; either way c > 0 (Theorem 4.3.1 holds)",
+              reason=f"{c_minus:.4f} with the sign (4.31) needs, {c_printed:.4f} with the "
+              "printed '+': neither is 0.6991 (M0 and mu_bar differ too); either way c > 0",
+              design=True),
         Claim("Fig. 19 linear rigid nominal: max |q - q_m|", _err(f19), "adequate tracking",
               _err(f19) < 5e-3,
               "differs from the exact reference model only by the Euler observer rule"),
@@ -393,7 +392,9 @@ def reproduce_fig19_23(out_dir) -> FigureReport:
               dev["f20"] > TUMBLE,
               f"with the exact inversion u = J Qbar^-1 u1 the nominal tracks (|q - q_19| = "
               f"{_err(f20, ref=y19, t0=50.0):.1e} after 50 s). With the inversion linearised "
-              f"(Qbar = I) it tumbles: max |q - q_19| over [50, 100] s = {lin_dev['l20']:.2f}"),
+              f"(Qbar = I) it tumbles: max |q - q_19| over [50, 100] s = {lin_dev['l20']:.2f}",
+              reason="with the exact model inversion (4.50)-(4.51) the nominal loop tracks; the "
+              "linearised inversion that makes it tumble makes Figs. 21-23 tumble too"),
         Claim("Fig. 21 adaptive (gamma_W2 = gamma_d = 0), Lambda = I: max |q - q_19|",
               dev["f21"], "adaptive to nonlinearity, robust to the flexible modes",
               dev["f21"] < 0.1,
@@ -404,13 +405,17 @@ def reproduce_fig19_23(out_dir) -> FigureReport:
               dev["f22"] > 2 * dev["f21"],
               f"RMS {rms['f22']:.4f} (Fig. 21: {rms['f21']:.4f}); it still converges "
               f"(|q - q_19| = {_err(f22, ref=y19, t0=50.0):.1e} after 50 s); nominal alone "
-              f"with the same Lambda: {_err(nom_lam, ref=y19):.4f}"),
+              f"with the same Lambda: {_err(nom_lam, ref=y19):.4f}",
+              reason="Lambda does not visibly hurt it: the nominal loop's implicit integrator "
+              "(z1' = z2/2) and the LQR margins absorb Lambda in [0.6, 1.2]"),
         Claim("Fig. 23 (gamma_d = 10, gamma_W2 = 5): max |q - q_19|, relative to Fig. 22",
               dev["f23"] / dev["f22"], "nearly the same as Fig. 19 (recovers nominal)",
               dev["f23"] < dev["f22"],
               f"max |q - q_19| = {dev['f23']:.4f} vs {dev['f22']:.4f} (RMS {rms['f23']:.4f} vs "
               f"{rms['f22']:.4f}); close to Fig. 19 but no closer than without the new terms. "
-              f"max |u_ad| = {uad23:.3f}. With mu_divisor = 2: {_err(f23_div2, ref=y19):.4f}"),
+              f"max |u_ad| = {uad23:.3f}. With mu_divisor = 2: {_err(f23_div2, ref=y19):.4f}",
+              reason="close to Fig. 19, but no closer than Fig. 22 without the new terms: the "
+              "D law's mu-term dominates and acts as an output-error feedback"),
         Claim("Fig. 23 with forward-Euler weights (core rule): diverges at t (s)",
               f23_euler["t_div"], None, True,
               "dt gamma_d u_r3^2 / mu = 0.005 * 10 * 25.3^2 / 3.2 = 10 > 2: Euler is unstable "
@@ -442,11 +447,8 @@ def reproduce_fig24_25(out_dir) -> FigureReport:
     dt = 0.005
     su, sf, ss = _noise_stats(unf, dt), _noise_stats(fil, dt), _noise_stats(fil_same, dt)
     sn = _noise_stats(nom, dt)
-    paths = [
-        _plot_noise(unf[0], "Fig. 24: noise, laws (4.18)-(4.20)", out_dir, "fig24.png"),
-        _plot_noise(fil[0], "Fig. 25: noise, filtered laws (4.59)-(4.62), tau = 0.3", out_dir,
-                    "fig25.png"),
-    ]  # fmt: skip
+    paths = [_plot_noise(unf[0], out_dir, "fig24", **NOISE_CH4),
+             _plot_noise(fil[0], out_dir, "fig25", **NOISE_CH4)]  # fmt: skip
     dev = lambda runs: float(np.mean([_rms_err(r, ref=y19, t0=20.0) for r in runs]))
     claims = [
         Claim(
@@ -473,6 +475,8 @@ def reproduce_fig24_25(out_dir) -> FigureReport:
             f"through the nominal loop (K_x x_hat, L = Kalman gain), which the filter does not "
             f"touch; u_ad's share is small. RMS control rate {sf['rate']:.4g} / {su['rate']:.4g}"
             f" per s (nominal {sn['rate']:.4g})",
+            reason="the noise in u comes through the nominal loop (K_x x_hat, Kalman L), which "
+            "the filter does not touch; it cuts only u_ad's small share",
         ),
         Claim(
             "Fig. 24: RMS |q - q_19| over t >= 20 s, unfiltered (filtered; nominal alone)",

@@ -172,45 +172,51 @@ def _status_name(code: int) -> str:
 # ------------------------------------------------------------------------------------------
 
 
-def _plot_step(run, title, out_dir, name, *, label="h"):
+#: the inputs' unit: the plant's angles are in rad (`jaxmrac.plants.flexible_uav`); the thesis
+#: gives the throttle none, so δ_T is in the model's own units
+U_UNIT = "rad; $\\delta_T$: model units"
+CHANNELS = ("elevator $\\delta_e$", "throttle $\\delta_T$", "flaps $\\delta_f$")
+
+
+def _plot_step(run, out_dir, name, *, label="h", legend_title=None):
     fig, (ax1, ax2) = figure(2, 1, sharex=True, figsize=(8.0, 6.0))
     t = run["t"]
     ax1.plot(t, until_divergence(t, run["h"], run["t_div"]), label=label)
     ax1.plot(t, until_divergence(t, run["h_m"], run["t_div"]), "--", lw=1,
              label="reference model $h_m$")  # fmt: skip
     ax1.plot(t, run["r"], ":", color="k", lw=1, label="command $h_c$")
-    mark_divergence(ax1, run["t_div"], "run", "C3")
+    mark_divergence(ax1, run["t_div"], "run", "C3", t)
     ax1.set_ylabel("altitude h (ft)")
-    ax1.set_title(title)
-    ax1.legend(fontsize=8, loc="lower right")
+    ax1.legend(fontsize=8, loc="lower right", title=legend_title, title_fontsize=8)
     ax1.grid(True, alpha=0.3)
-    for i, lab in enumerate(("elevator $\\delta_e$", "throttle $\\delta_T$", "flaps $\\delta_f$")):
+    for i, lab in enumerate(CHANNELS):
         ax2.plot(t, until_divergence(t, run["u"][:, i], run["t_div"]), lw=1, label=lab)
-    ax2.set_ylabel("control u")
-    ax2.set_xlabel("time (s)")
+    ax2.set_ylabel(f"inputs u ({U_UNIT})")
+    ax2.set_xlabel("t (s)")
     ax2.legend(fontsize=8)
     ax2.grid(True, alpha=0.3)
     return save(fig, out_dir, name)
 
 
-def _plot_adaptive(run, title, out_dir, name):
+def _plot_adaptive(run, out_dir, name, *, legend_title=None):
     fig, axs = figure(3, 1, sharex=True, figsize=(8.0, 7.5))
     t = run["t"]
     cut = lambda x: until_divergence(t, x, run["t_div"])  # noqa: E731
     axs[0].plot(t, cut(run["h"]), label="h")
     axs[0].plot(t, cut(run["h_m"]), "--", lw=1, label="reference model $h_m$")
     axs[0].plot(t, run["r"], ":", color="k", lw=1, label="command $h_c$")
-    mark_divergence(axs[0], run["t_div"], "run", "C3")
+    mark_divergence(axs[0], run["t_div"], "run", "C3", t)
     axs[0].set_ylabel("altitude h (ft)")
-    axs[0].set_title(title)
-    axs[0].legend(fontsize=8, loc="lower right")
-    axs[1].plot(t, cut(run["u_ad"]), lw=0.6)
-    axs[1].set_ylabel("$u_{ad}$ [$\\delta_e$, $\\delta_T$, $\\delta_f$]")
+    axs[0].legend(fontsize=8, loc="lower right", title=legend_title, title_fontsize=8)
+    for i, lab in enumerate(CHANNELS):
+        axs[1].plot(t, cut(run["u_ad"][:, i]), lw=0.6, label=lab)
+    axs[1].set_ylabel(f"$u_{{ad}}$ ({U_UNIT})")
+    axs[1].legend(fontsize=7, loc="upper right", ncol=3)
     W = np.concatenate(run["W"], axis=1) if run["W"] else np.zeros((len(t), 1))
     every = max(1, W.shape[1] // 60)  # about 60 of the ~900 weights
     axs[2].plot(t, cut(W[:, ::every]), lw=0.4)
-    axs[2].set_ylabel(f"weights $\\hat W$ (every {every}-th)")
-    axs[2].set_xlabel("time (s)")
+    axs[2].set_ylabel(f"$\\hat W$, every {every}-th (unit of u)")
+    axs[2].set_xlabel("t (s)")
     for ax in axs:
         ax.grid(True, alpha=0.3)
     return save(fig, out_dir, name)
@@ -312,12 +318,7 @@ def reproduce_fig26_27(out_dir) -> FigureReport:
     f27 = _run(flexible_uav("9-state", adaptive=False), T_NOMINAL)
     s26 = flexible_uav("4-state", adaptive=False)
     s27 = flexible_uav("9-state", adaptive=False)
-    paths = [
-        _plot_step(f26, "Fig. 26: nominal control, 4-state model (A.1)-(A.3)", out_dir,
-                   "fig26.png"),
-        _plot_step(f27, "Fig. 27: nominal control, 9-state model (A.4)-(A.16)", out_dir,
-                   "fig27.png"),
-    ]  # fmt: skip
+    paths = [_plot_step(f26, out_dir, "fig26"), _plot_step(f27, out_dir, "fig27")]
     e1, e2, e2_fixed = eigenvalue_errors()
     u0 = u0_estimates()
     d_a = flexible_uav_design(measurement="alpha", observer_gain="kalman")
@@ -333,34 +334,36 @@ def reproduce_fig26_27(out_dir) -> FigureReport:
     lateral = np.array([-9.64, -1.15, complex(-0.121, 0.0587), complex(-0.121, -0.0587)])
     cancel = max(float(np.min(np.abs(z - lam))) for lam in lateral)
     t90_26, t90_27 = _rise(f26, 0.9), _rise(f27, 0.9)
+    des = dict(design=True)
     claims = [
         Claim("Table 1: max |eig(A.1) - printed|", e1, "Table 1", e1 < 0.01,
-              "the printed values are rounded to 2-3 digits (-2.805 prints as -2.81)"),
+              "the printed values are rounded to 2-3 digits (-2.805 prints as -2.81)", **des),
         Claim("Table 2: max |eig(A.7, A.8) - printed| with A.8's short period 0.704", e2_fixed,
               "Table 2", e2_fixed < 0.01,
               f"with Table 2's printed 0.740: {e2:.3f}. 0.740 is the typo: Table 2's own "
               "frequency 2.850 = |-2.76 + 0.704i| (0.740 gives 2.857), and the text says "
-              "2.85 rad/s"),
-        Claim("U0 from A(1,4) = -g/U0 (g = 32.174 ft/s^2)", u0["gravity"], "not printed",
+              "2.85 rad/s", **des),
+        Claim("U0 from A(1,4) = -g/U0 (g = 32.174 ft/s^2)", u0["gravity"], None,
               abs(u0["gravity"] - 58.0) < 0.6,
-              f"LQR fit of (5.10): {u0['lqr']:.2f}; Kalman (h,h) entry of (5.14): "
-              f"{u0['kalman']:.3f}. Three independent routes agree on U0 = 58 ft/s: feet"),
-        Claim("U0 from the LQR fit of K (5.10), RMS-best", u0["lqr"], "not printed",
-              abs(u0["lqr"] - 58.0) < 1.0, "U0 in [50, 66] ft/s on a 0.25 grid, refined to 0.01"),
+              f"not printed in the thesis; LQR fit of (5.10): {u0['lqr']:.2f}; Kalman (h,h) entry of (5.14): "
+              f"{u0['kalman']:.3f}. Three independent routes agree on U0 = 58 ft/s: feet", **des),
+        Claim("U0 from the LQR fit of K (5.10), RMS-best", u0["lqr"], None,
+              abs(u0["lqr"] - 58.0) < 1.0, "not printed in the thesis; U0 in [50, 66] ft/s on a 0.25 grid, refined to 0.01",
+              **des),
         Claim("U0 from the Kalman gain L (5.14), (h,h) Riccati entry", u0["kalman"],
-              "not printed", abs(u0["kalman"] - 58.0) < 0.1,
-              "independent of the measurement reading and of B"),
+              None, abs(u0["kalman"] - 58.0) < 0.1,
+              "not printed in the thesis; independent of the measurement reading and of B", **des),
         Claim("K (5.10) by LQR, U0 = 58: max |K - K_printed|", float(dK.max()), "(5.10)",
               lo <= K[iK] <= hi or float(dK.max()) < 0.05,
               f"largest at K{tuple(int(i) + 1 for i in iK)} = {d_a['K_lqr'][iK]:.2f} vs "
               f"{K[iK]:.2f}; with B (A.2) varied within its print rounding (4 decimals, "
               f"1 significant digit for most entries), K{tuple(int(i) + 1 for i in iK)} ranges over [{lo:.2f}, {hi:.2f}] (first order): the error is B's rounding. "
               f"u_n = -K x (2.11): with the printed (5.11) u_n = +K x the loop has an "
-              f"eigenvalue at +{eig_plus:.3f}"),
+              f"eigenvalue at +{eig_plus:.3f}", **des),
         Claim("L (5.14) by Kalman, W = B*B*^T, 2nd measurement alpha: max |L - L_printed|",
               eL_a, "(5.14)", eL_a < 0.02,
               f"with the text's q measurement: {eL_q:.3f} (its column 2 pattern differs); "
-              "the printed L is the Kalman gain for alpha (docs/flexible_uav.md)"),
+              "the printed L is the Kalman gain for alpha (docs/flexible_uav.md)", **des),
         Claim("Fig. 26 nominal, 4-state: max Re eig of the loop", max_real_eig(s26),
               "stable", max_real_eig(s26) < 0, "continuous-time loop, plant + integrator + "
               "observer (5.15)"),
@@ -373,10 +376,10 @@ def reproduce_fig26_27(out_dir) -> FigureReport:
               "adequate tracking", abs(f27["h"][-1] - 1.0) < 1e-3,
               f"t90 = {t90_27:.1f} s, overshoot {max(f27['h'].max() - 1, 0):.3f} ft"),
         Claim("(5.18): gain of h/de (9-state)", gain, -0.32, abs(gain + 0.32) < 0.01,
-              f"zeros {np.round(np.sort_complex(z), 3).tolist()}"),
+              f"zeros {np.round(np.sort_complex(z), 3).tolist()}", **des),
         Claim("(5.19): lateral poles cancelled by zeros, max distance", cancel,
               "nearly cancelled", cancel < 0.01,
-              "poles -9.64, -1.15, -0.121 +- 0.0587i against the nearest zeros"),
+              "poles -9.64, -1.15, -0.121 +- 0.0587i against the nearest zeros", **des),
     ]  # fmt: skip
     return FigureReport("26-27", paths, claims)
 
@@ -448,23 +451,21 @@ def reproduce_fig28_29(out_dir) -> FigureReport:
     ax1.axhline(0.0, color="k", lw=0.8)
     ax1.axvline(K_DEFAULT, color="C3", ls=":", lw=1, label=f"default k = {K_DEFAULT:g}")
     ax1.set_ylabel("nominal loop: max Re eig (1/s)")
-    ax1.set_title("Surrogate flexible UAV: stability against the coupling gain k")
-    ax1.legend(fontsize=8)
+    ax1.legend(fontsize=8, title="surrogate UAV models", title_fontsize=8)
     ax1.grid(True, alpha=0.3)
     for i, (name, (_, td)) in enumerate(sweeps.items()):
         shown = np.where(np.isfinite(td), td, T_ADAPTIVE)
         ax2.plot(K_GRID, shown, "o-", ms=3, color=f"C{i}", label=name)
-    ax2.set_ylabel(f"time bounded (s, of {T_ADAPTIVE:g})")
-    ax2.set_xlabel("coupling gain k of the unmodeled modes")
+    ax2.set_ylabel(f"time bounded, of {T_ADAPTIVE:g} s (s)")
+    ax2.set_xlabel("coupling gain k of the unmodeled modes (–)")
     ax2.legend(fontsize=7, loc="center right", framealpha=0.9)
     ax2.grid(True, alpha=0.3)
+    on = f"45-state surrogate, k = {K_DEFAULT:g}"
     paths = [
-        save(fig, out_dir, "uav_stability_vs_k.png"),
-        _plot_step(f28, f"Fig. 28 (surrogate, k = {K_DEFAULT:g}): nominal control", out_dir,
-                   "fig28.png"),
-        _plot_adaptive(f29, f"Fig. 29 (surrogate, k = {K_DEFAULT:g}): adaptive (2.23)", out_dir,
-                       "fig29.png"),
-    ]  # fmt: skip
+        save(fig, out_dir, "uav_stability_vs_k"),
+        _plot_step(f28, out_dir, "fig28", legend_title=on),
+        _plot_adaptive(f29, out_dir, "fig29", legend_title=on),
+    ]
 
     st_nom, _ = sweeps["nominal"]
     st_ad, _ = sweeps["adaptive (2.23), Fig. 29"]
@@ -485,39 +486,47 @@ def reproduce_fig28_29(out_dir) -> FigureReport:
     ev = np.linalg.eigvals(plant_matrices(flexible_uav("45-surrogate").plant)[0])
     modes = fu.expand_eigenvalues(fu.SURROGATE_MODES)
     e_modes = _match(ev, modes)
-    sur = dict(surrogate=True)
+    sur, des = dict(surrogate=True), dict(design=True)
     claims = [
         Claim("surrogate: its unmodeled eigenvalues vs Table 3's 36 non-rigid ones",
               e_modes, "Table 3", e_modes < 1e-9,
               "by construction (real Jordan form); its rigid modes are the 9-state model's "
               "(Table 2), not Table 3's (e.g. short period -2.76 +- 0.704i vs -2.52 +- 0.557i)",
-              **sur),
+              **sur, **des),
         Claim("M (5.20) vs M0/||M0||_F of (2.29), Q0 = I, alpha measurement", eM, "(5.20)",
               eM < 0.1, f"||M0||_F = {np.linalg.norm(d['M0']):.5f}; with the q measurement "
-              f"{eMq:.3f} (the pattern differs): M, like L, was computed for alpha"),
+              f"{eMq:.3f} (the pattern differs): M, like L, was computed for alpha", **des),
         Claim("mu_bar (Lemma 2.2.1), printed M, Q0 = I", d["mu_bar"], S.MU_BAR_PRINTED,
               abs(d["mu_bar"] - S.MU_BAR_PRINTED) < 2.0,
               f"with Q0 = I/||M0||_F = {1 / np.linalg.norm(d['M0']):.2f} I (M0 normalised): "
               f"{mb_s:.1f}; Q0 = {q98:.2f} I gives 98.3 (Q0 is not printed). mu = 35 < mu_bar "
-              "in every reading"),
+              "in every reading",
+              reason=f"{d['mu_bar']:.1f} with Q0 = I; the printed 98.3 needs Q0 = {q98:.2f} I, "
+              "and the thesis does not print Q0", **des),
         Claim("c of (4.32), Lambda_bar = 1.5, mu = 35, Q0 = I", c_I, S.C_PRINTED,
               abs(c_I - S.C_PRINTED) < 1.0,
               f"with Q0 = I/||M0||_F: {c_s:.2f}; with Q0 = {q98:.2f} I (mu_bar = 98.3): "
               f"{c_98:.2f}. c = lambda_min(Q0) - mu ||N (I - Lambda) "
               "N^T|| (the sign Theorem 4.3.1 needs); with Q0 = I, c < 0: the theorem's "
-              "condition fails"),
+              "condition fails",
+              reason=f"{c_I:.2f} with Q0 = I (c < 0: Theorem 4.3.1's condition fails), "
+              f"{c_98:.2f} with the Q0 that reproduces mu_bar = 98.3; neither is the printed "
+              f"{S.C_PRINTED:g}", **des),
         Claim("surrogate: nominal loop's stability boundary in k (eigenvalues)", k_nom,
               "Fig. 28: goes unstable", np.isfinite(k_nom) and k_nom < K_DEFAULT,
               f"simulated ({T_ADAPTIVE:g} s, grid step 0.05): first stopped run at k = "
               f"{sim_nom:g}. Fig. 28's claim holds only for k > {k_nom:.3f}; on the "
-              f"41-surrogate (4-state rigid part) the boundary is {k_nom41:.3f}", **sur),
+              f"41-surrogate (4-state rigid part) the boundary is {k_nom41:.3f}", figures=(28,),
+              **sur),
         Claim(f"Fig. 28 nominal, k = {K_DEFAULT:g}: status", _status_name(f28["status"]),
               "unable to track, goes unstable", f28["status"] != 0,
               f"stopped at t = {f28['t_div']:.1f} s", **sur),
         Claim(f"Fig. 29 adaptive (2.23), k = {K_DEFAULT:g}: status",
               _status_name(f29["status"]), "adequate tracking", f29["status"] == 0,
               f"stopped at t = {f29['t_div']:.1f} s: the adaptive loop diverges faster than "
-              f"the nominal one (t = {f28['t_div']:.1f} s)", **sur),
+              f"the nominal one (t = {f28['t_div']:.1f} s)",
+              reason="on the surrogate the adaptive loops tolerate less coupling than the "
+              "nominal one: no k of the sweep where it restores tracking", **sur),
         Claim("surrogate: couplings k of the grid where nominal diverges and adaptive (2.23) "
               "does not", str(rescued), "the adaptive element restores stability",
               len(rescued) > 0,
@@ -526,7 +535,7 @@ def reproduce_fig28_29(out_dir) -> FigureReport:
               f"{_stable_range_end(K_GRID, st_nom):g} (nominal) over {T_ADAPTIVE:g} s. On the "
               f"41-surrogate: adaptive {_stable_range_end(K_GRID, st_ad41):g}, nominal "
               f"{_stable_range_end(K_GRID, st_nom41):g}: the adaptive loops tolerate less "
-              "coupling than the nominal one", **sur),
+              "coupling than the nominal one", figures=(29,), **sur),
         Claim("adaptive (2.23) with the modes off (k = 0, the 9-state model): max |h - h_m|",
               _err(f29_k0), None, True,
               f"nominal alone on the 9-state model: {_err(f27):.4f}. The 9-state output rows "
@@ -585,7 +594,7 @@ def _noise_claims(fig_u, fig_f, unf, fil, clean, where, extra_note="", at_k0=Non
     e_u = float(np.mean([_rms_err(r) for r in unf]))
     e_f = float(np.mean([_rms_err(r) for r in fil]))
     e_c = _rms_err(clean)
-    sur = dict(surrogate=True)
+    sur = dict(surrogate=True, substitute=_k_substitute(K_BOUNDED))
     k0 = {"hp_uad": "", "hp_W": ""}
     if at_k0 is not None:
         for n in k0:
@@ -638,6 +647,13 @@ def _noise_claims(fig_u, fig_f, unf, fil, clean, where, extra_note="", at_k0=Non
     ]
 
 
+def _k_substitute(k) -> str:
+    return (
+        f"surrogate coupling k = {k:g} (the adaptive loops diverge at the default "
+        f"k = {K_DEFAULT:g})"
+    )
+
+
 def reproduce_fig30_31(out_dir) -> FigureReport:
     """Figs. 30–31: sensor noise (PSD 1e-3 on u/U0 and q), law (2.23) vs filtered (3.1)."""
     k = K_BOUNDED
@@ -647,12 +663,9 @@ def reproduce_fig30_31(out_dir) -> FigureReport:
     at_k0 = [_seeds(x.replace(coupling=0.0), T_ADAPTIVE) for x in (s_unf, s_fil)]
     clean = _unpack(simulate(flexible_uav(coupling=k), T_ADAPTIVE, save_every=SAVE_EVERY,
                              metrics=NOISE_METRICS))  # fmt: skip
-    paths = [
-        _plot_adaptive(unf[0], f"Fig. 30 (surrogate, k = {k:g}): noise, law (2.23)", out_dir,
-                       "fig30.png"),
-        _plot_adaptive(fil[0], f"Fig. 31 (surrogate, k = {k:g}): noise, filtered law (3.1), "
-                       "tau = 0.1", out_dir, "fig31.png"),
-    ]  # fmt: skip
+    on = f"45-state surrogate, k = {k:g}"
+    paths = [_plot_adaptive(unf[0], out_dir, "fig30", legend_title=on),
+             _plot_adaptive(fil[0], out_dir, "fig31", legend_title=on)]  # fmt: skip
     where = f"surrogate at k = {k:g} (the adaptive loops diverge at k = {K_DEFAULT:g})"
     claims = _noise_claims(30, 31, unf, fil, clean, where, at_k0=at_k0)
     return FigureReport("30-31", paths, claims)
@@ -662,7 +675,6 @@ def reproduce_fig32_35(out_dir) -> FigureReport:
     """Figs. 32–35: Λ = diag(1.5, 0.8, 1.3); (4.18)–(4.19) with γ_W2 = 0 and 10; output noise
     PSD 1e-7 with and without the filter (τ = 0.1)."""
     k = K_BOUNDED
-    lam = S.LAMBDA_FIG32
     s32 = flexible_uav(chapter=4, gamma_W2=0.0, coupling=k)
     f32 = _run(s32, T_ADAPTIVE)
     e32_k0 = _rms_err(_run(s32.replace(coupling=0.0), T_ADAPTIVE))
@@ -683,18 +695,11 @@ def reproduce_fig32_35(out_dir) -> FigureReport:
         f"2 mu): tracking RMS {e1:.4g} ft, u_ad ratio {r1:.3f}: the printed 2 mu halves "
         "the mu-term and the loop oscillates"
     )
-    paths = [
-        _plot_adaptive(f32, f"Fig. 32 (surrogate, k = {k:g}): Lambda = diag{lam}, "
-                       "gamma_W2 = 0", out_dir, "fig32.png"),
-        _plot_adaptive(f33, f"Fig. 33 (surrogate, k = {k:g}): Lambda = diag{lam}, "
-                       "gamma_W2 = 10", out_dir, "fig33.png"),
-        _plot_adaptive(unf[0], f"Fig. 34 (surrogate, k = {k:g}): output noise 1e-7, "
-                       "laws (4.18)-(4.19)", out_dir, "fig34.png"),
-        _plot_adaptive(fil[0], f"Fig. 35 (surrogate, k = {k:g}): output noise 1e-7, filtered "
-                       "(4.59)-(4.60), tau = 0.1", out_dir, "fig35.png"),
-    ]  # fmt: skip
+    on = f"45-state surrogate, k = {k:g}"
+    paths = [_plot_adaptive(run, out_dir, f"fig{n}", legend_title=on)
+             for n, run in ((32, f32), (33, f33), (34, unf[0]), (35, fil[0]))]  # fmt: skip
     e32, e33, en, er = (_rms_err(r) for r in (f32, f33, nom, ref))
-    sur = dict(surrogate=True)
+    sur = dict(surrogate=True, substitute=_k_substitute(k))
     where = f"surrogate at k = {k:g}"
     claims = [
         Claim("Fig. 32 (gamma_W2 = 0), Lambda = diag(1.5, 0.8, 1.3): status",
@@ -702,7 +707,8 @@ def reproduce_fig32_35(out_dir) -> FigureReport:
               f32["status"] != 0 or e32 > 2 * e33,
               f"RMS |h - h_m| over t >= 10 s: {e32:.4g} ft (Fig. 33: {e33:.4g}; nominal with "
               f"the same Lambda: {en:.4g}; the same law with Lambda = I: {er:.4g}; at k = 0: "
-              f"{e32_k0:.4g})", **sur),
+              f"{e32_k0:.4g})", reason="bounded, no worse than Fig. 33: the integrator of the "
+              "nominal loop already absorbs Lambda", **sur),
         Claim("Fig. 33 (gamma_W2 = 10): RMS |h - h_m| over t >= 10 s, relative to the nominal "
               "loop with the same Lambda", e33 / en, "adequate performance",
               f33["status"] == 0 and e33 <= en, f"{e33:.4g} vs {en:.4g} ft", **sur),

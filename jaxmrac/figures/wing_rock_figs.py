@@ -12,6 +12,9 @@ saves the figure and returns the numbers behind the thesis' statements:
 - Figs. 11–12: the Kim et al. observer-state baseline (σ = 0.005 as printed) diverges, but with
   the delay line's σ = 5e-5 it stays bounded as well, and the delay line with σ = 0.005 diverges:
   the printed comparison differs in σ, and σ is what decides it here.
+
+The claims computed at μ = 85 carry it as their `Claim.substitute` setting: the claims report
+lists them as holding only at a substitute setting, not as reproductions.
 """
 
 from __future__ import annotations
@@ -29,7 +32,12 @@ from ._report import Claim, FigureReport
 
 T_FINAL = 30.0
 T_MAP = 120.0
+MU_PRINTED = 70.0
 MU_BOUNDED = 85.0  # the bounded configuration we show beside the printed one
+#: the substitute setting of the claims computed at MU_BOUNDED
+MU_SUBSTITUTE = (
+    f"mu = {MU_BOUNDED:g} (< mu_bar = 87.57) instead of the printed mu = {MU_PRINTED:g} (kappa = 8)"
+)
 DEG = 180.0 / math.pi
 
 
@@ -54,8 +62,8 @@ def _run(T=T_FINAL, **kw):
     )
 
 
-def _plot_runs(runs, key, ylabel, title, out_dir, name, *, ref=None, ylim=None):
-    fig, ax = new_axes(title, "time (s)", ylabel)
+def _plot_runs(runs, key, ylabel, out_dir, name, *, ref=None, ylim=None):
+    fig, ax = new_axes("t (s)", ylabel)
     if ref is not None:
         ax.plot(ref["t"], ref["r"], "k--", lw=1, label="command r")
         ax.plot(ref["t"], ref["y_m"], color="0.5", lw=1, label="reference model $y_m$ (2.13)")
@@ -63,7 +71,7 @@ def _plot_runs(runs, key, ylabel, title, out_dir, name, *, ref=None, ylim=None):
         ax.plot(
             run["t"], until_divergence(run["t"], run[key], run["t_div"]), color=color, label=label
         )
-        mark_divergence(ax, run["t_div"], label.split(" (")[0], color)
+        mark_divergence(ax, run["t_div"], label.split(" (")[0], color, run["t"])
     if ylim is not None:
         ax.set_ylim(*ylim)
     ax.legend(fontsize=8, loc="lower right")
@@ -76,18 +84,16 @@ def reproduce_fig07_08(out_dir) -> FigureReport:
         [("nominal", run)],
         "phi",
         "bank angle φ (deg)",
-        "Fig. 7: nominal control, no uncertainty, no unmodeled dynamics",
         out_dir,
-        "fig07_nominal_bank_angle.png",
+        "fig07_nominal_bank_angle",
         ref=run,
     )
     p8 = _plot_runs(
         [("nominal", run)],
         "u",
         "aileron u (rad)",
-        "Fig. 8: nominal control input",
         out_dir,
-        "fig08_nominal_control.png",
+        "fig08_nominal_control",
     )
     final = float(run["phi"][-1])
     return FigureReport(
@@ -125,14 +131,12 @@ def reproduce_fig09_10(out_dir) -> FigureReport:
         ("adaptive, printed κ=8, μ=70", printed),
         (f"adaptive, κ=8, μ={MU_BOUNDED:g}", bounded),
     ]
-    title = "Fig. 9: bank angle with uncertainty Δ and unmodeled dynamics"
     p9 = _plot_runs(
         runs,
         "phi",
         "bank angle φ (deg)",
-        title,
         out_dir,
-        "fig09_bank_angle_uncertain.png",
+        "fig09_bank_angle_uncertain",
         ref=bounded,
         ylim=(-60, 150),
     )
@@ -140,9 +144,8 @@ def reproduce_fig09_10(out_dir) -> FigureReport:
         runs,
         "u",
         "aileron u (rad)",
-        "Fig. 10: control inputs",
         out_dir,
-        "fig10_control_uncertain.png",
+        "fig10_control_uncertain",
         ylim=(-8, 8),
     )
     return FigureReport(
@@ -160,8 +163,9 @@ def reproduce_fig09_10(out_dir) -> FigureReport:
                 not printed["diverged"],
                 "stabilises",
                 not printed["diverged"],
-                f"diverges at t = {printed['t_div']:.2f} s; at κ = 8 the loop stays bounded over "
-                f"{T_MAP:g} s only for μ ≥ {edge:.1f} (μ̄ = {mub[0]:.2f}): μ = 70 is past the edge",
+                reason=f"diverges at t = {printed['t_div']:.2f} s; at κ = 8 the loop stays "
+                f"bounded over {T_MAP:g} s only for μ ≥ {edge:.1f} (μ̄ = {mub[0]:.2f}): μ = 70 is "
+                "past the edge",
             ),
             Claim(
                 f"adaptive κ=8, μ={MU_BOUNDED:g} bounded over 30 s",
@@ -170,6 +174,7 @@ def reproduce_fig09_10(out_dir) -> FigureReport:
                 not bounded["diverged"],
                 f"max |φ − y_m| = {bounded['max_err']:.2f} deg, final φ = "
                 f"{bounded['phi'][-1]:.2f} deg",
+                substitute=MU_SUBSTITUTE,
             ),
         ],
     )
@@ -177,6 +182,7 @@ def reproduce_fig09_10(out_dir) -> FigureReport:
 
 def reproduce_fig11_12(out_dir) -> FigureReport:
     kim = _run(basis="observer-states", mu=MU_BOUNDED)  # σ = 0.005 as printed for Fig. 11
+    kim_printed = _run(basis="observer-states")  # and μ = 70 as printed
     kim_same_sigma = _run(basis="observer-states", mu=MU_BOUNDED, sigma=0.05 / 1000)
     delay = _run(mu=MU_BOUNDED)  # σ = 0.05/γ = 5e-5 as printed for Fig. 9
     delay_kim_sigma = _run(mu=MU_BOUNDED, sigma=0.005)
@@ -185,14 +191,12 @@ def reproduce_fig11_12(out_dir) -> FigureReport:
         (f"delay line (σ=5e-5, μ={MU_BOUNDED:g})", delay),
         (f"Kim et al., observer states (σ=5e-5, μ={MU_BOUNDED:g})", kim_same_sigma),
     ]
-    title = "Fig. 11: observer-state basis (Ref [41]) vs tapped delay line"
     p11 = _plot_runs(
         runs,
         "phi",
         "bank angle φ (deg)",
-        title,
         out_dir,
-        "fig11_bank_angle_kim_vs_delay.png",
+        "fig11_bank_angle_kim_vs_delay",
         ref=delay,
         ylim=(-60, 150),
     )
@@ -200,9 +204,8 @@ def reproduce_fig11_12(out_dir) -> FigureReport:
         runs,
         "u",
         "aileron u (rad)",
-        "Fig. 12: control inputs",
         out_dir,
-        "fig12_control_kim_vs_delay.png",
+        "fig12_control_kim_vs_delay",
         ylim=(-8, 8),
     )
     return FigureReport(
@@ -210,23 +213,27 @@ def reproduce_fig11_12(out_dir) -> FigureReport:
         [p11, p12],
         [
             Claim(
-                "Kim baseline with the printed σ = 0.005 diverges (t_div, s)",
-                kim["t_div"],
+                "Kim baseline with the printed σ = 0.005 and μ = 70 diverges (t_div, s)",
+                kim_printed["t_div"],
                 "goes unstable",
-                kim["diverged"],
+                kim_printed["diverged"],
+                f"with μ = {MU_BOUNDED:g}, as plotted: diverges at t = {kim['t_div']:.2f} s",
             ),
             Claim(
                 "delay line with its printed σ = 5e-5 bounded over 30 s",
                 not delay["diverged"],
                 "stable",
                 not delay["diverged"],
+                "with the printed μ = 70 it diverges (Fig. 9)",
+                substitute=MU_SUBSTITUTE,
             ),
             Claim(
                 "Kim baseline with the delay line's σ = 5e-5 diverges",
                 kim_same_sigma["diverged"],
                 "(implied: the basis makes the difference)",
                 kim_same_sigma["diverged"],
-                f"it stays bounded (max |φ − y_m| = {kim_same_sigma['max_err']:.1f} deg vs "
+                substitute=MU_SUBSTITUTE,
+                reason=f"it stays bounded (max |φ − y_m| = {kim_same_sigma['max_err']:.1f} deg vs "
                 f"{delay['max_err']:.1f} deg for the delay line), and the delay line with "
                 f"σ = 0.005 diverges too (t = {delay_kim_sigma['t_div']:.2f} s): in this "
                 "reproduction Fig. 11's difference comes from σ, not from the basis",
@@ -265,21 +272,17 @@ def reproduce_stability_map(out_dir) -> FigureReport:
     kappas = np.arange(2.0, 12.5, 0.5)
     mus = np.geomspace(5.0, 250.0, 36)
     t_div, mub = stability_map(kappas, mus)
-    fig, ax = new_axes(
-        f"Wing rock: divergence time over {T_MAP:g} s (white: bounded)",
-        "κ",
-        "μ",
-        figsize=(7.0, 5.0),
-    )
+    fig, ax = new_axes("observer speed-up κ (–)", "μ (–)", figsize=(7.0, 5.0))
     shown = np.where(np.isfinite(t_div), t_div, np.nan)
-    plotting.robustness_map(kappas, mus, shown, ax=ax, xlabel="κ", ylabel="μ", log_y=True,
+    plotting.robustness_map(kappas, mus, shown, ax=ax, xlabel="observer speed-up κ (–)",
+                            ylabel="μ (–)", log_y=True,
                             label="divergence time (s)", cmap=matplotlib_cmap(), vmin=0,
                             vmax=T_MAP)  # fmt: skip
     ax.plot(kappas, mub, "k-", lw=2, label=r"$\bar\mu(\kappa)$ (Lemma 2.2.1, Fig. 6)")
     ax.plot([8.0], [70.0], "r*", ms=14, label="printed: κ = 8, μ = 70")
     ax.plot([8.0], [MU_BOUNDED], "g*", ms=12, label=f"κ = 8, μ = {MU_BOUNDED:g}")
     ax.legend(fontsize=8, loc="upper left")
-    path = save(fig, out_dir, "wing_rock_stability_map.png")
+    path = save(fig, out_dir, "wing_rock_stability_map")
     i8 = int(np.argmin(np.abs(kappas - 8.0)))
     bounded_mus = mus[np.isinf(t_div[i8])]
     lo = float(bounded_mus.min()) if bounded_mus.size else float("nan")

@@ -1,0 +1,49 @@
+"""`jaxmrac bench [--quick] [--json PATH]`: `python -m benchmarks` of the source checkout."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+
+def checkout() -> Path:
+    """The folder holding the jaxmrac package (a source checkout has `benchmarks/` there)."""
+    return Path(__file__).resolve().parent.parent
+
+
+def add_parser(sub):
+    b = sub.add_parser(
+        "bench",
+        help="run the benchmark set (python -m benchmarks; needs a source checkout)",
+        description="Run the curated benchmarks of a source checkout in one go "
+        "(`python -m benchmarks` in the folder above the jaxmrac package): wing-rock batches "
+        "against NumPy and Numba loops, compile times, the spacecraft and UAV batches, "
+        "gradient/forward ratios, peak memory and Monte Carlo runs per second. Prints a table "
+        "and writes a JSON file. Not installed with the package: from a wheel it stops with an "
+        "error.",
+    )
+    b.add_argument("--quick", action="store_true",
+                   help="the small set (about 7 minutes on 2 cores) instead of the full one")  # fmt: skip
+    b.add_argument("--json", default=None, metavar="PATH",
+                   help="where to write the results (default: benchmarks/results/bench.json in "
+                   "the checkout)")  # fmt: skip
+    return b
+
+
+def run(args) -> int:
+    root = checkout()
+    if not (root / "benchmarks" / "__main__.py").is_file():
+        print(f"jaxmrac bench: no benchmarks/ folder next to the jaxmrac package (in {root}): "
+              "it runs from a source checkout (git clone, then pip install -e .)",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    cmd = [sys.executable, "-m", "benchmarks"]
+    if args.quick:
+        cmd.append("--quick")
+    if args.json:  # relative to where the user is, not to the checkout
+        cmd += ["--json", str(Path(args.json).resolve())]
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(root), env.get("PYTHONPATH")]))
+    return subprocess.run(cmd, cwd=root, env=env).returncode

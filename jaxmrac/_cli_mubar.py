@@ -1,0 +1,48 @@
+"""`jaxmrac mubar SCENARIO [--set KEY=VALUE ...]`: the design's μ̄ (Lemma 2.2.1)."""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_parser(sub, scenarios):
+    m = sub.add_parser(
+        "mubar",
+        help="the limit mu_bar of Lemma 2.2.1 for a scenario's design",
+        description="Print mu_bar of (2.24) for a scenario's design: A_e = A - LC of its "
+        "observer, B, C_e = M C with its output map, Q0 (default the identity), and the mu the "
+        "scenario uses. Example: jaxmrac mubar wing_rock --set kappa=10",
+    )
+    m.add_argument("scenario", choices=scenarios, help="the scenario (jaxmrac.scenarios)")
+    m.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a scenario keyword argument, e.g. --set kappa=10")  # fmt: skip
+    return m
+
+
+def run(args, literal) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+
+    from . import scenarios, tuning
+
+    try:
+        kwargs = {}
+        for item in args.set:
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise ValueError(f"--set {item!r}: write KEY=VALUE")
+            kwargs[key.strip()] = literal(value.strip(), f"--set {key}")
+        kwargs.setdefault("allow_mu_above_mu_bar", True)  # report, do not refuse
+        system = getattr(scenarios, args.scenario)(**kwargs)
+        Q0 = kwargs.get("Q0")
+        mb = tuning.mu_bar_of(system, None if Q0 is None else np.asarray(Q0, dtype=float))
+    except (ValueError, TypeError) as err:
+        print(f"jaxmrac mubar: {err}", file=sys.stderr)
+        return 2
+    mu = float(np.asarray(system.parameters()["mu"]))
+    where = "below" if mu < mb else "NOT below"
+    print(f"{args.scenario}: mu_bar = {mb:.6g} (Lemma 2.2.1); the scenario's mu = {mu:g} is "
+          f"{where} it")  # fmt: skip
+    return 0

@@ -1,0 +1,117 @@
+"""`jaxmrac tune SCENARIO --params gamma,mu --n-train N --steps K --out DIR` (jaxmrac.tuning)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def add_parser(sub, scenarios):
+    t = sub.add_parser(
+        "tune",
+        help="tune gains of a scenario by gradient descent through the simulation",
+        description="Tune named gains (jaxmrac.tuning.tune) on sampled training runs, report "
+        "them on fresh held-out runs, and write DIR/tuning.json and DIR/tuning_curves.png. "
+        "Example: jaxmrac tune wing_rock --set mu=85.0 --params gamma,mu "
+        "--sample delta_gain='uniform(0.8, 1.2)' --n-train 32 --steps 100 --t-final 30 --out tuned",
+    )
+    t.add_argument("scenario", choices=scenarios, help="the scenario (jaxmrac.scenarios)")
+    t.add_argument("--params", default="gamma,mu", help="names to tune, comma-separated")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a scenario keyword argument, e.g. --set mu=85.0")  # fmt: skip
+    t.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(...)",
+                   help="a sampled parameter of the training and held-out runs (as for "
+                   "jaxmrac montecarlo)")  # fmt: skip
+    t.add_argument("--cost", action="append", default=[], metavar="KEY=VALUE",
+                   help="a jaxmrac.tuning.Cost field, e.g. --cost rate=0.01 --cost t0=5 "
+                   "--cost aggregate='cvar'")  # fmt: skip
+    t.add_argument("--n-train", type=int, default=32, help="training runs per step (32)")
+    t.add_argument("--n-validation", type=int, default=None, help="held-out runs (n-train)")
+    t.add_argument("--steps", type=int, default=100, help="optimiser steps (100)")
+    t.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate (0.05)")
+    t.add_argument("--mode", choices=("auto", "forward", "reverse"), default="auto",
+                   help="gradients by forward or reverse mode (auto: forward for <= 4 scalars)")  # fmt: skip
+    t.add_argument("--t-final", type=float, default=30.0, help="horizon in s (default 30)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default="tuning", help="output folder (default tuning/)")
+    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
+    return t
+
+
+def run(args, literal, sampler, check_out) -> int:
+    problem = check_out(args.out)
+    if problem:
+        print(f"jaxmrac tune: {problem}", file=sys.stderr)
+        return 2
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    if not args.no_cache:
+        from ._xla import enable_compilation_cache
+
+        enable_compilation_cache()
+    import optax
+
+    from . import configure_cpu, scenarios, tuning
+
+    try:
+        configure_cpu()  # one XLA device per core (a fresh `jaxmrac` process)
+    except RuntimeError:
+        pass  # JAX already started in this process (main() called from Python): as it is
+    try:
+        kwargs = dict(_pair(item, "--set", literal) for item in args.set)
+        cost = tuning.Cost(**dict(_pair(item, "--cost", literal) for item in args.cost))
+        samples = dict(sampler(s) for s in args.sample)
+        names = tuple(k.strip() for k in args.params.split(",") if k.strip())
+        system = getattr(scenarios, args.scenario)(**kwargs)
+        res = tuning.tune(system, names, t_final=args.t_final, samples=samples or None,
+                          n=args.n_train, seed=args.seed, cost=cost, steps=args.steps,
+                          optimizer=optax.adam(args.lr), validation=args.n_validation,
+                          mode=args.mode,
+                          progress=not args.no_progress)  # fmt: skip
+    except (ValueError, TypeError) as err:
+        print(f"jaxmrac tune: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    write_json(res, out / "tuning.json", scenario=args.scenario, scenario_kwargs=kwargs,
+               samples={k: repr(v) for k, v in samples.items()})  # fmt: skip
+    res.plot(out / "tuning_curves.png")
+    print(res)
+    print(f"history, values and the held-out report in {out / 'tuning.json'}; "
+          f"curves in {out / 'tuning_curves.png'}")  # fmt: skip
+    return 0
+
+
+def _pair(item: str, flag: str, literal):
+    key, sep, value = item.partition("=")
+    if not sep:
+        raise ValueError(f"{flag} {item!r}: write KEY=VALUE")
+    return key.strip(), literal(value.strip(), f"{flag} {key}")
+
+
+def _plain(x):
+    """JSON-ready: arrays as lists, NumPy scalars as numbers, non-finite floats as strings."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, (np.generic,)):
+        return _plain(x.item())
+    if isinstance(x, float) and not np.isfinite(x):
+        return str(x)
+    return x
+
+
+def write_json(res, path: Path, **extra):
+    """A `TuneResult` as plain JSON (no pickles): settings, values, history, report."""
+    report = {arm: {k: v for k, v in r.items() if k not in ("per_run_cost", "ise", "status")}
+              for arm, r in res.report.items()}  # fmt: skip
+    doc = dict(settings=res.settings, initial=res.initial, values=res.values,
+               history=res.history, report=report, **extra)  # fmt: skip
+    path.write_text(json.dumps(_plain(doc), indent=1))

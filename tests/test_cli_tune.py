@@ -1,0 +1,56 @@
+"""The command line: `jaxmrac tune` and `jaxmrac mubar` end to end on tiny settings, their
+errors, and `jaxmrac --help`."""
+
+import json
+
+from jaxmrac.cli import main
+
+
+def test_cli_tune_writes_history_report_and_curves(tmp_path, capsys):
+    out = tmp_path / "tuned"
+    argv = ["tune", "wing_rock", "--set", "mu=85.0", "--params", "gamma,mu",
+            "--sample", "delta_gain=uniform(0.8, 1.2)", "--n-train", "2", "--n-validation", "2",
+            "--steps", "2", "--t-final", "1", "--out", str(out), "--no-progress", "--no-cache"]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads((out / "tuning.json").read_text())
+    assert doc["settings"]["names"] == ["gamma", "mu"] and doc["settings"]["steps"] == 2
+    assert len(doc["history"]["cost"]) == 2
+    assert set(doc["report"]) == {"initial", "tuned"}
+    assert doc["values"]["gamma"] == doc["report"]["tuned"]["values"]["gamma"]
+    assert (out / "tuning_curves.png").stat().st_size > 5_000
+    assert "held-out" in capsys.readouterr().out
+
+
+def test_cli_tune_errors_are_one_line(tmp_path, capsys):
+    base = ["tune", "wing_rock", "--t-final", "1", "--out", str(tmp_path), "--no-cache"]
+    for extra, message in (
+        (["--params", "gama"], "unknown parameter"),
+        (["--cost", "aggregate='median'"], "aggregate"),
+        (["--set", "mu"], "KEY=VALUE"),
+    ):
+        assert main(base + extra) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    a_file = tmp_path / "f.txt"
+    a_file.write_text("x")
+    assert main(["tune", "wing_rock", "--out", str(a_file)]) == 2
+    assert "is a file" in capsys.readouterr().err
+
+
+def test_cli_mubar_prints_the_designs_limit(capsys):
+    # the wing rock at kappa = 8: 87.57 (thesis 87.59), docs/wing_rock.md
+    assert main(["mubar", "wing_rock"]) == 0
+    out = capsys.readouterr().out
+    assert "mu_bar = 87.568" in out and "mu = 70 is below it" in out
+    assert main(["mubar", "wing_rock", "--set", "kappa"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
+
+
+def test_cli_help_lists_every_command(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    for cmd in ("reproduce", "mubar", "montecarlo", "tune", "bench"):
+        assert cmd in out
