@@ -5,7 +5,9 @@ from __future__ import annotations
 import sys
 
 
-def add_parser(sub, scenarios):
+def add_parser(sub):
+    from .cli import add_scenario
+
     m = sub.add_parser(
         "mubar",
         help="the limit mu_bar of Lemma 2.2.1 for a scenario's design",
@@ -13,27 +15,21 @@ def add_parser(sub, scenarios):
         "observer, B, C_e = M C with its output map, Q0 (default the identity), and the mu the "
         "scenario uses. Example: jaxmrac mubar wing_rock --set kappa=10",
     )
-    m.add_argument("scenario", choices=scenarios, help="the scenario (jaxmrac.scenarios)")
-    m.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="a scenario keyword argument, e.g. --set kappa=10")  # fmt: skip
+    add_scenario(m, "--set kappa=10")
     return m
 
 
-def run(args, literal) -> int:
+def run(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
     from . import scenarios, tuning
+    from .cli import pairs
 
     try:
-        kwargs = {}
-        for item in args.set:
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise ValueError(f"--set {item!r}: write KEY=VALUE")
-            kwargs[key.strip()] = literal(value.strip(), f"--set {key}")
+        kwargs = pairs(args.set)
         kwargs.setdefault("allow_mu_above_mu_bar", True)  # report, do not refuse
         system = getattr(scenarios, args.scenario)(**kwargs)
         Q0 = kwargs.get("Q0")

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 
 
-def add_parser(sub, scenarios):
+def add_parser(sub):
+    from .cli import add_scenario
+
     t = sub.add_parser(
         "tune",
         help="tune gains of a scenario by gradient descent through the simulation",
@@ -18,10 +20,8 @@ def add_parser(sub, scenarios):
         "Example: jaxmrac tune wing_rock --set mu=85.0 --params gamma,mu "
         "--sample delta_gain='uniform(0.8, 1.2)' --n-train 32 --steps 100 --t-final 30 --out tuned",
     )
-    t.add_argument("scenario", choices=scenarios, help="the scenario (jaxmrac.scenarios)")
+    add_scenario(t, "--set mu=85.0")
     t.add_argument("--params", default="gamma,mu", help="names to tune, comma-separated")
-    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="a scenario keyword argument, e.g. --set mu=85.0")  # fmt: skip
     t.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(...)",
                    help="a sampled parameter of the training and held-out runs (as for "
                    "jaxmrac montecarlo)")  # fmt: skip
@@ -42,7 +42,7 @@ def add_parser(sub, scenarios):
     return t
 
 
-def run(args, literal, sampler, check_out) -> int:
+def run(args, sampler, check_out) -> int:
     problem = check_out(args.out)
     if problem:
         print(f"jaxmrac tune: {problem}", file=sys.stderr)
@@ -57,14 +57,15 @@ def run(args, literal, sampler, check_out) -> int:
     import optax
 
     from . import configure_cpu, scenarios, tuning
+    from .cli import pairs
 
     try:
         configure_cpu()  # one XLA device per core (a fresh `jaxmrac` process)
     except RuntimeError:
         pass  # JAX already started in this process (main() called from Python): as it is
     try:
-        kwargs = dict(_pair(item, "--set", literal) for item in args.set)
-        cost = tuning.Cost(**dict(_pair(item, "--cost", literal) for item in args.cost))
+        kwargs = pairs(args.set)
+        cost = tuning.Cost(**pairs(args.cost, "--cost"))
         samples = dict(sampler(s) for s in args.sample)
         names = tuple(k.strip() for k in args.params.split(",") if k.strip())
         system = getattr(scenarios, args.scenario)(**kwargs)
@@ -84,13 +85,6 @@ def run(args, literal, sampler, check_out) -> int:
     print(f"history, values and the held-out report in {out / 'tuning.json'}; "
           f"curves in {out / 'tuning_curves.png'}")  # fmt: skip
     return 0
-
-
-def _pair(item: str, flag: str, literal):
-    key, sep, value = item.partition("=")
-    if not sep:
-        raise ValueError(f"{flag} {item!r}: write KEY=VALUE")
-    return key.strip(), literal(value.strip(), f"{flag} {key}")
 
 
 def _plain(x):

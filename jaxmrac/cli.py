@@ -45,14 +45,7 @@ def _parser():
         "Example: jaxmrac montecarlo wing_rock --n 1000 --sample d0='uniform(0.5, 1.5)' "
         "--sample gamma='loguniform(100, 3000)' --t-final 30 --store wr_study",
     )
-    m.add_argument("scenario", choices=SCENARIOS, help="the scenario (jaxmrac.scenarios)")
-    m.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a scenario keyword argument, e.g. --set chapter=4 --set noise=True",
-    )
+    add_scenario(m, "--set chapter=4 --set noise=True")
     m.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(...)",
                    help="a parameter and its sampler: uniform(lo, hi), loguniform(lo, hi), "
                    "normal(mean, std), truncnormal(mean, std, lo, hi), latin_hypercube(lo, hi), "
@@ -66,8 +59,8 @@ def _parser():
     m.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
     from . import _cli_mubar, _cli_tune
 
-    _cli_mubar.add_parser(sub, SCENARIOS)
-    _cli_tune.add_parser(sub, SCENARIOS)
+    _cli_mubar.add_parser(sub)
+    _cli_tune.add_parser(sub)
     from . import _cli_bench
 
     _cli_bench.add_parser(sub)
@@ -75,6 +68,26 @@ def _parser():
 
 
 SCENARIOS = ("wing_rock", "spacecraft", "flexible_uav")
+
+
+def add_scenario(parser, example: str):
+    """The scenario argument and its repeatable ``--set KEY=VALUE`` keyword arguments."""
+    parser.add_argument("scenario", choices=SCENARIOS, help="the scenario (jaxmrac.scenarios)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help=f"a scenario keyword argument, e.g. {example}")  # fmt: skip
+
+
+def pairs(items, flag: str = "--set") -> dict:
+    """``KEY=VALUE`` items as a dict, each value a Python literal (parsed, never evaluated)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"{flag} {item!r}: write KEY=VALUE")
+        out[key.strip()] = _literal(value.strip(), f"{flag} {key}")
+    return out
+
+
 SAMPLERS = ("uniform", "loguniform", "normal", "truncnormal", "latin_hypercube", "sobol", "grid")
 
 
@@ -114,12 +127,7 @@ def _montecarlo(args) -> int:
     from . import montecarlo, scenarios
 
     try:
-        kwargs = {}
-        for item in args.set:
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise ValueError(f"--set {item!r}: write KEY=VALUE")
-            kwargs[key.strip()] = _literal(value.strip(), f"--set {key}")
+        kwargs = pairs(args.set)
         if not args.sample:
             raise ValueError("give at least one --sample NAME=DIST(...)")
         samples = dict(_sampler(s) for s in args.sample)
@@ -165,11 +173,11 @@ def main(argv=None) -> int:
     if args.command == "tune":
         from . import _cli_tune
 
-        return _cli_tune.run(args, _literal, _sampler, _check_out)
+        return _cli_tune.run(args, _sampler, _check_out)
     if args.command == "mubar":
         from . import _cli_mubar
 
-        return _cli_mubar.run(args, _literal)
+        return _cli_mubar.run(args)
     if args.command == "bench":
         from . import _cli_bench
 
