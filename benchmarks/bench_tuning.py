@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxmrac._cli_tune import _plain  # noqa: E402
+from jaxmrac._json import plain  # noqa: E402
 from jaxmrac.tuning._tune import VALIDATION_SEED_OFFSET, _Problem, evaluate  # noqa: E402
 
 
@@ -295,7 +295,7 @@ def main():
     if args.part in ("all", "spacecraft"):
         result["spacecraft"] = spacecraft(args.quick, out)
     path = out / f"tuning_{args.part}{'_quick' if args.quick else ''}.json"
-    path.write_text(json.dumps(_plain(result), indent=1))
+    path.write_text(json.dumps(plain(result), indent=1, allow_nan=False))
     print(f"wrote {path}")
 
 

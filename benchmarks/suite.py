@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import math
 import os
 import platform
 import resource
@@ -443,19 +442,10 @@ def finalize(results):
 
 
 def plain(x):
-    """JSON-ready: numpy scalars and arrays as numbers and lists, tuples as lists, non-finite
-    floats as null (JSON has no NaN)."""
-    if isinstance(x, dict):
-        return {str(k): plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [plain(v) for v in x]
-    if hasattr(x, "tolist") and not isinstance(x, (str, bytes)):
-        return plain(x.tolist())
-    if isinstance(x, bool) or x is None or isinstance(x, (int, str)):
-        return x
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    return str(x)
+    """JSON-ready (`jaxmrac._json.plain`), non-finite floats as null."""
+    from jaxmrac._json import plain as to_json
+
+    return to_json(x, nonfinite="null")
 
 
 def write_json(results, path):

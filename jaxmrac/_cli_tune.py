@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
+from ._json import plain
 
 
 def add_parser(sub):
@@ -87,25 +87,10 @@ def run(args, sampler, check_out) -> int:
     return 0
 
 
-def _plain(x):
-    """JSON-ready: arrays as lists, NumPy scalars as numbers, non-finite floats as strings."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, (np.generic,)):
-        return _plain(x.item())
-    if isinstance(x, float) and not np.isfinite(x):
-        return str(x)
-    return x
-
-
 def write_json(res, path: Path, **extra):
     """A `TuneResult` as plain JSON (no pickles): settings, values, history, report."""
     report = {arm: {k: v for k, v in r.items() if k not in ("per_run_cost", "ise", "status")}
               for arm, r in res.report.items()}  # fmt: skip
     doc = dict(settings=res.settings, initial=res.initial, values=res.values,
                history=res.history, report=report, **extra)  # fmt: skip
-    path.write_text(json.dumps(_plain(doc), indent=1))
+    path.write_text(json.dumps(plain(doc), indent=1, allow_nan=False))
