@@ -21,7 +21,9 @@ def add_parser(sub):
         "--sample delta_gain='uniform(0.8, 1.2)' --n-train 32 --steps 100 --t-final 30 --out tuned",
     )
     add_scenario(t, "--set mu=85.0")
-    t.add_argument("--params", default="gamma,mu", help="names to tune, comma-separated")
+    t.add_argument("--params", default="gamma,mu",
+                   help="names to tune, comma-separated (system.parameters(); for wing_rock "
+                   "also kappa, the observer speed-up, through its design)")  # fmt: skip
     t.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(...)",
                    help="a sampled parameter of the training and held-out runs (as for "
                    "jaxmrac montecarlo)")  # fmt: skip
@@ -69,6 +71,9 @@ def run(args, sampler, check_out) -> int:
         samples = dict(sampler(s) for s in args.sample)
         names = tuple(k.strip() for k in args.params.split(",") if k.strip())
         system = getattr(scenarios, args.scenario)(**kwargs)
+        if args.scenario == "wing_rock" and "kappa" in names:  # the design's observer speed
+            kappa = scenarios.wing_rock_observer_speed(kwargs.get("kappa", 8.0))
+            names = tuple(kappa if k == "kappa" else k for k in names)
         res = tuning.tune(system, names, t_final=args.t_final, samples=samples or None,
                           n=args.n_train, seed=args.seed, cost=cost, steps=args.steps,
                           optimizer=optax.adam(args.lr), validation=args.n_validation,

@@ -8,15 +8,16 @@ from jaxmrac.cli import main
 
 def test_cli_tune_writes_history_report_and_curves(tmp_path, capsys):
     out = tmp_path / "tuned"
-    argv = ["tune", "wing_rock", "--set", "mu=85.0", "--params", "gamma,mu",
+    argv = ["tune", "wing_rock", "--set", "mu=85.0", "--params", "kappa,mu",
             "--sample", "delta_gain=uniform(0.8, 1.2)", "--n-train", "2", "--n-validation", "2",
             "--steps", "2", "--t-final", "1", "--out", str(out), "--no-progress", "--no-cache"]  # fmt: skip
     assert main(argv) == 0
     doc = json.loads((out / "tuning.json").read_text())
-    assert doc["settings"]["names"] == ["gamma", "mu"] and doc["settings"]["steps"] == 2
+    # kappa: the observer speed-up, tuned through the wing rock's design of L(kappa)
+    assert doc["settings"]["names"] == ["kappa", "mu"] and doc["settings"]["steps"] == 2
     assert len(doc["history"]["cost"]) == 2
     assert set(doc["report"]) == {"initial", "tuned"}
-    assert doc["values"]["gamma"] == doc["report"]["tuned"]["values"]["gamma"]
+    assert doc["values"]["kappa"] == doc["report"]["tuned"]["values"]["kappa"] != 8.0
     assert (out / "tuning_curves.png").stat().st_size > 5_000
     assert "held-out" in capsys.readouterr().out
 

@@ -165,6 +165,61 @@ def test_forward_mode_matches_reverse_mode(wing_rock_problems):
                                rtol=1e-9)  # fmt: skip
 
 
+def _fd_check(prob, batch, h=1e-4):
+    """Each name's gradient (the problem's mode) against a central difference."""
+    f = jax.jit(lambda z: prob.loss(z, batch)[0])
+    _, _, g = jax.jit(prob.value_and_grad)(prob.z0, batch)
+    for k in prob.names:
+        zp = dict(prob.z0, **{k: prob.z0[k] + h})
+        zm = dict(prob.z0, **{k: prob.z0[k] - h})
+        fd = float((f(zp) - f(zm)) / (2 * h))
+        assert float(g[k]) == pytest.approx(fd, rel=1e-4, abs=1e-9), k
+        assert abs(fd) > 1e-8, k
+
+
+def test_gradient_in_the_filter_time_constant_tau_matches_central_differences():
+    """τ of the filtered law (3.2) on a noisy wing rock, reverse mode through the filter."""
+    import equinox as eqx
+
+    from jaxmrac.control.error import FilteredError
+
+    base = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+    system = eqx.tree_at(lambda s: s.adaptive.error, base,
+                         FilteredError(base.adaptive.error, 0.05))  # fmt: skip
+    cost = jm.tuning.Cost(tracking=1.0, t0=1.0)
+    prob = _problem(system, ("tau", "gamma"), 4.0, {"delta_gain": np.array([0.9, 1.1])}, 2,
+                    cost, mode="reverse")  # fmt: skip
+    _fd_check(prob, prob.batch(0, 2))
+
+
+def test_observer_speed_kappa_is_tuned_through_the_differentiable_design():
+    """κ of §2.4 as a `Design` setting L(κ): at κ = 10 it gives the thesis' printed
+    L = [20.9762, 200]; μ stays below μ̄(L(κ)) computed independently by the NumPy design; the
+    gradient (forward mode, through Ackermann and mu_bar_jax) matches central differences."""
+    system = jm.scenarios.wing_rock(mu=85.0)
+    kappa = jm.scenarios.wing_rock_observer_speed(8.0)
+    cost = jm.tuning.Cost(tracking=1.0, t0=1.0)
+    prob = _problem(system, (kappa, "mu"), 4.0, {"delta_gain": np.array([0.9, 1.1])}, 2, cost)
+    assert prob.mode == "forward"
+    np.testing.assert_allclose(np.ravel(prob.system_values({"kappa": 10.0})["L"]),
+                               [20.9762, 200.0], atol=1e-4)  # fmt: skip
+    z = dict(prob.z0, kappa=prob.constraints["kappa"].start(np.float64(10.0)))
+    values = prob.values_of(z)
+    d10 = jm.scenarios.wing_rock_design(10.0)
+    mb10 = jm.design.mu_bar(d10["A"] - d10["L"] @ d10["C"], d10["B"], d10["C"], np.eye(2))
+    assert float(values["kappa"]) == pytest.approx(10.0)
+    assert float(values["mu"]) < mb10 and mb10 != pytest.approx(prob.mu_bar, rel=1e-3)
+    # (mu_bar_jax and the NumPy mu_bar agree to their search tolerances)
+    assert float(values["mu"]) / mb10 == pytest.approx(85.0 / prob.mu_bar, rel=1e-6)
+    _fd_check(prob, prob.batch(0, 2))
+    with pytest.raises(ValueError, match="start the design at the value"):
+        _problem(system, (jm.scenarios.wing_rock_observer_speed(10.0), "mu"), 4.0, None, 1)
+    with pytest.raises(ValueError, match="wing_rock_observer_speed"):
+        _problem(system, ("kappa", "mu"), 4.0, None, 1)
+    with pytest.raises(ValueError, match="tuned, sampled or set"):
+        _problem(system, (kappa, "L"), 4.0, None, 1)
+
+
 # --- the tuning loop
 
 

@@ -15,6 +15,7 @@ from ._spacecraft import spacecraft as spacecraft
 from ._spacecraft import spacecraft_design as spacecraft_design
 from ._wing_rock import wing_rock as wing_rock
 from ._wing_rock import wing_rock_design as wing_rock_design
+from ._wing_rock import wing_rock_observer_speed as wing_rock_observer_speed
 
 __all__ = [
     "flexible_uav",
@@ -24,6 +25,7 @@ __all__ = [
     "spacecraft_design",
     "wing_rock",
     "wing_rock_design",
+    "wing_rock_observer_speed",
     "COMMAND",
     "LAMBDA_FIG22",
     "NOISE_PSD",

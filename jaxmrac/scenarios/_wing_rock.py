@@ -59,6 +59,31 @@ def wing_rock_design(kappa: float = 8.0, Qbar=(20.0, 2.0), R: float = 5.0):
     return dict(A=A, B=B, C=C, Kx=Kx, Kr=Kr, L=L, Am=Am)
 
 
+class _ObserverGain:
+    """κ -> {"L": L(κ)} of the wing rock's nominal design (`observer_gain_kappa_jax`)."""
+
+    def __init__(self, A, B, C, Kx):
+        self.A, self.B, self.C, self.Kx = (jnp.asarray(m) for m in (A, B, C, Kx))
+
+    def __call__(self, kappa):
+        return {"L": design.observer_gain_kappa_jax(self.A, self.B, self.C, self.Kx, kappa)}
+
+
+def wing_rock_observer_speed(kappa: float = 8.0):
+    r"""The observer speed-up κ of §2.4 as a tunable `jaxmrac.tuning.Design`: it sets the
+    observer gain $L(\kappa)$ whose poles are κ times those of $A_m = A - BK_x$ (Ackermann,
+    differentiable: $L = [2.0976\kappa, 2\kappa^2]^T$), so that
+    ``jm.tuning.tune(jm.scenarios.wing_rock(kappa=8.0, mu=85.0),
+    (jm.scenarios.wing_rock_observer_speed(8.0), "mu"), ...)`` tunes κ with μ kept below
+    μ̄(L(κ)) of (2.24). `kappa` must be the value the system was built with."""
+    from ..tuning import Design  # (tuning builds on the simulation, not the other way)
+
+    _validate.number("kappa", kappa, what="the observer speed-up")
+    d = wing_rock_design(kappa)
+    return Design("kappa", float(kappa), _ObserverGain(d["A"], d["B"], d["C"], d["Kx"]),
+                  doc="observer poles kappa times those of A_m (thesis 2.4)")  # fmt: skip
+
+
 def wing_rock(
     *,
     uncertainty: bool = True,

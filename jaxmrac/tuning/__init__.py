@@ -9,7 +9,8 @@ r"""Gradient tuning of the adaptive law's gains through the simulation (optax).
 `Cost` builds the per-run cost (tracking, effort, control rate, overshoot, noise, a barrier)
 and its aggregate (mean or CVaR); stopped runs keep it continuous (`jaxmrac.tuning._costs`).
 Constraints are parameterisations (`Log`, `Softplus`, `Interval`, `BelowMuBar`, `Affine`).
-`random_search` is the black-box baseline at a given budget of forward runs. `docs/tuning.md`
+A `Design` tunes a value that sets parameters through a differentiable design (the observer
+speed-up κ: `jaxmrac.scenarios.wing_rock_observer_speed`). `random_search` is the black-box baseline at a given budget of forward runs. `docs/tuning.md`
 has the equations and the measured comparison with random search and Optuna.
 """
 
@@ -21,6 +22,7 @@ from ._constraints import Log as Log
 from ._constraints import Softplus as Softplus
 from ._costs import Cost as Cost
 from ._costs import cvar as cvar
+from ._designs import Design as Design
 from ._tune import TuneResult as TuneResult
 from ._tune import format_report as format_report
 from ._tune import mu_bar_of as mu_bar_of
@@ -33,6 +35,7 @@ __all__ = [
     "format_report",
     "Cost",
     "cvar",
+    "Design",
     "mu_bar_of",
     "random_search",
     "Constraint",

@@ -31,6 +31,7 @@ from ..sim.status import Status
 from ..sim.system import ClosedLoop
 from . import _constraints as C
 from ._costs import Cost
+from ._designs import Design
 
 #: in reverse mode, the largest plant state that runs in the batch-trailing layout: measured
 #: (docs/tuning.md, 64 runs x 6000 steps, 2 cores) 232 ms trailing vs 284 ms vmap for the
@@ -137,7 +138,9 @@ def tune(
 
     Arguments:
         system: the closed loop to tune (its values are the starting point).
-        params: names of ``system.parameters()`` to tune (γ, σ, μ, τ, γ_W2, L, …).
+        params: names of ``system.parameters()`` to tune (γ, σ, μ, τ, γ_W2, L, …), and
+            `Design` values that set some of them (the observer speed-up κ of §2.4:
+            ``jaxmrac.scenarios.wing_rock_observer_speed()``, which sets L(κ)).
         t_final: the horizon of every run (s).
         samples: ``{name: sampler or values}`` of the uncertainty (None: `n` runs of the
             system itself, differing by their noise keys only).
@@ -256,7 +259,7 @@ def tune(
     history = {k: np.asarray(v) for k, v in hist.items()}
     history["validation_step"] = np.asarray(vsteps, dtype=int)
     history["validation_cost"] = np.asarray(vcost, dtype=float)
-    tuned = system.replace(**final)
+    tuned = system.replace(**{k: np.asarray(v) for k, v in prob.system_values(final).items()})
     report = {}
     if val is not None:
         report = {"initial": evaluate(prob, z_start, val), "tuned": evaluate(prob, z, val)}
@@ -303,15 +306,27 @@ class _Problem:
                  mu_bar, Q0, block, layout, devices, mode="auto"):  # fmt: skip
         if not isinstance(system, ClosedLoop):
             raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
-        if isinstance(params, str):
+        if isinstance(params, (str, Design)):
             params = (params,)
-        self.names = tuple(params)
+        specs = system.parameter_specs()
+        self.designs = {p.name: p for p in params if isinstance(p, Design)}
+        bad = [p for p in params if not isinstance(p, (str, Design))]
+        if bad:
+            raise ValueError(f"params must be parameter names or jm.tuning.Design, got {bad}")
+        self.names = tuple(p.name if isinstance(p, Design) else p for p in params)
         if not self.names:
             raise ValueError("params must name at least one parameter to tune")
-        specs = system.parameter_specs()
-        unknown = [k for k in self.names if k not in specs]
+        if len(set(self.names)) != len(self.names):
+            raise ValueError(f"params names a value twice: {list(self.names)}")
+        unknown = [k for k in self.names if k not in specs and k not in self.designs]
         if unknown:
-            raise ValueError(f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}")
+            hint = ""
+            if "kappa" in unknown:
+                hint = (" (the observer speed-up is a design, not a parameter: pass "
+                        "jm.scenarios.wing_rock_observer_speed() in params)")  # fmt: skip
+            raise ValueError(
+                f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}{hint}"
+            )
         self.system = system
         self.t_final = _validate.number("t_final", t_final, what="the horizon (s)")
         self.n = _validate.integer("n", n, 1)
@@ -340,8 +355,11 @@ class _Problem:
                           f"mode checkpoints every {self.block} samples (slow); choose a "
                           "horizon with a round number of samples", RuntimeWarning, stacklevel=3)  # fmt: skip
         self.noise = system.noise is not None
-        self.observer_tuned = "L" in self.names
-        x0 = system.parameters()
+        x0 = dict(system.parameters())
+        self._check_designs(specs, x0)
+        self.observer_tuned = "L" in self.names or any("L" in s for s in self.sets.values())
+        for k, d in self.designs.items():
+            specs[k], x0[k] = d, np.asarray(d.value, dtype=float)
         self.constraints = {}
         constraints = dict(constraints or {})
         for k, (lo, hi) in dict(bounds or {}).items():
@@ -362,7 +380,7 @@ class _Problem:
             if self.observer_tuned and mu_bar is not None:
                 raise ValueError("mu_bar= is computed in every step when L is tuned; leave it out")
             if self.observer_tuned:  # the value every step computes, at the starting L
-                self.mu_bar = float(mu_bar_of(system, Q0, L=jnp.asarray(x0["L"])))
+                self.mu_bar = float(mu_bar_of(system, Q0, L=jnp.asarray(system.observer.L)))
             else:
                 self.mu_bar = float(mu_bar) if mu_bar is not None else mu_bar_of(system, Q0)
         self.z0 = {
@@ -415,20 +433,59 @@ class _Problem:
         keys = run_keys(seed, n) if self.noise else None
         return vals, keys
 
+    def _check_designs(self, specs, x0):
+        """The parameters each `Design` sets: names of the system, tuned or sampled by nothing
+        else, and equal to the system's own values at the design's starting value."""
+        self.sets = {}
+        for k, d in self.designs.items():
+            if k in specs:
+                raise ValueError(f"Design {k!r} is also a parameter of the system: rename it")
+            start = d.parameters(d.value)
+            bad = [p for p in start if p not in specs]
+            if bad:
+                raise ValueError(f"Design {k!r} sets unknown parameter(s) {bad}")
+            taken = [p for p in start if p in self.names or p in self.samples
+                     or any(p in s for s in self.sets.values())]  # fmt: skip
+            if taken:
+                raise ValueError(f"Design {k!r} sets {taken}, which are tuned, sampled or set "
+                                 "by another design: a name is one or the other")  # fmt: skip
+            for p, v in start.items():
+                have = np.asarray(x0[p], dtype=float)
+                if np.shape(v) != have.shape or not np.allclose(v, have, rtol=1e-6, atol=1e-12):
+                    raise ValueError(
+                        f"Design {k!r} = {d.value} sets {p} = {np.asarray(v).tolist()}, but the "
+                        f"system has {p} = {have.tolist()}: start the design at the value the "
+                        "system was designed with"
+                    )
+            self.sets[k] = tuple(start)
+
     def values(self, z):
-        """The parameter values of the unconstrained variables `z`."""
+        """The tuned values (by tuned name) of the unconstrained variables `z`; μ below the
+        μ̄ of the observer gain they give (when L is tuned or set by a design)."""
+        out = {k: self.constraints[k].value(z[k]) for k in self.names
+               if not isinstance(self.constraints[k], C.BelowMuBar)}  # fmt: skip
         mb = self.mu_bar
         if self.observer_tuned and mb is not None:
-            L = self.constraints["L"].value(z["L"])
-            mb = mu_bar_of(self.system, self.Q0, L=L)
-        return {k: self.constraints[k].value(z[k], mb) for k in self.names}
+            mb = mu_bar_of(self.system, self.Q0, L=self.system_values(out)["L"])
+        for k in self.names:
+            if k not in out:
+                out[k] = self.constraints[k].value(z[k], mb)
+        return {k: out[k] for k in self.names}
+
+    def system_values(self, values: dict) -> dict:
+        """The system parameters of tuned `values`: each `Design` replaced by what it sets."""
+        out = {k: v for k, v in values.items() if k not in self.designs}
+        for k, d in self.designs.items():
+            if k in values:
+                out.update(d.parameters(values[k]))
+        return out
 
     def _run(self, runner, z, batch, n):
         """(result, per-run terms, the values) of the runs of `batch` at `z`."""
         vals, keys = batch
         values = self.values(z)
         p = dict(vals)
-        for k, v in values.items():
+        for k, v in self.system_values(values).items():
             p[k] = jnp.broadcast_to(v, (n,) + jnp.shape(v))
         res = runner(p, keys)
         eb = p["error_bound"] if "error_bound" in p else self.system.error_bound
@@ -460,7 +517,9 @@ class _Problem:
         if self.observer_tuned and self.mu_bar is not None:
             # no mu_bar for this observer (A - LC not Hurwitz): the point is outside the design
             # space, and its cost is NaN (not the finite price of runs stopped for a NaN mu)
-            value = jnp.where(jnp.all(jnp.isfinite(values["mu"])), value, jnp.nan)
+            finite = [jnp.all(jnp.isfinite(v)) for k, v in values.items()
+                      if isinstance(self.constraints[k], C.BelowMuBar)]  # fmt: skip
+            value = jnp.where(jnp.all(jnp.asarray(finite)), value, jnp.nan)
         return value, aux
 
     def forward_runner(self, n: int, layout: str = "auto"):
@@ -648,7 +707,7 @@ def random_search(
     if best_z is None:
         raise ValueError(f"budget={budget} buys no candidate of n={prob.n} runs")
     values = {k: np.asarray(v) for k, v in prob.values(best_z).items()}
-    start = {k: np.asarray(v) for k, v in system.parameters().items() if k in prob.names}
+    start = {k: np.asarray(v) for k, v in prob.values(prob.z0).items()}
     report = {}
     if n_val:
         val = prob.batch(seed + VALIDATION_SEED_OFFSET, n_val, held_out=True)
@@ -658,4 +717,5 @@ def random_search(
     settings = dict(names=list(prob.names), n=prob.n, seed=seed, t_final=t_final,
                     steps=n_cand, n_validation=n_val, layout=prob.forward_runner(prob.n).layout,
                     budget=budget, seconds=seconds, cost=_cost_settings(prob.cost))  # fmt: skip
-    return TuneResult(system.replace(**values), values, start, history, report, settings)
+    tuned = system.replace(**{k: np.asarray(v) for k, v in prob.system_values(values).items()})
+    return TuneResult(tuned, values, start, history, report, settings)
