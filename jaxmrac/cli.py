@@ -34,8 +34,9 @@ def _parser():
         help="do not use the persistent compilation cache (default: on, in "
         "$JAXMRAC_CACHE_DIR or ~/.cache/jaxmrac/xla; JAXMRAC_NO_CACHE=1 also switches it off)",
     )
-    r.add_argument("--format", default="png", choices=("png", "pdf", "svg"),
-                   help="file format of the figures (default: png)")  # fmt: skip
+    r.add_argument("--format", default="png", type=_formats,
+                   help="file format(s) of the figures: png, pdf or svg, or several "
+                   "comma-separated, e.g. png,pdf (default: png)")  # fmt: skip
     r.add_argument("--dpi", type=int, default=200,
                    help="resolution of PNG figures, dots per inch (default: 200)")  # fmt: skip
     m = sub.add_parser(
@@ -75,6 +76,18 @@ def add_scenario(parser, example: str):
     parser.add_argument("scenario", choices=SCENARIOS, help="the scenario (jaxmrac.scenarios)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help=f"a scenario keyword argument, e.g. {example}")  # fmt: skip
+
+
+def _formats(text: str) -> str:
+    """``--format``: one or several comma-separated figure formats, checked by argparse."""
+    import argparse
+
+    from .figures._plot import _check
+
+    try:
+        return ",".join(_check(text, 1)[0])
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def pairs(items, flag: str = "--set") -> dict:
@@ -233,8 +246,9 @@ def main(argv=None) -> int:
             report = figures.load(target)(args.out)
             reports.append(report)
             tqdm.write("\n".join(report.lines()) + f"\n  ({time.perf_counter() - t0:.1f} s)")
-    # substitute settings and surrogate-model numbers are counted apart from reproductions
-    pj, pm = figures.write_claims(reports, args.out, figures.CATALOG)
+        # substitute settings and surrogate-model numbers are counted apart from
+        # reproductions (inside the save options: the report lists every format's files)
+        pj, pm = figures.write_claims(reports, args.out, figures.CATALOG)
     print(f"\n{figures.summary_line(reports)}; figures and the claims report ({pm.name}, "
           f"{pj.name}) in {Path(args.out)}/")  # fmt: skip
     return 0

@@ -73,3 +73,20 @@ def wing_rock(**kw):
     """`jm.scenarios.wing_rock`, built once per set of arguments."""
     kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in kw.items()}
     return _scenario("wing_rock", tuple(sorted(kw.items())))
+
+
+#: the first bytes of each figure format (`jaxmrac.figures.FORMATS`)
+FIGURE_MAGIC = {"png": b"\x89PNG", "pdf": b"%PDF", "svg": b"<?xml"}
+
+
+def assert_every_format(paths, min_bytes: int = 10_000):
+    """Each figure of `paths` (a report's, written under ``save_options(FORMATS)``) exists in
+    every format, as a file of that format."""
+    from pathlib import Path
+
+    assert paths
+    for p in map(Path, paths):
+        for fmt, magic in FIGURE_MAGIC.items():
+            q = p.with_suffix("." + fmt)
+            assert q.exists() and q.stat().st_size > min_bytes, q
+            assert q.read_bytes().startswith(magic), q

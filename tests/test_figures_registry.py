@@ -137,10 +137,15 @@ def test_claims_report_is_complete_strict_json_and_markdown(tmp_path):
 
 
 def test_fig06_claims_have_the_catalogued_statuses(tmp_path):
+    from helpers import assert_every_format
+
     from jaxmrac.figures import fig06
 
-    report = fig06.reproduce(tmp_path)
-    doc = figures._report.claims_document([report], figures.CATALOG, tmp_path)
+    with figures.save_options(figures.FORMATS, dpi=100):  # each format, listed in the report
+        report = fig06.reproduce(tmp_path)
+        doc = figures._report.claims_document([report], figures.CATALOG, tmp_path)
+    assert_every_format(report.paths, min_bytes=5_000)
+    assert doc["figures"]["6"]["files"] == [f"fig06_mu_bar_vs_kappa.{f}" for f in figures.FORMATS]
     assert doc["figures"]["6"]["matches_docs"], doc["figures"]["6"]
     assert [c["status"] for c in doc["design_numbers"]] == ["does-not-reproduce"]
 
@@ -168,8 +173,15 @@ def test_save_writes_each_format_at_the_chosen_resolution(tmp_path):
     assert (width, height) == (100, 50)
     p = _plot.save(fig, tmp_path, "explicit", format="svg")  # outside any save_options
     assert p.suffix == ".svg" and _plot.save(fig, tmp_path, "default").suffix == ".png"
+    with figures.save_options("svg,png"):  # several formats: the first is returned
+        p = _plot.save(fig, tmp_path / "two", "tiny")
+        assert p.suffix == ".svg" and _plot.siblings(p) == [p, p.with_suffix(".png")]
+    assert p.with_suffix(".png").read_bytes().startswith(magic["png"])
+    assert not p.with_suffix(".pdf").exists()
     with pytest.raises(ValueError, match="format must be one of"):
         figures.save_options("jpg").__enter__()
+    with pytest.raises(ValueError, match="format must be one of"):
+        figures.save_options("png,jpg").__enter__()
     with pytest.raises(ValueError, match="dpi must be a positive integer"):
         _plot.save(fig, tmp_path, "x", dpi=0)
 

@@ -8,17 +8,25 @@ renames or drops a claim, is noticed.
 from __future__ import annotations
 
 import pytest
+from helpers import assert_every_format
 
+from jaxmrac import figures
 from jaxmrac.figures import spacecraft_figs as F
 
 pytestmark = pytest.mark.slow
 
 
+@pytest.fixture(autouse=True)
+def _every_format():
+    """Each reproduction writes its figures in every format (png, pdf, svg)."""
+    with figures.save_options(figures.FORMATS):
+        yield
+
+
 def _check(report, expected: dict[str, bool]):
     got = {c.name: c.reproduces for c in report.claims}
     assert got == expected, "\n".join(report.lines())
-    for p in report.paths:
-        assert p.exists() and p.stat().st_size > 10_000
+    assert_every_format(report.paths)
     return {c.name: c.value for c in report.claims}
 
 

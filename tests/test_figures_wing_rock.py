@@ -58,3 +58,36 @@ def test_stability_map_edge_at_kappa_8():
     # κ = 8: μ = 40, 70 diverge; μ = 85 (< μ̄ = 87.57) stays bounded
     assert np.isfinite(t_div[1, 0]) and np.isfinite(t_div[1, 1]) and np.isinf(t_div[1, 2])
     np.testing.assert_allclose(mub[1], 87.59, rtol=5e-3)  # thesis number
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name, numbers",
+    [
+        ("reproduce_fig07_08", (7, 8)),
+        ("reproduce_fig09_10", (9, 10)),
+        ("reproduce_fig11_12", (11, 12)),
+        ("reproduce_stability_map", ()),
+    ],
+)
+def test_reproductions_write_every_format_with_the_catalogued_statuses(tmp_path, name, numbers):
+    """Each wing-rock reproduction writes its figures as PNG, PDF and SVG (the claims report
+    lists all three), and its claims have the statuses the catalog (the docs) gives."""
+    from pathlib import Path
+
+    from helpers import assert_every_format
+
+    from jaxmrac import figures
+    from jaxmrac.figures import wing_rock_figs
+
+    with figures.save_options(figures.FORMATS):
+        report = getattr(wing_rock_figs, name)(tmp_path)
+        doc = figures._report.claims_document([report], figures.CATALOG, tmp_path)
+    assert_every_format(report.paths)
+    for n in numbers:
+        fig = doc["figures"][str(n)]
+        assert fig["matches_docs"], (n, fig["statuses"], figures.CATALOG[n].statuses)
+        assert sorted({Path(f).suffix for f in fig["files"]}) == [".pdf", ".png", ".svg"]
+    if not numbers:
+        (other,) = doc["other_reproductions"]
+        assert len(other["files"]) == 3 * len(report.paths)

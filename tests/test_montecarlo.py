@@ -299,10 +299,15 @@ def test_cli_runs_a_study_and_prints_its_summary(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_example_maps(tmp_path):
+    from helpers import assert_every_format
+
+    from jaxmrac import figures
     from jaxmrac.figures import montecarlo_maps
 
-    r = montecarlo_maps.reproduce_maps(tmp_path)
-    assert len(r.paths) == 4 and all(p.stat().st_size > 10_000 for p in r.paths)
+    with figures.save_options(figures.FORMATS):
+        r = montecarlo_maps.reproduce_maps(tmp_path)
+    assert len(r.paths) == 4
+    assert_every_format(r.paths)
     frac = {c.name: c.value for c in r.claims}
     assert 0.2 < frac["wing rock, mu x b-scale: fraction of the grid stopped"] < 0.9
 

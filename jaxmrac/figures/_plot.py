@@ -7,7 +7,7 @@ notebook's or a user's matplotlib setup as it was.
 Figures are drawn for a paper: no title naming the figure (the caption is in the claims report,
 `jaxmrac.figures.CATALOG`), constrained layout with aligned y labels, and a unit in every axis
 label ("(–)" for a dimensionless quantity). `save` writes the format and resolution of the
-innermost `save_options` (PNG at 200 dpi by default).
+innermost `save_options` (PNG at 200 dpi by default; several formats at once on request).
 """
 
 from __future__ import annotations
@@ -25,28 +25,43 @@ FORMATS = ("png", "pdf", "svg")
 DEFAULT_FORMAT = "png"
 DEFAULT_DPI = 200
 
-_OPTIONS = contextvars.ContextVar("jaxmrac_figure_save", default=(DEFAULT_FORMAT, DEFAULT_DPI))
+_OPTIONS = contextvars.ContextVar("jaxmrac_figure_save", default=((DEFAULT_FORMAT,), DEFAULT_DPI))
 
 
-def _check(format: str, dpi) -> tuple[str, int]:
-    fmt = str(format).lower().lstrip(".")
-    if fmt not in FORMATS:
-        raise ValueError(f"format must be one of {FORMATS}, got {format!r}")
+def _check(format, dpi) -> tuple[tuple[str, ...], int]:
+    """(formats, dpi) of a `format` (``"png"``, ``"png,pdf"`` or a sequence of them)."""
+    items = format.split(",") if isinstance(format, str) else list(format)
+    fmts = tuple(dict.fromkeys(str(f).strip().lower().lstrip(".") for f in items))
+    if not fmts or any(f not in FORMATS for f in fmts):
+        raise ValueError(f"format must be one of {FORMATS} (or several, e.g. 'png,pdf'), "
+                         f"got {format!r}")  # fmt: skip
     if isinstance(dpi, bool) or not isinstance(dpi, (int, np.integer)) or dpi <= 0:
         raise ValueError(f"dpi must be a positive integer, got {dpi!r}")
-    return fmt, int(dpi)
+    return fmts, int(dpi)
 
 
 @contextlib.contextmanager
-def save_options(format: str = DEFAULT_FORMAT, dpi: int = DEFAULT_DPI):
+def save_options(format=DEFAULT_FORMAT, dpi: int = DEFAULT_DPI):
     """Within the block, the figure reproductions save as `format` (``"png"``, ``"pdf"`` or
-    ``"svg"``) at `dpi` (for PNG; PDF and SVG are vector, `dpi` only sets their raster parts):
+    ``"svg"``, or several: ``"png,pdf"`` or ``("png", "pdf")``, each figure once per format) at
+    `dpi` (for PNG; PDF and SVG are vector, `dpi` only sets their raster parts):
     ``with save_options("pdf"): figures.get(9)(out_dir)``."""
     token = _OPTIONS.set(_check(format, dpi))
     try:
         yield
     finally:
         _OPTIONS.reset(token)
+
+
+def siblings(path) -> list[Path]:
+    """`path` and the files `save` wrote beside it in the other formats of the innermost
+    `save_options` (for the claims report's file lists)."""
+    path = Path(path)
+    fmts, _ = _OPTIONS.get()
+    if path.suffix.lstrip(".") not in fmts:
+        return [path]
+    others = [path.with_suffix("." + f) for f in fmts if "." + f != path.suffix]
+    return [path] + [p for p in others if p.exists()]
 
 
 def figure(nrows: int = 1, ncols: int = 1, *, figsize=(7.0, 4.0), **kw):
@@ -99,25 +114,28 @@ def mark_divergence(ax, t_div, label, color, t=None):
     )
 
 
-def save(fig, out_dir, name: str, *, format: str | None = None, dpi: int | None = None) -> Path:
-    """Write `fig` to `out_dir`/`name` with the suffix of its format; returns the path.
+def save(fig, out_dir, name: str, *, format=None, dpi: int | None = None) -> Path:
+    """Write `fig` to `out_dir`/`name` with the suffix of its format; returns the path (of the
+    first format, when several are chosen: `siblings` gives them all).
 
     `name` without a suffix (a ``.png``, ``.pdf`` or ``.svg`` one is replaced). `format` and
     `dpi` default to the innermost `save_options` (PNG, 200 dpi). The y labels of stacked axes
     are aligned; PDFs embed TrueType fonts (not Type 3) and carry no creation date, so the same
     figure gives the same file.
     """
-    fmt0, dpi0 = _OPTIONS.get()
-    fmt, dpi = _check(fmt0 if format is None else format, dpi0 if dpi is None else dpi)
+    fmts0, dpi0 = _OPTIONS.get()
+    fmts, dpi = _check(fmts0 if format is None else format, dpi0 if dpi is None else dpi)
     stem = name
     for suffix in FORMATS:
         if stem.lower().endswith("." + suffix):
             stem = stem[: -len(suffix) - 1]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{stem}.{fmt}"
     fig.align_ylabels()
-    metadata = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt)
-    with matplotlib.rc_context({"pdf.fonttype": 42, "svg.hashsalt": "jaxmrac"}):
-        fig.savefig(path, format=fmt, dpi=dpi, metadata=metadata)
-    return path
+    paths = []
+    for fmt in fmts:
+        paths.append(out / f"{stem}.{fmt}")
+        metadata = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt)
+        with matplotlib.rc_context({"pdf.fonttype": 42, "svg.hashsalt": "jaxmrac"}):
+            fig.savefig(paths[-1], format=fmt, dpi=dpi, metadata=metadata)
+    return paths[0]

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._plot import siblings
+
 #: the statuses of a claim, in the order the report lists them
 STATUSES = ("reproduces", "substitute", "does-not-reproduce", "surrogate")
 
@@ -221,10 +223,10 @@ def claims_document(reports, catalog=None, out_dir=None) -> dict:
     design, other = [], []
     for r in reports:
         if not r.numbers:
-            files = [_relative(p, out_dir) for p in r.paths]
+            files = [_relative(q, out_dir) for p in r.paths for q in siblings(p)]
             other.append({"reproduction": r.figure, "files": files, "claims": []})
         for n in r.numbers:
-            files = [_relative(p, out_dir) for p in r.paths]
+            files = [_relative(q, out_dir) for p in r.paths for q in siblings(p)]
             own = [f for f in files if re.match(rf"fig0*{n}(?!\d)", Path(f).name)]
             figures[str(n)] = {"figure": n, "report": r.figure, "files": own or files,
                                "report_files": files, "claims": []}  # fmt: skip

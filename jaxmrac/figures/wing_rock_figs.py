@@ -312,6 +312,4 @@ def reproduce_stability_map(out_dir) -> FigureReport:
 def matplotlib_cmap():
     import matplotlib
 
-    cmap = matplotlib.colormaps["magma"].copy()
-    cmap.set_bad("white")
-    return cmap
+    return matplotlib.colormaps["magma"].with_extremes(bad="white")
