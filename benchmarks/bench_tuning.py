@@ -2,6 +2,7 @@
 
     python benchmarks/bench_tuning.py --part gradient      # grad/forward ratios, both layouts
     python benchmarks/bench_tuning.py --part wing-rock     # the wing-rock tuning target
+    python benchmarks/bench_tuning.py --part wing-rock-kappa  # the same with kappa tuned too
     python benchmarks/bench_tuning.py --part spacecraft    # the tau/gamma trade-off curve
     python benchmarks/bench_tuning.py --quick              # everything, small
 
@@ -21,6 +22,7 @@ from pathlib import Path
 import jaxmrac as jm
 
 jm.configure_cpu()
+import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -28,6 +30,7 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 from jaxmrac._json import plain  # noqa: E402
+from jaxmrac.sim.sensors import BandLimitedWhiteNoise  # noqa: E402
 from jaxmrac.tuning._tune import VALIDATION_SEED_OFFSET, _Problem, evaluate  # noqa: E402
 
 
@@ -201,6 +204,65 @@ def wing_rock(quick, out_dir):
                 ise_cut=ise_cut, rate_change=rate_up, settings=res.settings)  # fmt: skip
 
 
+def wing_rock_kappa(quick, out_dir):
+    """The wing-rock problem of `wing_rock` with the observer speed-up kappa tuned too (a
+    `jm.tuning.Design` setting L(kappa); mu kept below mu_bar(L(kappa))), against the same
+    three gains without it, on the same training and held-out runs."""
+    system = jm.scenarios.wing_rock(mu=85.0)
+    samples = {"delta_gain": jm.montecarlo.uniform(0.8, 1.2),
+               "xd_gain": jm.montecarlo.uniform(0.8, 1.2)}  # fmt: skip
+    T, n, steps, n_val = (10.0, 16, 20, 64) if quick else (30.0, 64, 200, 512)
+    cost = jm.tuning.Cost(tracking=1.0, rate=0.01)
+    kappa = jm.scenarios.wing_rock_observer_speed(8.0)
+    out = {}
+    for arm, names in (("gamma, sigma, mu", ("gamma", "sigma", "mu")),
+                       ("kappa, gamma, sigma, mu", (kappa, "gamma", "sigma", "mu"))):  # fmt: skip
+        t0 = time.perf_counter()
+        res = jm.tuning.tune(system, names, t_final=T, samples=samples, n=n, cost=cost,
+                             steps=steps, validation=n_val, progress=False)  # fmt: skip
+        wall = time.perf_counter() - t0
+        print(f"{arm}: {wall:.1f} s")
+        print(res, flush=True)
+        ref, tuned = res.report["initial"], res.report["tuned"]
+        out[arm] = dict(initial=_row("thesis gains (mu = 85)", ref), tuned=_row(arm, tuned),
+                        ise_cut=1 - tuned["mean_ise_bounded"] / ref["mean_ise_bounded"],
+                        rate_change=tuned["control_rate_rms"] / ref["control_rate_rms"] - 1,
+                        L=np.asarray(res.system.observer.L).ravel().tolist(),
+                        mu_bar=float(jm.tuning.mu_bar_of(res.system)), wall_s=wall,
+                        stopped_at=res.settings["stopped_at"],
+                        fig9=_fig9_with_noise(system, res.system))  # fmt: skip
+    for arm, r in out.items():
+        for psd, f in r["fig9"].items():
+            print(f"{arm:24s} Fig. 9 run, noise PSD {psd}: " + ", ".join(
+                f"{who} overshoot {100 * x['overshoot']:.1f} %, rate RMS {x['rate_rms']:.4g}, "
+                f"max |u| {x['max_abs_u']:.3g}" for who, x in f.items()))  # fmt: skip
+        print(f"{arm:24s} held-out: stopped {100 * r['initial']['stopped']:.1f} % -> "
+              f"{100 * r['tuned']['stopped']:.1f} %, mean ISE (bounded) cut "
+              f"{100 * r['ise_cut']:.1f} %, rate RMS {100 * r['rate_change']:+.1f} %, "
+              f"cost {r['initial']['cost']:.4g} -> {r['tuned']['cost']:.4g}, values "
+              f"{r['tuned']['values']}, L {r['L']}, mu_bar {r['mu_bar']:.4g}")  # fmt: skip
+    return out
+
+
+def _fig9_with_noise(system, tuned, psds=(0.0, 1e-6)):
+    """Fig. 9's run (the thesis' uncertainty, 30 s) of the thesis gains and the tuned ones,
+    without and with band-limited white noise on the roll measurement (PSD in rad^2/Hz;
+    1e-6 is an RMS of 0.8 deg at dt = 0.005 s), which no cost of the tuning run contains."""
+    m = {"overshoot": jm.sim.metrics.Overshoot()}
+    out = {}
+    for psd in psds:
+        out[psd] = {}
+        for who, s in (("thesis", system), ("tuned", tuned)):
+            if psd:
+                s = eqx.tree_at(lambda c: c.noise, s, BandLimitedWhiteNoise(jnp.array([psd])),
+                                is_leaf=lambda x: x is None)  # fmt: skip
+            r = jm.simulate(s, 30.0, save=False, metrics=m, key=jax.random.key(0) if psd else None)
+            out[psd][who] = dict(overshoot=float(r.metrics["overshoot"]),
+                                 rate_rms=float(r.metrics.control_rate_rms),
+                                 max_abs_u=float(r.metrics.max_abs_u), status=int(r.status))  # fmt: skip
+    return out
+
+
 def _compare_plot(rows, path):
     import matplotlib.pyplot as plt
 
@@ -280,7 +342,8 @@ def _tradeoff_plot(curve, path):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--part", choices=("all", "gradient", "wing-rock", "spacecraft"), default="all")
+    ap.add_argument("--part", default="all",
+                    choices=("all", "gradient", "wing-rock", "wing-rock-kappa", "spacecraft"))  # fmt: skip
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default="benchmarks/results", help="folder for the JSON and figures")
     args = ap.parse_args()
@@ -292,6 +355,8 @@ def main():
         result["gradient_memory"] = gradient_memory(args.quick)
     if args.part in ("all", "wing-rock"):
         result["wing_rock"] = wing_rock(args.quick, out)
+    if args.part in ("all", "wing-rock-kappa"):
+        result["wing_rock_kappa"] = wing_rock_kappa(args.quick, out)
     if args.part in ("all", "spacecraft"):
         result["spacecraft"] = spacecraft(args.quick, out)
     path = out / f"tuning_{args.part}{'_quick' if args.quick else ''}.json"

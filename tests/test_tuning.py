@@ -257,6 +257,22 @@ def test_tune_compiles_once_and_lowers_the_cost():
     assert "held-out" in str(res)
 
 
+def test_optimizers_that_use_the_cost_get_it():
+    """L-BFGS (its line search calls value_fn) and reduce_on_plateau (it reads value) run in
+    the compiled step; L-BFGS lowers the cost of the fixed training batch."""
+    import optax
+
+    system = jm.scenarios.wing_rock(mu=85.0)
+    kw = dict(t_final=2.0, samples={"delta_gain": np.array([0.9, 1.1])}, n=2, validation=0,
+              progress=False)  # fmt: skip
+    res = jm.tuning.tune(system, ("gamma",), steps=3, optimizer=optax.lbfgs(), **kw)
+    h = res.history["cost"]
+    assert np.all(np.diff(h) <= 0) and h[-1] < h[0]
+    plateau = optax.chain(optax.adam(0.05), optax.contrib.reduce_on_plateau(patience=1))
+    res = jm.tuning.tune(system, ("gamma",), steps=3, optimizer=plateau, **kw)
+    assert np.all(res.history["finite"])
+
+
 def test_tune_errors_before_tracing():
     s = jm.scenarios.wing_rock(mu=85.0)
     kw = dict(t_final=2.0, n=2, steps=1, progress=False)
@@ -332,7 +348,8 @@ def test_streaming_cost_metrics_match_the_histories():
 
 def test_random_search_keeps_the_best_candidate_of_its_budget():
     s = jm.scenarios.wing_rock(mu=85.0)
-    ranges = {"gamma": (100.0, 5000.0), "mu": (10.0, 87.0)}
+    kappa = jm.scenarios.wing_rock_observer_speed(8.0)  # a design is searched like a name
+    ranges = {"gamma": (100.0, 5000.0), "mu": (10.0, 87.0), kappa: (6.0, 10.0)}
     rs = jm.tuning.random_search(s, ranges, t_final=1.0, budget=6, n=2, progress=False,
                                  samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)},
                                  validation=2)  # fmt: skip
@@ -340,8 +357,12 @@ def test_random_search_keeps_the_best_candidate_of_its_budget():
     assert costs.shape == (3,)  # budget 6 forward runs = 3 candidates of 2 runs
     best = int(np.argmin(costs))
     for k, (lo, hi) in ranges.items():
+        k = getattr(k, "name", k)
         assert lo < float(rs.values[k]) < hi
         assert float(rs.values[k]) == pytest.approx(float(rs.history[f"value_{k}"][best]))
+    k = float(rs.values["kappa"])  # the result system carries the L of the kappa found
+    np.testing.assert_allclose(np.ravel(rs.system.observer.L), [2.09762 * k, 2 * k * k], rtol=1e-5)
+    assert float(rs.initial["kappa"]) == pytest.approx(8.0)
     assert set(rs.report) == {"initial", "tuned"}
 
 

@@ -148,7 +148,10 @@ def tune(
         seed: seeds the training draws and keys; the held-out set uses
             ``seed + VALIDATION_SEED_OFFSET``.
         cost: a `Cost` (default ``Cost()``: the mean tracking term).
-        optimizer: an optax transformation of the unconstrained variables.
+        optimizer: an optax transformation of the unconstrained variables. Its update gets
+            ``value`` (the batch cost), ``grad`` and ``value_fn`` (the cost of other points on
+            the same batch) as extra arguments, so ``optax.lbfgs()`` (its line search runs
+            more simulations per step) and ``optax.contrib.reduce_on_plateau`` work too.
         steps: optimiser steps.
         validation: held-out runs (default `n`; 0 for none).
         validate_every: evaluate the held-out cost every so many steps (and at the end).
@@ -192,7 +195,10 @@ def tune(
         value, aux, g = prob.value_and_grad(z, batch)
         # a non-finite cost makes the whole gradient non-finite, so the step is not applied
         g = jax.tree_util.tree_map(lambda x: jnp.where(jnp.isfinite(value), x, jnp.nan), g)
-        updates, state = opt.update(g, state, z)
+        # the cost and a function of it for transformations that use them
+        # (`optax.contrib.reduce_on_plateau`, `optax.lbfgs`'s line search); others ignore them
+        updates, state = opt.update(g, state, z, value=value, grad=g,
+                                    value_fn=lambda z_: prob.loss(z_, batch)[0])  # fmt: skip
         gnorm = jnp.sqrt(sum(jnp.sum(x * x) for x in jax.tree_util.tree_leaves(g)))
         new = optax.apply_updates(z, updates)
         return new, state, value, aux, gnorm
@@ -665,13 +671,14 @@ def random_search(
     progress: bool = True,
 ) -> TuneResult:
     r"""The black-box baseline: candidates drawn log-uniformly (uniformly where the range
-    includes 0 or negatives) in `ranges` ``{name: (lo, hi)}``, each evaluated on the same `n`
+    includes 0 or negatives) in `ranges` ``{name or Design: (lo, hi)}``, each evaluated on the same `n`
     training runs as `tune` would use (same `samples`, `seed`), until `budget` forward runs
     are spent (``budget // n`` candidates); the best on the training cost is reported on the
     same held-out set as `tune`'s. Its `history` holds every candidate's cost and values."""
     if not isinstance(ranges, dict) or not ranges:
         raise ValueError("ranges must be a non-empty dict {name: (lo, hi)}")
-    prob = _Problem(system, tuple(ranges), t_final, samples, n, seed, cost, None, ranges,
+    bounds = {k.name if isinstance(k, Design) else k: v for k, v in ranges.items()}
+    prob = _Problem(system, tuple(ranges), t_final, samples, n, seed, cost, None, bounds,
                     None, None, None, "auto", devices)  # fmt: skip
     budget = _validate.integer("budget", budget, n)
     n_val = n if validation is None else _validate.integer("validation", validation, 0)
