@@ -564,8 +564,15 @@ def tables(results):
             if vals:
                 parts.append(f"{mode} mode " + ", ".join(vals))
         steps = next(r["steps"] for r in grad if r["case"] == case)
-        body.append([f"gradient (γ, μ) / forward pass, {case}, 64 runs × {steps} steps",
-                     "; ".join(parts)])  # fmt: skip
+        rows = [r for r in grad if r["case"] == case and "gradient_ms" in r and "forward_ms" in r]
+        if rows:
+            fastest = min(rows, key=lambda r: r["gradient_ms"])
+            best_fwd = min(r["forward_ms"] for r in rows)
+            parts.append(f"fastest gradient {fastest['gradient_ms']:.3g} ms ({fastest['mode']}, "
+                         f"{fastest['layout']}) = {fastest['gradient_ms'] / best_fwd:.3g}× the "
+                         f"fastest forward pass")  # fmt: skip
+        body.append([f"gradient (γ, μ) / forward pass of the same layout, {case}, 64 runs × "
+                     f"{steps} steps", "; ".join(parts)])  # fmt: skip
     mb = results.get("mu_bar")
     if mb:
         body.append([f"`jm.design.mu_bar`, {mb['states']} states",

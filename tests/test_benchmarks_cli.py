@@ -126,9 +126,21 @@ def _results():
                     mode="forward",
                     layout="trailing",
                     steps=1000,
+                    forward_ms=6.0,
+                    gradient_ms=39.0,
                     gradient_over_forward=6.5,
                     compile_gradient_s=3.8,
-                )
+                ),
+                dict(
+                    case="wing rock",
+                    mode="forward",
+                    layout="vmap",
+                    steps=1000,
+                    forward_ms=20.0,
+                    gradient_ms=80.0,
+                    gradient_over_forward=4.0,
+                    compile_gradient_s=3.0,
+                ),
             ]
         ),  # fmt: skip
         memory=dict(peak_rss_mib_after={"wing_rock": 700.0, "baselines": 1500.0}),
@@ -154,6 +166,11 @@ def test_readme_table_is_written_between_the_markers(tmp_path):
     assert "| speed-up of jaxmrac float64 over the NumPy loop | 40× | 20× |" in table
     assert "109 ns per run-step (9.9× the wing rock's" in table
     assert "12,048 runs/s warm" in table
+    # each layout's ratio, and the fastest gradient over the fastest forward pass (39 / 6)
+    assert (
+        "forward mode 6.5 (trailing), 4 (vmap); fastest gradient 39 ms (forward, trailing) "
+        "= 6.5× the fastest forward pass" in table
+    )
     assert "`python -m benchmarks --quick`" in table and "Test CPU" in table
 
 
