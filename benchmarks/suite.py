@@ -565,12 +565,11 @@ def tables(results):
                 parts.append(f"{mode} mode " + ", ".join(vals))
         steps = next(r["steps"] for r in grad if r["case"] == case)
         rows = [r for r in grad if r["case"] == case and "gradient_ms" in r and "forward_ms" in r]
-        if rows:
+        if rows:  # (its own forward pass: the same program timed again in another row)
             fastest = min(rows, key=lambda r: r["gradient_ms"])
-            best_fwd = min(r["forward_ms"] for r in rows)
             parts.append(f"fastest gradient {fastest['gradient_ms']:.3g} ms ({fastest['mode']}, "
-                         f"{fastest['layout']}) = {fastest['gradient_ms'] / best_fwd:.3g}× the "
-                         f"fastest forward pass")  # fmt: skip
+                         f"{fastest['layout']}), {fastest['gradient_over_forward']:.3g}× its "
+                         f"forward pass of {fastest['forward_ms']:.3g} ms")  # fmt: skip
         body.append([f"gradient (γ, μ) / forward pass of the same layout, {case}, 64 runs × "
                      f"{steps} steps", "; ".join(parts)])  # fmt: skip
     mb = results.get("mu_bar")

@@ -246,9 +246,8 @@ def main(argv=None) -> int:
             report = figures.load(target)(args.out)
             reports.append(report)
             tqdm.write("\n".join(report.lines()) + f"\n  ({time.perf_counter() - t0:.1f} s)")
-        # substitute settings and surrogate-model numbers are counted apart from
-        # reproductions (inside the save options: the report lists every format's files)
-        pj, pm = figures.write_claims(reports, args.out, figures.CATALOG)
+    # substitute settings and surrogate-model numbers are counted apart from reproductions
+    pj, pm = figures.write_claims(reports, args.out, figures.CATALOG)
     print(f"\n{figures.summary_line(reports)}; figures and the claims report ({pm.name}, "
           f"{pj.name}) in {Path(args.out)}/")  # fmt: skip
     return 0

@@ -133,6 +133,16 @@ def _results():
                 ),
                 dict(
                     case="wing rock",
+                    mode="reverse",
+                    layout="trailing",
+                    steps=1000,
+                    forward_ms=5.0,
+                    gradient_ms=100.0,
+                    gradient_over_forward=20.0,
+                    compile_gradient_s=8.0,
+                ),
+                dict(
+                    case="wing rock",
                     mode="forward",
                     layout="vmap",
                     steps=1000,
@@ -166,10 +176,11 @@ def test_readme_table_is_written_between_the_markers(tmp_path):
     assert "| speed-up of jaxmrac float64 over the NumPy loop | 40× | 20× |" in table
     assert "109 ns per run-step (9.9× the wing rock's" in table
     assert "12,048 runs/s warm" in table
-    # each layout's ratio, and the fastest gradient over the fastest forward pass (39 / 6)
+    # each layout's ratio, and the fastest gradient over its own forward pass (39 / 6, not
+    # over another row's 5 ms)
     assert (
-        "forward mode 6.5 (trailing), 4 (vmap); fastest gradient 39 ms (forward, trailing) "
-        "= 6.5× the fastest forward pass" in table
+        "forward mode 6.5 (trailing), 4 (vmap); reverse mode 20 (trailing); fastest gradient "
+        "39 ms (forward, trailing), 6.5× its forward pass of 6 ms" in table
     )
     assert "`python -m benchmarks --quick`" in table and "Test CPU" in table
 

@@ -47,13 +47,17 @@ def test_cli_lists_captions_not_module_paths(capsys):
 def test_cli_writes_the_claims_report_and_the_chosen_format(tmp_path, capsys):
     import json
 
-    args = ["reproduce", "--figure", "6", "--out", str(tmp_path), "--format", "svg"]
+    args = ["reproduce", "--figure", "6", "--out", str(tmp_path), "--format", "svg,pdf"]
     assert main([*args, "--dpi", "100"]) == 0
     assert (tmp_path / "fig06_mu_bar_vs_kappa.svg").read_bytes().startswith(b"<?xml")
+    assert (tmp_path / "fig06_mu_bar_vs_kappa.pdf").read_bytes().startswith(b"%PDF")
     assert not (tmp_path / "fig06_mu_bar_vs_kappa.png").exists()
     doc = json.loads((tmp_path / "claims.json").read_text())
     assert doc["figures"]["6"]["statuses"] == ["reproduces"]
-    assert doc["figures"]["6"]["files"] == ["fig06_mu_bar_vs_kappa.svg"]
+    assert doc["figures"]["6"]["files"] == [
+        "fig06_mu_bar_vs_kappa.svg",
+        "fig06_mu_bar_vs_kappa.pdf",
+    ]
     assert "### Fig. 6: Limit" in (tmp_path / "claims.md").read_text()
     assert "1 of 2 thesis claims reproduce as printed" in capsys.readouterr().out
     assert main([*args, "--dpi", "0"]) == 2

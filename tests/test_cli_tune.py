@@ -8,13 +8,15 @@ from jaxmrac.cli import main
 
 def test_cli_tune_writes_history_report_and_curves(tmp_path, capsys):
     out = tmp_path / "tuned"
-    argv = ["tune", "wing_rock", "--set", "mu=85.0", "--params", "kappa,mu",
+    argv = ["tune", "wing_rock", "--set", "mu=85.0", "--params", "kappa,gamma,mu",
             "--sample", "delta_gain=uniform(0.8, 1.2)", "--n-train", "2", "--n-validation", "2",
             "--steps", "2", "--t-final", "1", "--out", str(out), "--no-progress", "--no-cache"]  # fmt: skip
     assert main(argv) == 0
     doc = json.loads((out / "tuning.json").read_text())
     # kappa: the observer speed-up, tuned through the wing rock's design of L(kappa)
-    assert doc["settings"]["names"] == ["kappa", "mu"] and doc["settings"]["steps"] == 2
+    assert doc["settings"]["names"] == ["kappa", "gamma", "mu"] and doc["settings"]["steps"] == 2
+    s = doc["settings"]  # mu stays below the mu_bar of the tuned observer, which is reported
+    assert s["mu_bar_tuned"] != s["mu_bar"] and doc["values"]["mu"] < s["mu_bar_tuned"]
     assert len(doc["history"]["cost"]) == 2
     assert set(doc["report"]) == {"initial", "tuned"}
     assert doc["values"]["kappa"] == doc["report"]["tuned"]["values"]["kappa"] != 8.0

@@ -143,7 +143,7 @@ def test_fig06_claims_have_the_catalogued_statuses(tmp_path):
 
     with figures.save_options(figures.FORMATS, dpi=100):  # each format, listed in the report
         report = fig06.reproduce(tmp_path)
-        doc = figures._report.claims_document([report], figures.CATALOG, tmp_path)
+    doc = figures._report.claims_document([report], figures.CATALOG, tmp_path)
     assert_every_format(report.paths, min_bytes=5_000)
     assert doc["figures"]["6"]["files"] == [f"fig06_mu_bar_vs_kappa.{f}" for f in figures.FORMATS]
     assert doc["figures"]["6"]["matches_docs"], doc["figures"]["6"]
@@ -182,6 +182,8 @@ def test_save_writes_each_format_at_the_chosen_resolution(tmp_path):
         figures.save_options("jpg").__enter__()
     with pytest.raises(ValueError, match="format must be one of"):
         figures.save_options("png,jpg").__enter__()
+    with pytest.raises(ValueError, match="format must be one of"):
+        figures.save_options(None).__enter__()
     with pytest.raises(ValueError, match="dpi must be a positive integer"):
         _plot.save(fig, tmp_path, "x", dpi=0)
 

@@ -82,7 +82,7 @@ def test_reproductions_write_every_format_with_the_catalogued_statuses(tmp_path,
 
     with figures.save_options(figures.FORMATS):
         report = getattr(wing_rock_figs, name)(tmp_path)
-        doc = figures._report.claims_document([report], figures.CATALOG, tmp_path)
+    doc = figures._report.claims_document([report], figures.CATALOG, tmp_path)  # lists all three
     assert_every_format(report.paths)
     for n in numbers:
         fig = doc["figures"][str(n)]

@@ -218,6 +218,10 @@ def test_observer_speed_kappa_is_tuned_through_the_differentiable_design():
         _problem(system, ("kappa", "mu"), 4.0, None, 1)
     with pytest.raises(ValueError, match="tuned, sampled or set"):
         _problem(system, (kappa, "L"), 4.0, None, 1)
+    with pytest.warns(RuntimeWarning, match="nothing keeps mu below"):
+        _problem(system, (kappa,), 4.0, None, 1)
+    bounded = _problem(system, (kappa, "mu"), 4.0, None, 1, bounds={kappa: (4.0, 12.0)})
+    assert bounded.constraints["kappa"] == C.Interval(4.0, 12.0)
 
 
 # --- the tuning loop
@@ -258,8 +262,8 @@ def test_tune_compiles_once_and_lowers_the_cost():
 
 
 def test_optimizers_that_use_the_cost_get_it():
-    """L-BFGS (its line search calls value_fn) and reduce_on_plateau (it reads value) run in
-    the compiled step; L-BFGS lowers the cost of the fixed training batch."""
+    """L-BFGS (its line search calls value_fn) runs in the compiled step and lowers the cost
+    of the fixed training batch; a transformation that reads `value` gets the step's cost."""
     import optax
 
     system = jm.scenarios.wing_rock(mu=85.0)
@@ -268,9 +272,16 @@ def test_optimizers_that_use_the_cost_get_it():
     res = jm.tuning.tune(system, ("gamma",), steps=3, optimizer=optax.lbfgs(), **kw)
     h = res.history["cost"]
     assert np.all(np.diff(h) <= 0) and h[-1] < h[0]
-    plateau = optax.chain(optax.adam(0.05), optax.contrib.reduce_on_plateau(patience=1))
-    res = jm.tuning.tune(system, ("gamma",), steps=3, optimizer=plateau, **kw)
-    assert np.all(res.history["finite"])
+
+    def step_by_the_cost():  # an update of +cost in z: which value arrives is visible
+        def update(updates, state, params=None, *, value, **extra):
+            return jax.tree_util.tree_map(lambda g: jnp.full_like(g, value), updates), state
+
+        return optax.GradientTransformationExtraArgs(lambda p: optax.EmptyState(), update)
+
+    res = jm.tuning.tune(system, ("gamma",), steps=2, optimizer=step_by_the_cost(), **kw)
+    h = res.history  # gamma = 1000 exp(z), z0 = 0, z1 = cost at step 0
+    assert h["value_gamma"][1] == pytest.approx(1000.0 * np.exp(h["cost"][0]), rel=1e-12)
 
 
 def test_tune_errors_before_tracing():

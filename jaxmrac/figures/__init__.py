@@ -8,9 +8,9 @@ Several thesis figures may share one reproduction (e.g. Figs. 7–12 come from o
 say, no simulation needed); `write_claims` writes a run's claims report (`claims.json`,
 `claims.md`), and `save_options` sets the format and resolution the figures are saved in:
 
-    with figures.save_options("pdf", dpi=300):
+    with figures.save_options("png,pdf", dpi=300):   # each figure in both formats
         reports = [figures.get(9)(out_dir)]
-    figures.write_claims(reports, out_dir, figures.CATALOG)
+    figures.write_claims(reports, out_dir, figures.CATALOG)   # lists both
 """
 
 from __future__ import annotations

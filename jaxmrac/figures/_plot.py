@@ -30,7 +30,12 @@ _OPTIONS = contextvars.ContextVar("jaxmrac_figure_save", default=((DEFAULT_FORMA
 
 def _check(format, dpi) -> tuple[tuple[str, ...], int]:
     """(formats, dpi) of a `format` (``"png"``, ``"png,pdf"`` or a sequence of them)."""
-    items = format.split(",") if isinstance(format, str) else list(format)
+    if isinstance(format, str):
+        items = format.split(",")
+    elif isinstance(format, (list, tuple)):
+        items = list(format)
+    else:
+        items = []  # (None, a number, ...): the error below
     fmts = tuple(dict.fromkeys(str(f).strip().lower().lstrip(".") for f in items))
     if not fmts or any(f not in FORMATS for f in fmts):
         raise ValueError(f"format must be one of {FORMATS} (or several, e.g. 'png,pdf'), "
@@ -53,15 +58,15 @@ def save_options(format=DEFAULT_FORMAT, dpi: int = DEFAULT_DPI):
         _OPTIONS.reset(token)
 
 
+#: the files each `save` wrote, by the path it returned (its first format)
+_WRITTEN: dict[Path, list[Path]] = {}
+
+
 def siblings(path) -> list[Path]:
-    """`path` and the files `save` wrote beside it in the other formats of the innermost
-    `save_options` (for the claims report's file lists)."""
+    """`path` (as `save` returned it) and the files that `save` wrote beside it in the other
+    formats chosen then (for the claims report's file lists)."""
     path = Path(path)
-    fmts, _ = _OPTIONS.get()
-    if path.suffix.lstrip(".") not in fmts:
-        return [path]
-    others = [path.with_suffix("." + f) for f in fmts if "." + f != path.suffix]
-    return [path] + [p for p in others if p.exists()]
+    return list(_WRITTEN.get(path, [path]))
 
 
 def figure(nrows: int = 1, ncols: int = 1, *, figsize=(7.0, 4.0), **kw):
@@ -138,4 +143,5 @@ def save(fig, out_dir, name: str, *, format=None, dpi: int | None = None) -> Pat
         metadata = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt)
         with matplotlib.rc_context({"pdf.fonttype": 42, "svg.hashsalt": "jaxmrac"}):
             fig.savefig(paths[-1], format=fmt, dpi=dpi, metadata=metadata)
+    _WRITTEN[paths[0]] = paths
     return paths[0]

@@ -88,6 +88,9 @@ class TuneResult:
                  f"({self.settings['seconds']:.1f} s, {how}, layout {self.settings['layout']}):"]  # fmt: skip
         for k in self.values:
             lines.append(f"  {k:12s} {_fmt(self.initial[k])} -> {_fmt(self.values[k])}")
+        mb0, mb1 = self.settings.get("mu_bar"), self.settings.get("mu_bar_tuned")
+        if mb0 is not None and mb1 is not None and mb1 != mb0:  # the observer was tuned
+            lines.append(f"  {'(mu_bar)':12s} {_fmt(mb0)} -> {_fmt(mb1)} (of the tuned observer)")
         if self.report:
             lines.append(f"held-out ({self.settings['n_validation']} runs):")
             lines.append(format_report(self.report))
@@ -278,9 +281,16 @@ def tune(
         samples={k: repr(v) for k, v in prob.samples.items()},
         constraints={k: repr(c) for k, c in prob.constraints.items()},
         mu_bar=prob.mu_bar, seconds=seconds, cost=_cost_settings(prob.cost),
+        mu_bar_tuned=(float(mu_bar_of(tuned, Q0)) if prob.observer_tuned and prob.mu_bar
+                      is not None else prob.mu_bar),
     )  # fmt: skip
     initial = {k: np.asarray(v) for k, v in prob.values_of(z_start).items()}
     return TuneResult(tuned, final, initial, history, report, settings)
+
+
+def _name(k) -> str:
+    """The name of a `constraints`/`bounds` key (a name or a `Design`)."""
+    return k.name if isinstance(k, Design) else k
 
 
 def _values_text(values: dict) -> str:
@@ -312,8 +322,7 @@ class _Problem:
                  mu_bar, Q0, block, layout, devices, mode="auto"):  # fmt: skip
         if not isinstance(system, ClosedLoop):
             raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
-        if isinstance(params, (str, Design)):
-            params = (params,)
+        params = (params,) if isinstance(params, (str, Design)) else tuple(params)
         specs = system.parameter_specs()
         self.designs = {p.name: p for p in params if isinstance(p, Design)}
         bad = [p for p in params if not isinstance(p, (str, Design))]
@@ -367,8 +376,8 @@ class _Problem:
         for k, d in self.designs.items():
             specs[k], x0[k] = d, np.asarray(d.value, dtype=float)
         self.constraints = {}
-        constraints = dict(constraints or {})
-        for k, (lo, hi) in dict(bounds or {}).items():
+        constraints = {_name(k): c for k, c in dict(constraints or {}).items()}
+        for k, (lo, hi) in {_name(k): b for k, b in dict(bounds or {}).items()}.items():
             if k in constraints:
                 raise ValueError(f"{k} has both a constraint and bounds: give one")
             constraints[k] = C.Interval(float(lo), float(hi))
@@ -384,11 +393,16 @@ class _Problem:
         self.mu_bar = None
         if any(isinstance(c, C.BelowMuBar) for c in self.constraints.values()):
             if self.observer_tuned and mu_bar is not None:
-                raise ValueError("mu_bar= is computed in every step when L is tuned; leave it out")
+                raise ValueError("mu_bar= is computed in every step when L is tuned (or set by a "
+                                 "design); leave it out")  # fmt: skip
             if self.observer_tuned:  # the value every step computes, at the starting L
                 self.mu_bar = float(mu_bar_of(system, Q0, L=jnp.asarray(system.observer.L)))
             else:
                 self.mu_bar = float(mu_bar) if mu_bar is not None else mu_bar_of(system, Q0)
+        if self.observer_tuned and "mu" in specs and "mu" not in self.names:
+            warnings.warn("the observer gain L is tuned (or set by a design) but mu is not: "
+                          "nothing keeps mu below the mu_bar of the tuned observer (Theorem "
+                          "2.3.1); tune mu too", RuntimeWarning, stacklevel=3)  # fmt: skip
         self.z0 = {
             k: jnp.asarray(
                 self.constraints[k].start(np.asarray(x0[k], float), self.mu_bar)
@@ -677,8 +691,7 @@ def random_search(
     same held-out set as `tune`'s. Its `history` holds every candidate's cost and values."""
     if not isinstance(ranges, dict) or not ranges:
         raise ValueError("ranges must be a non-empty dict {name: (lo, hi)}")
-    bounds = {k.name if isinstance(k, Design) else k: v for k, v in ranges.items()}
-    prob = _Problem(system, tuple(ranges), t_final, samples, n, seed, cost, None, bounds,
+    prob = _Problem(system, tuple(ranges), t_final, samples, n, seed, cost, None, ranges,
                     None, None, None, "auto", devices)  # fmt: skip
     budget = _validate.integer("budget", budget, n)
     n_val = n if validation is None else _validate.integer("validation", validation, 0)
