@@ -21,6 +21,8 @@ fresh processes of its own). In this order:
 - baselines: the same wing-rock runs in the vectorised NumPy loop and in the Numba loop on 1 and
   2 threads (float64), after checking that they compute jaxmrac's trajectories (last: the NumPy
   loop's histories take gigabytes at N = 8192, which would hide jaxmrac's memory);
+- spacecraft_numba: the Chapter 4 spacecraft (noise off) against a Numba loop of the same
+  closed loop on 1 and 2 threads (`bench_spacecraft_numba.measure`, after its trajectory check);
 - startup (full run only): import and first-run times in fresh processes, with and without the
   persistent compilation cache.
 
@@ -91,16 +93,19 @@ class Plan:
     uav_repeat: int
     montecarlo_runs: tuple
     mu_bar_repeat: int
+    spacecraft_numba: tuple  # (runs, t_final, repeat) of the Ch. 4 spacecraft against Numba
     wing_rock_n: tuple = WING_ROCK_N
 
 
 PLANS = {
     "quick": Plan(True, repeat=3, single_repeat=20, baseline_repeat=1, spacecraft_runs=128,
                   spacecraft_t_final=20.0, spacecraft_repeat=3, uav_runs=(64,), uav_t_final=10.0,
-                  uav_repeat=2, montecarlo_runs=(10_000,), mu_bar_repeat=3),
+                  uav_repeat=2, montecarlo_runs=(10_000,), mu_bar_repeat=3,
+                  spacecraft_numba=(1000, 20.0, 1)),
     "full": Plan(False, repeat=5, single_repeat=50, baseline_repeat=3, spacecraft_runs=256,
                  spacecraft_t_final=60.0, spacecraft_repeat=10, uav_runs=(64, 256),
-                 uav_t_final=10.0, uav_repeat=3, montecarlo_runs=(100_000,), mu_bar_repeat=5),
+                 uav_t_final=10.0, uav_repeat=3, montecarlo_runs=(100_000,), mu_bar_repeat=5,
+                 spacecraft_numba=(10_000, 60.0, 2)),
 }  # fmt: skip
 
 
@@ -218,6 +223,23 @@ def section_baselines(plan, ctx, results):
     return None
 
 
+def section_spacecraft_numba(plan, ctx, results):
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return dict(skipped="numba is not installed")
+    from . import bench_spacecraft_numba
+
+    runs, t_final, repeat = plan.spacecraft_numba
+    out = bench_spacecraft_numba.measure(runs, t_final, repeat)
+    if not out["check_ok"]:
+        raise RuntimeError(f"the Numba spacecraft loop differs from jaxmrac by "
+                           f"{out['check_max_abs_y_diff']:.3g} on the attitude history of one "
+                           "10 s run (tolerance 1e-9)")  # fmt: skip
+    return dict(system="jm.scenarios.spacecraft(4), noise off, Lambda ~ U[0.6, 1.4]^3 per run; "
+                "benchmarks/_numba_spacecraft.py on 1 and 2 threads", **out)  # fmt: skip
+
+
 def section_spacecraft(plan, ctx, results):
     from . import bench_spacecraft
 
@@ -305,6 +327,7 @@ SECTIONS = (
     ("mu_bar", section_mu_bar),
     ("gradient", section_gradient),
     ("baselines", section_baselines),
+    ("spacecraft_numba", section_spacecraft_numba),
     ("startup", section_startup),  # full run only
 )
 JAXMRAC_SECTIONS = ("montecarlo", "wing_rock", "spacecraft", "uav", "mu_bar", "gradient")
@@ -536,6 +559,16 @@ def tables(results):
                      f"({sc['spacecraft_over_wing_rock']:.1f}× the wing rock's "
                      f"{_ns(scr['wing rock']['ns_per_run_step'])} at the same size), "
                      f"compile {_dur(r['compile_s'])}"])  # fmt: skip
+    scn = results.get("spacecraft_numba") or {}
+    if scn.get("rows"):
+        ns_sc = {r["name"]: r["ns_per_run_step"] for r in scn["rows"]}
+        jax_ns = next(v for k, v in ns_sc.items() if k.startswith("jaxmrac"))
+        body.append([f"Ch. 4 spacecraft, noise off, {scn['runs']:,} runs × {scn['t_final']:g} s: "
+                     "jaxmrac against a Numba loop of the same closed loop",
+                     f"jaxmrac {_ns(jax_ns)}, Numba 1 / 2 threads "
+                     f"{_ns(ns_sc['Numba, 1 thread'])} / {_ns(ns_sc['Numba, 2 threads'])} per "
+                     f"run-step: {scn['jaxmrac_over_numba_2_threads']:.2f}× faster than Numba on "
+                     "2 threads (issue 12 asks ≥ 3×)"])  # fmt: skip
     for r in (results.get("uav") or {}).get("rows", []):
         body.append([f"Ch. 5 UAV surrogate (45 states, {r['weights']} weights), {r['runs']} runs "
                      f"× {r['t_final_s']:g} s", f"{_ns(r['ns_per_run_step'])} per run-step, "

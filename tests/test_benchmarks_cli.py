@@ -153,6 +153,16 @@ def _results():
                 ),
             ]
         ),  # fmt: skip
+        spacecraft_numba=dict(
+            runs=10000,
+            t_final=60.0,
+            jaxmrac_over_numba_2_threads=2.5,
+            rows=[
+                dict(name="Numba, 1 thread", ns_per_run_step=450.0),
+                dict(name="Numba, 2 threads", ns_per_run_step=250.0),
+                dict(name="jaxmrac simulate_batch (2 devices)", ns_per_run_step=100.0),
+            ],
+        ),
         memory=dict(peak_rss_mib_after={"wing_rock": 700.0, "baselines": 1500.0}),
     )
     return suite.finalize(res)
@@ -176,6 +186,8 @@ def test_readme_table_is_written_between_the_markers(tmp_path):
     assert "| speed-up of jaxmrac float64 over the NumPy loop | 40× | 20× |" in table
     assert "109 ns per run-step (9.9× the wing rock's" in table
     assert "12,048 runs/s warm" in table
+    assert ("jaxmrac 100 ns, Numba 1 / 2 threads 450 ns / 250 ns per run-step: 2.50× faster "
+            "than Numba on 2 threads (issue 12 asks ≥ 3×)") in table  # fmt: skip
     # each layout's ratio, and the fastest gradient over its own forward pass (39 / 6, not
     # over another row's 5 ms)
     assert (
