@@ -80,8 +80,7 @@ def wing_rock_observer_speed(kappa: float = 8.0):
 
     _validate.number("kappa", kappa, what="the observer speed-up")
     d = wing_rock_design(kappa)
-    return Design("kappa", float(kappa), _ObserverGain(d["A"], d["B"], d["C"], d["Kx"]),
-                  doc="observer poles kappa times those of A_m (thesis 2.4)")  # fmt: skip
+    return Design("kappa", float(kappa), _ObserverGain(d["A"], d["B"], d["C"], d["Kx"]))
 
 
 def wing_rock(

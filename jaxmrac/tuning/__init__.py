@@ -10,8 +10,9 @@ r"""Gradient tuning of the adaptive law's gains through the simulation (optax).
 and its aggregate (mean or CVaR); stopped runs keep it continuous (`jaxmrac.tuning._costs`).
 Constraints are parameterisations (`Log`, `Softplus`, `Interval`, `BelowMuBar`, `Affine`).
 A `Design` tunes a value that sets parameters through a differentiable design (the observer
-speed-up κ: `jaxmrac.scenarios.wing_rock_observer_speed`). `random_search` is the black-box baseline at a given budget of forward runs. `docs/tuning.md`
-has the equations and the measured comparison with random search and Optuna.
+speed-up κ: `jaxmrac.scenarios.wing_rock_observer_speed`). `random_search` is the black-box
+baseline at a given budget of forward runs. `docs/tuning.md` has the equations and the measured
+comparison with random search and Optuna.
 """
 
 from ._constraints import Affine as Affine

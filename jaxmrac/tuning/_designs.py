@@ -31,14 +31,12 @@ class Design:
         sets: value -> ``{name of system.parameters(): value}``, traceable by JAX (the
             gradient of the cost flows through it).
         range: ``"positive"`` (the default constraint is `Log`) or ``"real"`` (`Affine`).
-        doc: what the value means (for error messages and reports).
     """
 
     name: str
     value: float
     sets: Callable
     range: str = "positive"
-    doc: str = ""
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():

@@ -268,7 +268,7 @@ def tune(
     history = {k: np.asarray(v) for k, v in hist.items()}
     history["validation_step"] = np.asarray(vsteps, dtype=int)
     history["validation_cost"] = np.asarray(vcost, dtype=float)
-    tuned = system.replace(**{k: np.asarray(v) for k, v in prob.system_values(final).items()})
+    tuned = prob.tuned_system(final)
     report = {}
     if val is not None:
         report = {"initial": evaluate(prob, z_start, val), "tuned": evaluate(prob, z, val)}
@@ -328,7 +328,7 @@ class _Problem:
         bad = [p for p in params if not isinstance(p, (str, Design))]
         if bad:
             raise ValueError(f"params must be parameter names or jm.tuning.Design, got {bad}")
-        self.names = tuple(p.name if isinstance(p, Design) else p for p in params)
+        self.names = tuple(_name(p) for p in params)
         if not self.names:
             raise ValueError("params must name at least one parameter to tune")
         if len(set(self.names)) != len(self.names):
@@ -337,8 +337,8 @@ class _Problem:
         if unknown:
             hint = ""
             if "kappa" in unknown:
-                hint = (" (the observer speed-up is a design, not a parameter: pass "
-                        "jm.scenarios.wing_rock_observer_speed() in params)")  # fmt: skip
+                hint = (" (an observer speed-up is a design, not a parameter: for the wing rock "
+                        "pass jm.scenarios.wing_rock_observer_speed() in params)")  # fmt: skip
             raise ValueError(
                 f"unknown parameter(s) {unknown}; this system has: {sorted(specs)}{hint}"
             )
@@ -499,6 +499,11 @@ class _Problem:
             if k in values:
                 out.update(d.parameters(values[k]))
         return out
+
+    def tuned_system(self, values: dict) -> ClosedLoop:
+        """The system with tuned `values` (NumPy arrays; designs replaced by what they set)."""
+        p = self.system_values(values)
+        return self.system.replace(**{k: np.asarray(v) for k, v in p.items()})
 
     def _run(self, runner, z, batch, n):
         """(result, per-run terms, the values) of the runs of `batch` at `z`."""
@@ -685,9 +690,9 @@ def random_search(
     progress: bool = True,
 ) -> TuneResult:
     r"""The black-box baseline: candidates drawn log-uniformly (uniformly where the range
-    includes 0 or negatives) in `ranges` ``{name or Design: (lo, hi)}``, each evaluated on the same `n`
-    training runs as `tune` would use (same `samples`, `seed`), until `budget` forward runs
-    are spent (``budget // n`` candidates); the best on the training cost is reported on the
+    includes 0 or negatives) in `ranges` ``{name or Design: (lo, hi)}``, each evaluated on
+    the same `n` training runs as `tune` would use (same `samples`, `seed`), until `budget`
+    forward runs are spent (``budget // n`` candidates); the best on the training cost is reported on the
     same held-out set as `tune`'s. Its `history` holds every candidate's cost and values."""
     if not isinstance(ranges, dict) or not ranges:
         raise ValueError("ranges must be a non-empty dict {name: (lo, hi)}")
@@ -737,5 +742,4 @@ def random_search(
     settings = dict(names=list(prob.names), n=prob.n, seed=seed, t_final=t_final,
                     steps=n_cand, n_validation=n_val, layout=prob.forward_runner(prob.n).layout,
                     budget=budget, seconds=seconds, cost=_cost_settings(prob.cost))  # fmt: skip
-    tuned = system.replace(**{k: np.asarray(v) for k, v in prob.system_values(values).items()})
-    return TuneResult(tuned, values, start, history, report, settings)
+    return TuneResult(prob.tuned_system(values), values, start, history, report, settings)
