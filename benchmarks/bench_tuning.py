@@ -1,8 +1,10 @@
 """Gradient tuning (jaxmrac.tuning) against random search and Optuna's TPE at equal budget.
 
-    python benchmarks/bench_tuning.py --part gradient      # grad/forward ratios, both layouts
+    python benchmarks/bench_tuning.py --part gradient      # grad/forward ratios, both layouts,
+                                                           # forward mode's cost per scalar
     python benchmarks/bench_tuning.py --part wing-rock     # the wing-rock tuning target
     python benchmarks/bench_tuning.py --part wing-rock-kappa  # the same with kappa tuned too
+    python benchmarks/bench_tuning.py --part wing-rock-noise  # kappa tuned with sensor noise
     python benchmarks/bench_tuning.py --part spacecraft    # the tau/gamma trade-off curve
     python benchmarks/bench_tuning.py --quick              # everything, small
 
@@ -80,6 +82,44 @@ def gradient_ratios(quick):
                       f"{tg * 1e3:7.1f} ms, ratio {tg / tf:5.2f}, gradient compile "
                       f"{compile_g:5.1f} s", flush=True)  # fmt: skip
                 out.append(row)
+    return out
+
+
+def _jvps(prob, batch, runner):
+    """The directional derivatives of the batch cost along each of k directions `T` (a dict
+    of arrays of length k)."""
+
+    def loss(z):
+        return prob.loss(z, batch, runner)[0]
+
+    return jax.jit(lambda z, T: jax.vmap(lambda t: jax.jvp(loss, (z,), (t,))[1])(T))
+
+
+def gradient_tangents(quick):
+    """The forward-mode cost of k tuned scalars (k tangents, `jax.vmap` of `jax.jvp`, as
+    `jax.jacfwd` runs them) over the forward pass of the same 64-run batch, trailing layout,
+    to set against the reverse-mode gradient (`gradient_ratios`; its cost does not grow with
+    the number of scalars): where `mode="auto"` switches (`FORWARD_MAX_SCALARS`)."""
+    out = []
+    cases = [
+        ("wing rock", jm.scenarios.wing_rock(mu=85.0), {"delta_gain": jm.montecarlo.uniform(0.8, 1.2)}),
+        ("spacecraft ch. 2", jm.scenarios.spacecraft(chapter=2),
+         {"Lambda": jm.montecarlo.uniform(0.8, 1.2)}),
+    ]  # fmt: skip
+    T = 5.0 if quick else 30.0
+    for name, system, samples in cases:
+        prob = _problem(system, ("gamma", "mu"), T, samples, 64, jm.tuning.Cost(), "trailing",
+                        mode="forward")  # fmt: skip
+        batch = prob.batch(0, 64)
+        z = jax.device_put(prob.z0, prob.replicated)
+        tf = _time(prob.forward_loss(64), z, batch)
+        jvps = _jvps(prob, batch, prob.forward_runner(64, "trailing"))
+        for k in (1, 2, 4, 8) if quick else (1, 2, 4, 8, 16):
+            T_k = {n: jnp.linspace(0.5, 1.5, k) for n in z}  # k directions
+            tk = _time(jvps, z, T_k)
+            print(f"{name:18s} forward mode, {k:2d} tangents: {tk * 1e3:7.1f} ms, "
+                  f"{tk / tf:5.2f}x the forward pass ({tf * 1e3:.1f} ms)", flush=True)  # fmt: skip
+            out.append(dict(case=name, tangents=k, forward_s=tf, jvp_s=tk, ratio=tk / tf))
     return out
 
 
@@ -244,6 +284,71 @@ def wing_rock_kappa(quick, out_dir):
     return out
 
 
+def _with_noise(system, psd):
+    """`system` with band-limited white noise of PSD `psd` (rad^2/Hz) on the roll measurement."""
+    return eqx.tree_at(lambda c: c.noise, system, BandLimitedWhiteNoise(jnp.array([psd])),
+                       is_leaf=lambda x: x is None)  # fmt: skip
+
+
+def wing_rock_noise(quick, out_dir, psd=1e-6, weights=(1e-6, 1e-5, 1e-4)):
+    """kappa, gamma, sigma, mu tuned with the sensor noise in the training runs (PSD `psd` on
+    the roll measurement, 0.8 deg RMS at 1e-6), so that the control-rate term sees what a fast
+    observer and a large mu cost; one tuning run per weight of the rate term, each reported on
+    the same noisy held-out runs against the thesis gains. The issue's targets: the held-out
+    mean ISE cut by >= 30 %, fewer runs stopped, the control-rate RMS up by <= 20 %."""
+    system = _with_noise(jm.scenarios.wing_rock(mu=85.0), psd)
+    samples = {"delta_gain": jm.montecarlo.uniform(0.8, 1.2),
+               "xd_gain": jm.montecarlo.uniform(0.8, 1.2)}  # fmt: skip
+    T, n, steps, n_val = (10.0, 16, 20, 64) if quick else (30.0, 64, 200, 512)
+    kappa = jm.scenarios.wing_rock_observer_speed(8.0)
+    rows = []
+    for w in weights:
+        t0 = time.perf_counter()
+        res = jm.tuning.tune(system, (kappa, "gamma", "sigma", "mu"), t_final=T, samples=samples,
+                             n=n, cost=jm.tuning.Cost(tracking=1.0, rate=w), steps=steps,
+                             validation=n_val, progress=False)  # fmt: skip
+        wall = time.perf_counter() - t0
+        ref, tuned = res.report["initial"], res.report["tuned"]
+        row = dict(rate_weight=w, initial=_row("thesis gains (mu = 85)", ref),
+                   tuned=_row(f"rate weight {w:g}", tuned),
+                   ise_cut=1 - tuned["mean_ise_bounded"] / ref["mean_ise_bounded"],
+                   rate_change=tuned["control_rate_rms"] / ref["control_rate_rms"] - 1,
+                   L=np.asarray(res.system.observer.L).ravel().tolist(),
+                   mu_bar=float(jm.tuning.mu_bar_of(res.system)), wall_s=wall,
+                   stopped_at=res.settings["stopped_at"])  # fmt: skip
+        rows.append(row)
+        print(f"noise PSD {psd:g}, rate weight {w:g} ({wall:.1f} s): stopped "
+              f"{100 * ref['stopped']:.1f} % -> {100 * tuned['stopped']:.1f} %, mean ISE "
+              f"(bounded) {ref['mean_ise_bounded']:.4g} -> {tuned['mean_ise_bounded']:.4g} "
+              f"({100 * row['ise_cut']:+.1f} % cut), rate RMS {ref['control_rate_rms']:.4g} -> "
+              f"{tuned['control_rate_rms']:.4g} ({100 * row['rate_change']:+.1f} %), values "
+              f"{row['tuned']['values']}, L {row['L']}", flush=True)  # fmt: skip
+    _noise_plot(rows, psd, out_dir / "tuning_wing_rock_noise.png")
+    return dict(psd=psd, rows=rows)
+
+
+def _noise_plot(rows, psd, path):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.6, 3.4), layout="constrained")
+    ax.axvspan(-100, 20, color="0.92", label="rate RMS within +20 %")
+    ax.axhline(30, color="0.5", ls="--", lw=0.8, label="ISE cut 30 %")
+    ax.plot([0], [0], "ks", label="thesis gains (κ = 8, μ = 85)")
+    for r in rows:
+        ax.plot(100 * r["rate_change"], 100 * r["ise_cut"], "o", color="C0")
+        ax.annotate(f"w = {r['rate_weight']:g}\nκ = {r['tuned']['values']['kappa']:.3g}",
+                    (100 * r["rate_change"], 100 * r["ise_cut"]), fontsize=7,
+                    xytext=(4, 4), textcoords="offset points")  # fmt: skip
+    xs = [100 * r["rate_change"] for r in rows] + [0.0, 30.0]
+    ax.set_xlim(min(xs) - 10, max(xs) + 20)
+    ax.set_xlabel("control-rate RMS change, held out (%)")
+    ax.set_ylabel("mean ISE cut, bounded runs (%)")
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(f"κ, γ, σ, μ tuned with noise PSD {psd:g} rad²/Hz", fontsize=8)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+
+
 def _fig9_with_noise(system, tuned, psds=(0.0, 1e-6)):
     """Fig. 9's run (the thesis' uncertainty, 30 s) of the thesis gains and the tuned ones,
     without and with band-limited white noise on the roll measurement (PSD in rad^2/Hz;
@@ -254,8 +359,7 @@ def _fig9_with_noise(system, tuned, psds=(0.0, 1e-6)):
         out[psd] = {}
         for who, s in (("thesis", system), ("tuned", tuned)):
             if psd:
-                s = eqx.tree_at(lambda c: c.noise, s, BandLimitedWhiteNoise(jnp.array([psd])),
-                                is_leaf=lambda x: x is None)  # fmt: skip
+                s = _with_noise(s, psd)
             r = jm.simulate(s, 30.0, save=False, metrics=m, key=jax.random.key(0) if psd else None)
             out[psd][who] = dict(overshoot=float(r.metrics["overshoot"]),
                                  rate_rms=float(r.metrics.control_rate_rms),
@@ -343,7 +447,8 @@ def _tradeoff_plot(curve, path):
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--part", default="all",
-                    choices=("all", "gradient", "wing-rock", "wing-rock-kappa", "spacecraft"))  # fmt: skip
+                    choices=("all", "gradient", "wing-rock", "wing-rock-kappa", "wing-rock-noise",
+                             "spacecraft"))  # fmt: skip
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default="benchmarks/results", help="folder for the JSON and figures")
     args = ap.parse_args()
@@ -352,11 +457,14 @@ def main():
     result = {"devices": [str(d) for d in jax.devices()], "quick": args.quick}
     if args.part in ("all", "gradient"):
         result["gradient"] = gradient_ratios(args.quick)
+        result["gradient_tangents"] = gradient_tangents(args.quick)
         result["gradient_memory"] = gradient_memory(args.quick)
     if args.part in ("all", "wing-rock"):
         result["wing_rock"] = wing_rock(args.quick, out)
     if args.part in ("all", "wing-rock-kappa"):
         result["wing_rock_kappa"] = wing_rock_kappa(args.quick, out)
+    if args.part in ("all", "wing-rock-noise"):
+        result["wing_rock_noise"] = wing_rock_noise(args.quick, out)
     if args.part in ("all", "spacecraft"):
         result["spacecraft"] = spacecraft(args.quick, out)
     path = out / f"tuning_{args.part}{'_quick' if args.quick else ''}.json"

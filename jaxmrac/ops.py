@@ -20,6 +20,7 @@ every consumer. The measurements behind each choice are in `docs/performance.md`
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 #: Inner dimensions up to this size are written out as they are; larger ones use a dot
@@ -125,6 +126,33 @@ def materialize(x, n_event: int):
     if x.ndim <= n_event:
         return x
     return compute_once(x)
+
+
+@jax.custom_jvp
+def after(x, dep):
+    r"""`x`, whose *tangent* gets a data dependence on the tangent of `dep` that XLA keeps:
+    $\dot x + 0 \cdot \sum_i \dot{dep}_i$ (a sum over the leading axis of `dep`). The value,
+    and so every simulation, is unchanged: `after` is the identity outside `jax.jvp`.
+
+    Why: the delay line reads its taps from the ring buffer, then writes the new record into
+    it in place. XLA:CPU writes in place only where the write comes after every read in the
+    data flow, and otherwise copies the whole ring every step. The write of the values
+    follows the reads (the freeze depends on the control, which depends on the taps); under
+    `jax.jvp` the tangent of the record does not depend on the tangents of the taps, and the
+    tangent ring was copied twice per step: more than half of a forward-mode gradient's time
+    for the wing rock (`docs/tuning.md`). `lax.optimization_barrier` does not order them.
+    """
+    return x
+
+
+@after.defjvp
+def _after_jvp(primals, tangents):
+    x, _ = primals
+    dx, ddep = tangents
+    s = ddep[0]
+    for i in range(1, ddep.shape[0]):
+        s = s + ddep[i]
+    return x, dx + jnp.zeros((), dx.dtype) * s.astype(dx.dtype)
 
 
 def compute_once(x):

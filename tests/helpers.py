@@ -90,3 +90,20 @@ def assert_every_format(paths, min_bytes: int = 10_000):
             q = p.with_suffix("." + fmt)
             assert q.exists() and q.stat().st_size > min_bytes, q
             assert q.read_bytes().startswith(magic), q
+
+
+def loop_copies(hlo: str) -> list[str]:
+    """The result shapes of the `copy` instructions in the bodies of the while loops of an
+    optimised HLO module (`jax.jit(f).lower(...).compile().as_text()`); raises if it has no
+    while loop, so that an empty list means something."""
+    import re
+
+    bodies = set(re.findall(r"while\(.*?body=%?([\w.\-]+)", hlo))
+    if not bodies:
+        raise AssertionError("no while loop in the HLO module")
+    out = []
+    for comp in re.split(r"\n(?=\S)", hlo):
+        m = re.match(r"%?([\w.\-]+)", comp)
+        if m and m.group(1) in bodies:
+            out += re.findall(r"= (\w+\[[\d,]*\])\S* copy\(", comp)
+    return out

@@ -1,10 +1,12 @@
 """The written-out products of `jaxmrac.ops` against the plain formulas (NumPy), for single runs
-and batch-trailing shapes, including empty and long (> UNROLL_MAX) inner dimensions."""
+and batch-trailing shapes, including empty and long (> UNROLL_MAX) inner dimensions; `after`
+(the identity, whose tangent orders a ring buffer's write after its reads)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import loop_copies
 
 from jaxmrac import ops as _ops
 
@@ -51,3 +53,48 @@ def test_long_sums_propagate_nan_and_have_the_plain_gradient():
     g = jax.grad(lambda W: jnp.sum(jnp.sin(_ops.vecmat(z, W))))(W)
     g_ref = jax.grad(lambda W: jnp.sum(jnp.sin(jnp.sum(z[:, None] * W, axis=0))))(W)
     np.testing.assert_allclose(g, g_ref, rtol=1e-12)
+
+
+def test_after_is_the_identity_with_the_plain_tangent():
+    x = jnp.asarray([1.5, -0.0, 3.0])
+    dep = jnp.asarray([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    assert _ops.after(x, dep) is x
+    y, dy = jax.jvp(_ops.after, (x, dep), (jnp.asarray([1.0, 2.0, 3.0]), 7.0 * dep))
+    np.testing.assert_array_equal(y, x)
+    np.testing.assert_array_equal(dy, [1.0, 2.0, 3.0])
+    gx, gdep = jax.grad(lambda x, d: jnp.sum(jnp.sin(_ops.after(x, d))), (0, 1))(x, dep)
+    np.testing.assert_array_equal(gx, jnp.cos(x))
+    np.testing.assert_array_equal(gdep, jnp.zeros_like(dep))
+
+
+def _ring_loop(tie):
+    """A delay line in miniature: read three taps of a ring, write the new record (batch
+    trailing, 8 runs), as `jaxmrac.sim`'s kernel does."""
+    n = 31
+
+    def step(c, k):
+        x, buf = c
+        older = buf[(k - jnp.array([10, 20, 30])) % n]
+        rec = jnp.stack([x, jnp.sin(x)])
+        xn = x + 0.01 * jnp.tanh(jnp.sum(older, axis=(0, 1)) + rec[0])
+        keep = jnp.abs(xn) < 10  # the freeze: the value written depends on the taps
+        rec = jnp.where(keep, _ops.after(rec, older) if tie else rec, buf[k % n])
+        return (jnp.where(keep, xn, x), buf.at[k % n].set(rec)), None
+
+    def run(p):
+        c = (p * jnp.ones(8), jnp.zeros((n, 2, 8)))
+        return jnp.sum(jax.lax.scan(step, c, jnp.arange(100))[0][0])
+
+    return run
+
+
+def test_after_keeps_the_tangent_ring_in_place_under_jacfwd():
+    # the ring is written in place (no copy of it in the loop) in the primal and, with the
+    # tangent of the record tied to the tangents of the taps, under forward-mode AD
+    run = _ring_loop(tie=True)
+    p = jnp.asarray([0.3, 0.4])
+    for f in (lambda p: run(p[0] * p[1]), jax.jacfwd(lambda p: run(p[0] * p[1]))):
+        hlo = jax.jit(f).lower(p).compile().as_text()
+        assert not [s for s in loop_copies(hlo) if ",31," in s or "[31," in s], loop_copies(hlo)
+    g = jax.jacfwd(lambda p: run(p[0] * p[1]))(p)
+    np.testing.assert_array_equal(g, jax.jacfwd(lambda p: _ring_loop(False)(p[0] * p[1]))(p))

@@ -1,10 +1,13 @@
 """jaxmrac.tuning: constraints, costs (stopped runs keep the cost continuous), gradients against
 finite differences and forward mode, one compilation for the whole optimiser loop, errors."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import loop_copies
 
 import jaxmrac as jm
 from jaxmrac.sim import Status
@@ -163,6 +166,19 @@ def test_forward_mode_matches_reverse_mode(wing_rock_problems):
     _, jvp = jax.jvp(lambda z: prob.loss(z, batch)[0], (prob.z0,), (t,))
     np.testing.assert_allclose(float(jvp), sum(float(gr[k] * t[k]) for k in prob.names),
                                rtol=1e-9)  # fmt: skip
+
+
+def test_forward_mode_writes_the_delay_line_in_place(wing_rock_problems):
+    # the tangent ring (91 slots for the wing rock) is not copied per step (`jaxmrac.ops.after`:
+    # the copies were more than half of a forward-mode gradient's time)
+    probs, batch = wing_rock_problems
+    prob = probs["forward"]
+    n_buf = prob.system.adaptive.delay_line.n_buf
+    hlo = jax.jit(prob.value_and_grad).lower(prob.z0, batch).compile().as_text()
+    ring = [s for s in loop_copies(hlo) if f"[{n_buf}," in s or f",{n_buf}," in s]
+    assert not ring, ring
+    # the tangent ring is there: (3 tangents, ..., its slots, ...)
+    assert re.search(rf"f64\[3,[\d,]*\b{n_buf}\b", hlo)
 
 
 def _fd_check(prob, batch, h=1e-4):

@@ -44,7 +44,7 @@ from jaxtyping import Array
 from ..control.delay_line import DelayLineState
 from ..control.laws import AdaptiveInputs, AdaptiveState
 from ..control.nominal import ObserverState, ReferenceModel, ReferenceModelState
-from ..ops import all_finite, materialize, matvec, max0
+from ..ops import after, all_finite, materialize, matvec, max0
 from .integrators import integrate
 from .metrics import DEFAULTS, Metrics
 from .signals import Signals
@@ -238,6 +238,7 @@ def _advance(system, consts: Consts, key, k, c: Carry, metrics: dict, update=Tru
         if a.delay_line is not None:
             rec = a.record(y_obs, c.u_prev)  # what the observer measures: y, or [y; x_int]
             xi = a.delay_line.read(c.delay_line, k, rec)
+            rec = after(rec, xi)  # the write after the reads, also for tangents (`after`)
         else:
             xi = jnp.zeros((0,) + y.shape[1:], y.dtype)
         inputs = AdaptiveInputs(

@@ -34,13 +34,14 @@ from ._costs import Cost
 from ._designs import Design
 
 #: in reverse mode, the largest plant state that runs in the batch-trailing layout: measured
-#: (docs/tuning.md, 64 runs x 6000 steps, 2 cores) 232 ms trailing vs 284 ms vmap for the
-#: 4-state wing rock, 3.0-5.2 s vs 0.8-1.8 s for the 13-state spacecraft
+#: (docs/tuning.md, 64 runs x 6000 steps, 2 cores) 106 ms trailing vs 167 ms vmap for the
+#: 4-state wing rock, 3.2 s vs 1.0 s for the 13-state spacecraft
 GRAD_TRAILING_MAX_STATES = 8
 
-#: forward mode up to this many tuned scalars: measured (docs/tuning.md) for the wing rock, 64
-#: runs x 6000 steps, 2 cores: forward mode 46-62 ms for 1-3 scalars, reverse mode 105-232 ms
-FORWARD_MAX_SCALARS = 4
+#: forward mode up to this many tuned scalars: measured (docs/tuning.md, 64 runs x 6000 steps,
+#: 2 cores) each tangent costs about one forward pass (16 tangents: 17x the wing rock's forward
+#: pass, 26x the spacecraft's), a reverse-mode gradient 16x (wing rock) and 23x (spacecraft)
+FORWARD_MAX_SCALARS = 12
 
 MODES = ("auto", "forward", "reverse")
 
