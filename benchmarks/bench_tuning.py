@@ -290,7 +290,7 @@ def _with_noise(system, psd):
                        is_leaf=lambda x: x is None)  # fmt: skip
 
 
-def wing_rock_noise(quick, out_dir, psd=1e-6, weights=(1e-6, 1e-5, 1e-4)):
+def wing_rock_noise(quick, out_dir, psd=1e-6, weights=(1e-7, 1e-6, 1e-5, 1e-4)):
     """kappa, gamma, sigma, mu tuned with the sensor noise in the training runs (PSD `psd` on
     the roll measurement, 0.8 deg RMS at 1e-6), so that the control-rate term sees what a fast
     observer and a large mu cost; one tuning run per weight of the rate term, each reported on
@@ -323,28 +323,33 @@ def wing_rock_noise(quick, out_dir, psd=1e-6, weights=(1e-6, 1e-5, 1e-4)):
               f"({100 * row['ise_cut']:+.1f} % cut), rate RMS {ref['control_rate_rms']:.4g} -> "
               f"{tuned['control_rate_rms']:.4g} ({100 * row['rate_change']:+.1f} %), values "
               f"{row['tuned']['values']}, L {row['L']}", flush=True)  # fmt: skip
-    _noise_plot(rows, psd, out_dir / "tuning_wing_rock_noise.png")
+    _noise_plot(rows, out_dir / "tuning_wing_rock_noise.png")
     return dict(psd=psd, rows=rows)
 
 
-def _noise_plot(rows, psd, path):
+def _noise_plot(rows, path):
+    """The held-out trade-off of the noisy tuning runs (one point per rate weight) against the
+    issue's targets (the caption is in docs/tuning.md)."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(4.6, 3.4), layout="constrained")
     ax.axvspan(-100, 20, color="0.92", label="rate RMS within +20 %")
     ax.axhline(30, color="0.5", ls="--", lw=0.8, label="ISE cut 30 %")
-    ax.plot([0], [0], "ks", label="thesis gains (κ = 8, μ = 85)")
+    ref = rows[0]["initial"]["stopped"] if rows else float("nan")
+    ax.plot([0], [0], "ks", label=f"thesis gains (κ = 8, μ = 85), stopped {100 * ref:.0f} %")
     for r in rows:
         ax.plot(100 * r["rate_change"], 100 * r["ise_cut"], "o", color="C0")
-        ax.annotate(f"w = {r['rate_weight']:g}\nκ = {r['tuned']['values']['kappa']:.3g}",
+        ax.annotate(f"w = {r['rate_weight']:g}, κ = {r['tuned']['values']['kappa']:.3g}\n"
+                    f"stopped {100 * r['tuned']['stopped']:.0f} %",
                     (100 * r["rate_change"], 100 * r["ise_cut"]), fontsize=7,
                     xytext=(4, 4), textcoords="offset points")  # fmt: skip
     xs = [100 * r["rate_change"] for r in rows] + [0.0, 30.0]
-    ax.set_xlim(min(xs) - 10, max(xs) + 20)
+    ys = [100 * r["ise_cut"] for r in rows] + [0.0, 30.0]
+    ax.set_xlim(min(xs) - 10, max(xs) + 0.35 * (max(xs) - min(xs)) + 10)
+    ax.set_ylim(min(ys) - 5, max(ys) + 10)
     ax.set_xlabel("control-rate RMS change, held out (%)")
     ax.set_ylabel("mean ISE cut, bounded runs (%)")
     ax.legend(fontsize=7, loc="lower right")
-    ax.set_title(f"κ, γ, σ, μ tuned with noise PSD {psd:g} rad²/Hz", fontsize=8)
     fig.savefig(path, dpi=150)
     plt.close(fig)
 

@@ -35,7 +35,9 @@ def add_parser(sub):
     t.add_argument("--steps", type=int, default=100, help="optimiser steps (100)")
     t.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate (0.05)")
     t.add_argument("--mode", choices=("auto", "forward", "reverse"), default="auto",
-                   help="gradients by forward or reverse mode (auto: forward for <= 4 scalars)")  # fmt: skip
+                   help="gradients by forward or reverse mode (auto: forward for <= 12 scalars)")  # fmt: skip
+    t.add_argument("--keep", choices=("best", "last"), default="best",
+                   help="the result: the point of lowest training cost (best) or the last step")  # fmt: skip
     t.add_argument("--t-final", type=float, default=30.0, help="horizon in s (default 30)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="tuning", help="output folder (default tuning/)")
@@ -77,7 +79,7 @@ def run(args, sampler, check_out) -> int:
         res = tuning.tune(system, names, t_final=args.t_final, samples=samples or None,
                           n=args.n_train, seed=args.seed, cost=cost, steps=args.steps,
                           optimizer=optax.adam(args.lr), validation=args.n_validation,
-                          mode=args.mode,
+                          mode=args.mode, keep=args.keep,
                           progress=not args.no_progress)  # fmt: skip
     except (ValueError, TypeError) as err:
         print(f"jaxmrac tune: {err}", file=sys.stderr)

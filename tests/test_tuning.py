@@ -300,6 +300,30 @@ def test_optimizers_that_use_the_cost_get_it():
     assert h["value_gamma"][1] == pytest.approx(1000.0 * np.exp(h["cost"][0]), rel=1e-12)
 
 
+def test_tune_keeps_the_point_of_lowest_training_cost():
+    """Gradient *ascent* (sgd with a negative rate) makes every step worse: keep="best" returns
+    the start (step 0), keep="last" the last iterate, whose training cost is the highest."""
+    import optax
+
+    kw = dict(t_final=2.0, samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)}, n=2, validation=2,
+              steps=3, optimizer=optax.sgd(-2.0), progress=False)  # fmt: skip
+    system = jm.scenarios.wing_rock(mu=85.0)
+    best = jm.tuning.tune(system, ("gamma",), **kw)
+    last = jm.tuning.tune(system, ("gamma",), keep="last", **kw)
+    h = best.history["cost"]
+    assert np.all(np.diff(h) > 0)  # uphill all the way
+    assert best.settings["kept_step"] == 0 and last.settings["kept_step"] == 3
+    assert float(best.values["gamma"]) == pytest.approx(1000.0, rel=1e-12)  # the start
+    g = np.asarray(last.history["value_gamma"], dtype=float)
+    assert (float(last.values["gamma"]) - g[-1]) * (g[-1] - g[0]) > 0  # one step further on
+    assert best.report["tuned"]["cost"] == pytest.approx(best.report["initial"]["cost"])
+    assert last.report["tuned"]["cost"] > last.report["initial"]["cost"]
+    assert list(best.history["validation_step"])[-1] == 0
+    assert "lowest training cost, step 0" in str(best)
+    with pytest.raises(ValueError, match="keep must be one of"):
+        jm.tuning.tune(system, ("gamma",), keep="worst", **kw)
+
+
 def test_tune_errors_before_tracing():
     s = jm.scenarios.wing_rock(mu=85.0)
     kw = dict(t_final=2.0, n=2, steps=1, progress=False)

@@ -44,6 +44,7 @@ GRAD_TRAILING_MAX_STATES = 8
 FORWARD_MAX_SCALARS = 12
 
 MODES = ("auto", "forward", "reverse")
+KEEP = ("best", "last")
 
 #: seed offset of the held-out set (its uncertainty draws and its noise keys)
 VALIDATION_SEED_OFFSET = 1_000_003
@@ -64,9 +65,13 @@ class TuneResult:
     """What `tune` returns.
 
     Attributes:
-        system: the tuned `ClosedLoop`: the last iterate (no selection on the held-out set,
-            so that its report is unbiased), or, where a step reached a point whose cost or
-            gradient is not finite, the point before it (``settings["stopped_at"]``).
+        system: the tuned `ClosedLoop`: with ``keep="best"`` (the default) the point of
+            lowest *training* cost among those evaluated (every step's point and the last
+            iterate; ``settings["kept_step"]``, `steps` for the last iterate), with
+            ``keep="last"`` the last iterate; never selected on the held-out set, so that its
+            report is unbiased. Where a step reached a point whose cost or gradient is not
+            finite, the loop stops there (``settings["stopped_at"]``) and the points after
+            it are not candidates.
         values, initial: the tuned and the starting values by name.
         history: per step: ``cost`` (training), the cost's terms, the values by name,
             ``grad_norm``, ``finite`` (whether the step was applied: `optax.apply_if_finite`),
@@ -87,6 +92,9 @@ class TuneResult:
         how = self.settings.get("mode", "random search")
         lines = [f"tuned {', '.join(self.values)} in {self.settings['steps']} steps "
                  f"({self.settings['seconds']:.1f} s, {how}, layout {self.settings['layout']}):"]  # fmt: skip
+        st = self.settings
+        if st.get("keep") == "best" and st["kept_step"] < st["steps"]:
+            lines.append(f"  (the point of lowest training cost, step {st['kept_step']})")
         for k in self.values:
             lines.append(f"  {k:12s} {_fmt(self.initial[k])} -> {_fmt(self.values[k])}")
         mb0, mb1 = self.settings.get("mu_bar"), self.settings.get("mu_bar_tuned")
@@ -131,6 +139,7 @@ def tune(
     devices=None,
     progress: bool = True,
     callback: Callable | None = None,
+    keep: str = "best",
 ) -> TuneResult:
     r"""Tune the named parameters of `system` by gradient descent through the simulation.
 
@@ -178,10 +187,15 @@ def tune(
         progress: a tqdm bar (step, cost, held-out cost).
         callback: called as ``callback(step, values, cost)`` after each step, with the values
             the step's cost and gradient were computed at (before its update), as `history`.
+        keep: ``"best"``: return the point of lowest training cost seen (a step that made the
+            cost worse, such as Adam's momentum carrying the gains past a cliff, is not
+            returned); ``"last"``: the last iterate.
 
     Returns:
         A `TuneResult`.
     """
+    if keep not in KEEP:
+        raise ValueError(f"keep must be one of {KEEP}, got {keep!r}")
     prob = _Problem(system, params, t_final, samples, n, seed, cost, constraints, bounds,
                     mu_bar, Q0, block, layout, devices, mode)  # fmt: skip
     steps = _validate.integer("steps", steps, 0)
@@ -218,6 +232,7 @@ def tune(
     bar = _bar(progress, steps)
     t_start = time.perf_counter()
     stopped_at = None
+    best = (np.inf, 0, z)  # (training cost, step, point)
     for i in range(steps):
         if val is not None and i % validate_every == 0:
             vsteps.append(i)
@@ -253,18 +268,26 @@ def tune(
                 stacklevel=2,
             )
             break
+        if float(value) < best[0]:
+            best = (float(value), i, z)
         z_good, z = z, new
     if bar is not None:
         bar.close()
     seconds = time.perf_counter() - t_start
+    kept = steps if stopped_at is None else max(stopped_at - 1, 0)  # the step whose point z is
     if stopped_at is None and steps:
         # the last update was not evaluated: if it left the set where the cost exists,
         # report the point before it
-        if not np.isfinite(float(prob.forward_loss(prob.n)(z, train))):
-            stopped_at, z = steps, z_good
+        last = float(prob.forward_loss(prob.n)(z, train))
+        if not np.isfinite(last):
+            stopped_at, z, kept = steps, z_good, steps - 1
+        elif last < best[0]:
+            best = (last, steps, z)
+    if keep == "best" and steps and np.isfinite(best[0]):
+        _, kept, z = best
     final = {k: np.asarray(v) for k, v in prob.values_of(z).items()}
     if val is not None:
-        vsteps.append(steps if stopped_at is None else stopped_at - 1)  # where z is
+        vsteps.append(kept)  # where z is
         vcost.append(float(val_loss(z, val)))
     history = {k: np.asarray(v) for k, v in hist.items()}
     history["validation_step"] = np.asarray(vsteps, dtype=int)
@@ -275,7 +298,8 @@ def tune(
         report = {"initial": evaluate(prob, z_start, val), "tuned": evaluate(prob, z, val)}
     settings = dict(
         names=list(prob.names), n=prob.n, seed=seed, t_final=t_final, steps=steps,
-        stopped_at=stopped_at, n_validation=n_val, validate_every=validate_every,
+        stopped_at=stopped_at, keep=keep, kept_step=kept if steps else 0, n_validation=n_val,
+        validate_every=validate_every,
         layout=prob.runner_layout, mode=prob.mode,
         block=prob.block if prob.mode == "reverse" else None,
         optimizer="adam(0.05)" if optimizer is None else repr(optimizer),
