@@ -270,6 +270,7 @@ def wing_rock_kappa(quick, out_dir):
                         L=np.asarray(res.system.observer.L).ravel().tolist(),
                         mu_bar=float(jm.tuning.mu_bar_of(res.system)), wall_s=wall,
                         stopped_at=res.settings["stopped_at"],
+                        kept_step=res.settings["kept_step"],
                         fig9=_fig9_with_noise(system, res.system))  # fmt: skip
     for arm, r in out.items():
         for psd, f in r["fig9"].items():
@@ -315,7 +316,8 @@ def wing_rock_noise(quick, out_dir, psd=1e-6, weights=(1e-7, 1e-6, 1e-5, 1e-4)):
                    rate_change=tuned["control_rate_rms"] / ref["control_rate_rms"] - 1,
                    L=np.asarray(res.system.observer.L).ravel().tolist(),
                    mu_bar=float(jm.tuning.mu_bar_of(res.system)), wall_s=wall,
-                   stopped_at=res.settings["stopped_at"])  # fmt: skip
+                   stopped_at=res.settings["stopped_at"],
+                   kept_step=res.settings["kept_step"])  # fmt: skip
         rows.append(row)
         print(f"noise PSD {psd:g}, rate weight {w:g} ({wall:.1f} s): stopped "
               f"{100 * ref['stopped']:.1f} % -> {100 * tuned['stopped']:.1f} %, mean ISE "

@@ -141,6 +141,9 @@ def after(x, dep):
     `jax.jvp` the tangent of the record does not depend on the tangents of the taps, and the
     tangent ring was copied twice per step: more than half of a forward-mode gradient's time
     for the wing rock (`docs/tuning.md`). `lax.optimization_barrier` does not order them.
+    The added term is exactly zero where the tangents of `dep` are finite (a -0.0 in the
+    tangent may turn into +0.0); where they are not, the tangent of `x` is NaN too, as every
+    tangent computed from `dep` already is.
     """
     return x
 
@@ -149,6 +152,8 @@ def after(x, dep):
 def _after_jvp(primals, tangents):
     x, _ = primals
     dx, ddep = tangents
+    if ddep.ndim == 0 or ddep.shape[0] == 0:
+        return x, dx
     s = ddep[0]
     for i in range(1, ddep.shape[0]):
         s = s + ddep[i]

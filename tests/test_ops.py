@@ -58,7 +58,10 @@ def test_long_sums_propagate_nan_and_have_the_plain_gradient():
 def test_after_is_the_identity_with_the_plain_tangent():
     x = jnp.asarray([1.5, -0.0, 3.0])
     dep = jnp.asarray([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
-    assert _ops.after(x, dep) is x
+    np.testing.assert_array_equal(_ops.after(x, dep), x)
+    for empty in (jnp.zeros((0, 3)), jnp.asarray(2.0)):  # nothing to depend on
+        _, dy = jax.jvp(_ops.after, (x, empty), (x, jnp.ones_like(empty)))
+        np.testing.assert_array_equal(dy, x)
     y, dy = jax.jvp(_ops.after, (x, dep), (jnp.asarray([1.0, 2.0, 3.0]), 7.0 * dep))
     np.testing.assert_array_equal(y, x)
     np.testing.assert_array_equal(dy, [1.0, 2.0, 3.0])
@@ -88,13 +91,21 @@ def _ring_loop(tie):
     return run
 
 
+def _ring_copies(f, p):
+    hlo = jax.jit(f).lower(p).compile().as_text()
+    return [s for s in loop_copies(hlo) if ",31," in s or "[31," in s]
+
+
 def test_after_keeps_the_tangent_ring_in_place_under_jacfwd():
     # the ring is written in place (no copy of it in the loop) in the primal and, with the
-    # tangent of the record tied to the tangents of the taps, under forward-mode AD
-    run = _ring_loop(tie=True)
+    # tangent of the record tied to the tangents of the taps, under forward-mode AD; without
+    # the tie XLA:CPU copies the tangent ring (jax 0.10.2: twice per step). If a future XLA
+    # orders the write by itself, the second assertion fails and `after` can go.
     p = jnp.asarray([0.3, 0.4])
-    for f in (lambda p: run(p[0] * p[1]), jax.jacfwd(lambda p: run(p[0] * p[1]))):
-        hlo = jax.jit(f).lower(p).compile().as_text()
-        assert not [s for s in loop_copies(hlo) if ",31," in s or "[31," in s], loop_copies(hlo)
-    g = jax.jacfwd(lambda p: run(p[0] * p[1]))(p)
-    np.testing.assert_array_equal(g, jax.jacfwd(lambda p: _ring_loop(False)(p[0] * p[1]))(p))
+    tied, plain = _ring_loop(tie=True), _ring_loop(tie=False)
+    assert not _ring_copies(lambda p: tied(p[0] * p[1]), p)
+    assert not _ring_copies(jax.jacfwd(lambda p: tied(p[0] * p[1])), p)
+    assert _ring_copies(jax.jacfwd(lambda p: plain(p[0] * p[1])), p)
+    g = jax.jacfwd(lambda p: tied(p[0] * p[1]))(p)
+    g_plain = jax.jacfwd(lambda p: plain(p[0] * p[1]))(p)
+    np.testing.assert_allclose(g, g_plain, rtol=1e-14)

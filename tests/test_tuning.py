@@ -172,13 +172,26 @@ def test_forward_mode_writes_the_delay_line_in_place(wing_rock_problems):
     # the tangent ring (91 slots for the wing rock) is not copied per step (`jaxmrac.ops.after`:
     # the copies were more than half of a forward-mode gradient's time)
     probs, batch = wing_rock_problems
-    prob = probs["forward"]
-    n_buf = prob.system.adaptive.delay_line.n_buf
-    hlo = jax.jit(prob.value_and_grad).lower(prob.z0, batch).compile().as_text()
-    ring = [s for s in loop_copies(hlo) if f"[{n_buf}," in s or f",{n_buf}," in s]
-    assert not ring, ring
-    # the tangent ring is there: (3 tangents, ..., its slots, ...)
-    assert re.search(rf"f64\[3,[\d,]*\b{n_buf}\b", hlo)
+    n_buf = probs["forward"].system.adaptive.delay_line.n_buf
+
+    def ring_copies():
+        prob = probs["forward"]
+        hlo = jax.jit(prob.value_and_grad).lower(prob.z0, batch).compile().as_text()
+        # the tangent ring is there: (3 tangents, ..., its slots, ...)
+        assert re.search(rf"f64\[3,[\d,]*\b{n_buf}\b", hlo)
+        return [s for s in loop_copies(hlo) if f"[{n_buf}," in s or f",{n_buf}," in s]
+
+    assert not ring_copies()
+    # and the check sees the copies where the kernel does not tie the record (jax 0.10.2)
+    # (traces are cached: cleared so that the kernel is traced with the plain identity, and
+    # again so that no later test reuses that trace)
+    with pytest.MonkeyPatch().context() as m:
+        m.setattr("jaxmrac.sim._kernel.after", lambda x, dep: x)
+        jax.clear_caches()
+        try:
+            assert ring_copies()
+        finally:
+            jax.clear_caches()
 
 
 def _fd_check(prob, batch, h=1e-4):
@@ -318,10 +331,38 @@ def test_tune_keeps_the_point_of_lowest_training_cost():
     assert (float(last.values["gamma"]) - g[-1]) * (g[-1] - g[0]) > 0  # one step further on
     assert best.report["tuned"]["cost"] == pytest.approx(best.report["initial"]["cost"])
     assert last.report["tuned"]["cost"] > last.report["initial"]["cost"]
-    assert list(best.history["validation_step"])[-1] == 0
+    assert list(best.history["validation_step"]) == [0, 3]  # the held-out curve: the path
+    assert best.settings["last_step"] == 3
     assert "lowest training cost, step 0" in str(best)
     with pytest.raises(ValueError, match="keep must be one of"):
         jm.tuning.tune(system, ("gamma",), keep="worst", **kw)
+
+
+def test_tune_keeps_the_best_point_of_the_path_and_the_last_iterate():
+    """A scripted path (the gradient ignored) up and down in gamma: `keep="best"` returns the
+    point of lowest training cost among the steps' points and the last iterate, whose costs a
+    longer run of the same path gives."""
+    import optax
+
+    moves = jnp.asarray([0.5, 0.5, -1.0, -1.0, 0.0])
+
+    def scripted():  # z += moves[i] at step i
+        def update(g, i, params=None, **extra):
+            return jax.tree_util.tree_map(lambda x: jnp.full_like(x, moves[i]), g), i + 1
+
+        return optax.GradientTransformationExtraArgs(lambda p: jnp.zeros((), int), update)
+
+    system = jm.scenarios.wing_rock(mu=85.0)
+    kw = dict(t_final=2.0, samples={"delta_gain": np.array([0.9, 1.1])}, n=2, validation=0,
+              progress=False)  # fmt: skip
+    path = jm.tuning.tune(system, ("gamma",), steps=5, optimizer=scripted(), keep="last", **kw)
+    costs, gammas = path.history["cost"], np.ravel(path.history["value_gamma"])
+    np.testing.assert_allclose(gammas, 1000.0 * np.exp(np.cumsum([0.0, 0.5, 0.5, -1.0, -1.0])))
+    for steps in (3, 4):  # the last iterate is the point of step `steps` of the longer path
+        res = jm.tuning.tune(system, ("gamma",), steps=steps, optimizer=scripted(), **kw)
+        best = int(np.argmin(costs[: steps + 1]))
+        assert res.settings["kept_step"] == best and res.settings["last_step"] == steps
+        assert float(res.values["gamma"]) == pytest.approx(gammas[best], rel=1e-12)
 
 
 def test_tune_errors_before_tracing():

@@ -39,8 +39,8 @@ from ._designs import Design
 GRAD_TRAILING_MAX_STATES = 8
 
 #: forward mode up to this many tuned scalars: measured (docs/tuning.md, 64 runs x 6000 steps,
-#: 2 cores) each tangent costs about one forward pass (16 tangents: 17x the wing rock's forward
-#: pass, 26x the spacecraft's), a reverse-mode gradient 16x (wing rock) and 23x (spacecraft)
+#: 2 cores) 16 tangents cost 17x the wing rock's forward pass and 34x the spacecraft's, a
+#: reverse-mode gradient 15x (wing rock, trailing) and 35x (spacecraft, vmap)
 FORWARD_MAX_SCALARS = 12
 
 MODES = ("auto", "forward", "reverse")
@@ -67,7 +67,8 @@ class TuneResult:
     Attributes:
         system: the tuned `ClosedLoop`: with ``keep="best"`` (the default) the point of
             lowest *training* cost among those evaluated (every step's point and the last
-            iterate; ``settings["kept_step"]``, `steps` for the last iterate), with
+            iterate; ``settings["kept_step"]``, and ``settings["last_step"]`` the step of the
+            last iterate: `steps`, or the point before a stop), with
             ``keep="last"`` the last iterate; never selected on the held-out set, so that its
             report is unbiased. Where a step reached a point whose cost or gradient is not
             finite, the loop stops there (``settings["stopped_at"]``) and the points after
@@ -93,8 +94,9 @@ class TuneResult:
         lines = [f"tuned {', '.join(self.values)} in {self.settings['steps']} steps "
                  f"({self.settings['seconds']:.1f} s, {how}, layout {self.settings['layout']}):"]  # fmt: skip
         st = self.settings
-        if st.get("keep") == "best" and st["kept_step"] < st["steps"]:
-            lines.append(f"  (the point of lowest training cost, step {st['kept_step']})")
+        if st.get("keep") == "best" and st["kept_step"] != st["last_step"]:
+            lines.append(f"  (the point of lowest training cost, step {st['kept_step']}; the "
+                         f"last iterate is step {st['last_step']})")  # fmt: skip
         for k in self.values:
             lines.append(f"  {k:12s} {_fmt(self.initial[k])} -> {_fmt(self.values[k])}")
         mb0, mb1 = self.settings.get("mu_bar"), self.settings.get("mu_bar_tuned")
@@ -108,7 +110,10 @@ class TuneResult:
     def plot(self, path=None):
         """Training and validation cost per step, and the tuned values (a figure; saved to
         `path` when given)."""
-        return plot_history(self.history, path)
+        kept = self.settings.get("kept_step")
+        if kept is not None and kept == self.settings.get("last_step"):
+            kept = None
+        return plot_history(self.history, path, kept)
 
 
 def _fmt(v):
@@ -283,12 +288,13 @@ def tune(
             stopped_at, z, kept = steps, z_good, steps - 1
         elif last < best[0]:
             best = (last, steps, z)
+    last_step = kept
+    if val is not None:  # the held-out curve follows the path to its last point
+        vsteps.append(kept)
+        vcost.append(float(val_loss(z, val)))
     if keep == "best" and steps and np.isfinite(best[0]):
         _, kept, z = best
     final = {k: np.asarray(v) for k, v in prob.values_of(z).items()}
-    if val is not None:
-        vsteps.append(kept)  # where z is
-        vcost.append(float(val_loss(z, val)))
     history = {k: np.asarray(v) for k, v in hist.items()}
     history["validation_step"] = np.asarray(vsteps, dtype=int)
     history["validation_cost"] = np.asarray(vcost, dtype=float)
@@ -298,7 +304,8 @@ def tune(
         report = {"initial": evaluate(prob, z_start, val), "tuned": evaluate(prob, z, val)}
     settings = dict(
         names=list(prob.names), n=prob.n, seed=seed, t_final=t_final, steps=steps,
-        stopped_at=stopped_at, keep=keep, kept_step=kept if steps else 0, n_validation=n_val,
+        stopped_at=stopped_at, keep=keep, kept_step=kept, last_step=last_step,
+        n_validation=n_val,
         validate_every=validate_every,
         layout=prob.runner_layout, mode=prob.mode,
         block=prob.block if prob.mode == "reverse" else None,
@@ -563,14 +570,18 @@ class _Problem:
         aux = {k: jnp.mean(v) for k, v in terms.items()}
         aux["stopped"] = jnp.mean(res.metrics.status != Status.ok)
         aux["values"] = jax.lax.stop_gradient(values)
+        return self._batch_cost(terms, values), aux
+
+    def _batch_cost(self, terms, values):
+        """The batch cost of the per-run `terms`; NaN where a tuned observer has no μ̄ (A - LC
+        not Hurwitz): the point is outside the design space, and its cost is not the finite
+        price of runs stopped for a NaN μ."""
         value = self.cost.reduce(self.cost.per_run(terms))
         if self.observer_tuned and self.mu_bar is not None:
-            # no mu_bar for this observer (A - LC not Hurwitz): the point is outside the design
-            # space, and its cost is NaN (not the finite price of runs stopped for a NaN mu)
             finite = [jnp.all(jnp.isfinite(v)) for k, v in values.items()
                       if isinstance(self.constraints[k], C.BelowMuBar)]  # fmt: skip
             value = jnp.where(jnp.all(jnp.asarray(finite)), value, jnp.nan)
-        return value, aux
+        return value
 
     def forward_runner(self, n: int, layout: str = "auto"):
         """A runner of `n` runs without checkpointing (the held-out set, forward mode), made
@@ -589,7 +600,8 @@ class _Problem:
 
             @jax.jit
             def f(z, batch):
-                return self.cost.reduce(self.cost.per_run(self._run(runner, z, batch, n)[1]))
+                _, terms, values = self._run(runner, z, batch, n)
+                return self._batch_cost(terms, values)
 
             self._forward_loss[n] = f
         return self._forward_loss[n]
@@ -672,9 +684,9 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_history(history: dict, path=None):
+def plot_history(history: dict, path=None, kept: int | None = None):
     """The training cost per step, the held-out cost, and each tuned value (log scale where
-    positive)."""
+    positive); `kept`: the step of the returned point, marked where it is not the last."""
     import matplotlib.pyplot as plt
 
     names = [k[len("value_") :] for k in history if k.startswith("value_")]
@@ -694,6 +706,11 @@ def plot_history(history: dict, path=None):
         if np.all(v > 0):
             ax.set_yscale("log")
         ax.set_ylabel(k)
+    if kept is not None:
+        for a in axes:
+            a.axvline(kept, color="0.5", ls=":", lw=1)
+        axes[0].annotate("kept", (kept, 1.0), xycoords=("data", "axes fraction"), fontsize=7,
+                         xytext=(2, -10), textcoords="offset points")  # fmt: skip
     axes[-1].set_xlabel("optimiser step")
     if path is not None:
         fig.savefig(path, dpi=150)
