@@ -52,17 +52,22 @@ def _problem(system, names, t_final, samples, n, cost, layout="auto", bounds=Non
                     layout, None, mode)  # fmt: skip
 
 
-def gradient_ratios(quick):
-    """One gradient (gamma, mu) of a 64-run batch against the forward pass of the same batch:
-    reverse and forward mode, both layouts, two scenarios."""
-    out = []
-    cases = [
+def _gradient_cases():
+    """(name, system, samples) of the gradient measurements: the wing rock (mu = 85) over the
+    Delta scale, the Chapter 2 spacecraft over Lambda."""
+    return [
         ("wing rock", jm.scenarios.wing_rock(mu=85.0), {"delta_gain": jm.montecarlo.uniform(0.8, 1.2)}),
         ("spacecraft ch. 2", jm.scenarios.spacecraft(chapter=2),
          {"Lambda": jm.montecarlo.uniform(0.8, 1.2)}),
     ]  # fmt: skip
+
+
+def gradient_ratios(quick):
+    """One gradient (gamma, mu) of a 64-run batch against the forward pass of the same batch:
+    reverse and forward mode, both layouts, two scenarios."""
+    out = []
     T = 5.0 if quick else 30.0
-    for name, system, samples in cases:
+    for name, system, samples in _gradient_cases():
         for mode in ("reverse", "forward"):
             for layout in ("trailing", "vmap"):
                 prob = _problem(system, ("gamma", "mu"), T, samples, 64, jm.tuning.Cost(),
@@ -101,13 +106,8 @@ def gradient_tangents(quick):
     to set against the reverse-mode gradient (`gradient_ratios`; its cost does not grow with
     the number of scalars): where `mode="auto"` switches (`FORWARD_MAX_SCALARS`)."""
     out = []
-    cases = [
-        ("wing rock", jm.scenarios.wing_rock(mu=85.0), {"delta_gain": jm.montecarlo.uniform(0.8, 1.2)}),
-        ("spacecraft ch. 2", jm.scenarios.spacecraft(chapter=2),
-         {"Lambda": jm.montecarlo.uniform(0.8, 1.2)}),
-    ]  # fmt: skip
     T = 5.0 if quick else 30.0
-    for name, system, samples in cases:
+    for name, system, samples in _gradient_cases():
         prob = _problem(system, ("gamma", "mu"), T, samples, 64, jm.tuning.Cost(), "trailing",
                         mode="forward")  # fmt: skip
         batch = prob.batch(0, 64)
