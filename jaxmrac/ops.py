@@ -152,12 +152,9 @@ def after(x, dep):
 def _after_jvp(primals, tangents):
     x, _ = primals
     dx, ddep = tangents
-    if ddep.ndim == 0 or ddep.shape[0] == 0:
+    if ddep.ndim == 0:
         return x, dx
-    s = ddep[0]
-    for i in range(1, ddep.shape[0]):
-        s = s + ddep[i]
-    return x, dx + jnp.zeros((), dx.dtype) * s.astype(dx.dtype)
+    return x, dx + jnp.zeros((), dx.dtype) * sum0(ddep).astype(dx.dtype)
 
 
 def compute_once(x):

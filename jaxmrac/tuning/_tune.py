@@ -279,19 +279,19 @@ def tune(
     if bar is not None:
         bar.close()
     seconds = time.perf_counter() - t_start
-    kept = steps if stopped_at is None else max(stopped_at - 1, 0)  # the step whose point z is
+    last_step = steps if stopped_at is None else max(stopped_at - 1, 0)  # the step of z
     if stopped_at is None and steps:
         # the last update was not evaluated: if it left the set where the cost exists,
         # report the point before it
         last = float(prob.forward_loss(prob.n)(z, train))
         if not np.isfinite(last):
-            stopped_at, z, kept = steps, z_good, steps - 1
+            stopped_at, z, last_step = steps, z_good, steps - 1
         elif last < best[0]:
             best = (last, steps, z)
-    last_step = kept
     if val is not None:  # the held-out curve follows the path to its last point
-        vsteps.append(kept)
+        vsteps.append(last_step)
         vcost.append(float(val_loss(z, val)))
+    kept = last_step
     if keep == "best" and steps and np.isfinite(best[0]):
         _, kept, z = best
     final = {k: np.asarray(v) for k, v in prob.values_of(z).items()}
@@ -305,8 +305,7 @@ def tune(
     settings = dict(
         names=list(prob.names), n=prob.n, seed=seed, t_final=t_final, steps=steps,
         stopped_at=stopped_at, keep=keep, kept_step=kept, last_step=last_step,
-        n_validation=n_val,
-        validate_every=validate_every,
+        n_validation=n_val, validate_every=validate_every,
         layout=prob.runner_layout, mode=prob.mode,
         block=prob.block if prob.mode == "reverse" else None,
         optimizer="adam(0.05)" if optimizer is None else repr(optimizer),
