@@ -50,9 +50,22 @@ def check(name: str, x, range_: str = "positive", *, finite: bool = True, what: 
         if range_ == "real":
             need = "finite" if finite else "not NaN"
         extra = f" ({what})" if what else ""
-        got = v.item() if v.ndim == 0 else v.tolist()
-        raise ValueError(f"{name} must be {need}{extra}, got {got!r}")
+        if v.size <= SHOW_ALL:
+            got = repr(v.item() if v.ndim == 0 else v.tolist())
+        else:  # (a study's 10^5 sampled values: say how many and which, not all of them)
+            bad = np.argwhere(~ok)
+            first = ", ".join(f"[{', '.join(map(str, i))}] = {v[tuple(i)].item()!r}"
+                              for i in bad[:SHOW_BAD])  # fmt: skip
+            more = ", ..." if len(bad) > SHOW_BAD else ""
+            got = f"{len(bad)} of {v.size} entries outside it (shape {v.shape}): {first}{more}"
+        raise ValueError(f"{name} must be {need}{extra}, got {got}")
     return v
+
+
+#: arrays up to this size are printed whole in an error; of larger ones, the first `SHOW_BAD`
+#: entries out of range (with their indices)
+SHOW_ALL = 16
+SHOW_BAD = 5
 
 
 def number(name: str, x, range_: str = "positive", *, finite: bool = True, what: str = ""):

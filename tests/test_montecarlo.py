@@ -369,6 +369,77 @@ def test_the_specification_tells_make_functions_apart(wr, tmp_path):
     assert s.settings["study_id"] == "d0 line"
 
 
+def test_a_module_level_make_is_told_apart_by_what_it_builds(wr, tmp_path, monkeypatch):
+    # pickle names a module-level function only: its global base system changed between two
+    # runs of a script must make a different study, not resume the old one's results
+    (tmp_path / "mc_make_mod.py").write_text(textwrap.dedent(
+        """
+        import jaxmrac as jm
+        BASE = jm.scenarios.wing_rock(mu=85.0)
+        def make(v):
+            return BASE.replace(d0=v["d0"])
+        """
+    ))  # fmt: skip
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import mc_make_mod
+
+    vals = {"d0": np.linspace(0.8, 1.2, 4)}
+    a = mc.run(mc_make_mod.make, vals, T, store=tmp_path / "s", progress=False)
+    assert a.complete
+    monkeypatch.setattr(mc_make_mod, "BASE", wr.replace(mu=30.0))
+    with pytest.raises(ValueError, match=r"holds a different study \(it differs in \['system'\]"):
+        mc.run(mc_make_mod.make, vals, T, store=tmp_path / "s", progress=False)
+
+
+def test_a_wrong_argument_leaves_no_store_and_partial_arms_are_not_compared(wr, tmp_path):
+    for bad, match in (({"t_final": 1.0013}, "t_final"), ({"layout": "bogus"}, "layout"),
+                       ({"metrics": {"x": 3}}, r"metrics\['x'\]")):  # fmt: skip
+        path = tmp_path / f"s_{len(match)}"
+        kw = dict(t_final=T) | bad
+        t_final = kw.pop("t_final")
+        with pytest.raises(ValueError, match=match):
+            mc.run(wr, SAMPLES, t_final, n=8, store=path, progress=False, **kw)
+        assert not path.exists()  # nothing left behind that would refuse the corrected rerun
+    with pytest.raises(ValueError, match=r"store='/proc/jaxmrac_x/s' cannot be created"):
+        mc.run(wr, SAMPLES, T, n=8, store="/proc/jaxmrac_x/s", progress=False)
+    # a metric named like a sampled parameter would overwrite its column
+    with pytest.raises(ValueError, match=r"metric name\(s\) \['gamma'\] are also the name"):
+        mc.run(wr, SAMPLES, T, n=4, metrics={"gamma": jm.sim.metrics.MaxAbs("u_ad")},
+               progress=False)  # fmt: skip
+
+    class Stop(Exception):
+        pass
+
+    def stop(c, lo, hi):
+        raise Stop
+
+    with pytest.raises(Stop):
+        mc.run(wr, SAMPLES, T, n=32, chunk_size=16, store=tmp_path / "p", progress=False,
+               on_chunk=stop)  # fmt: skip
+    full = mc.run(wr, SAMPLES, T, n=32, chunk_size=16, progress=False)
+    with pytest.raises(ValueError, match=r"arm 'part' is a partial store \(16 of 32 runs"):
+        mc.compare({"full": full, "part": mc.open_study(tmp_path / "p")})
+
+
+def test_a_range_error_over_many_samples_names_the_first_runs_only(wr):
+    d0 = np.ones(100000)
+    d0[[7, 99]] = -1.0
+    with pytest.raises(ValueError) as err:
+        mc.run(wr, {"d0": d0}, T, progress=False)
+    msg = str(err.value)
+    assert "2 of 100000 entries outside it" in msg and "[7] = -1.0, [99] = -1.0" in msg
+    assert len(msg) < 400
+
+
+def test_the_progress_bar_shows_runs_per_second_and_the_fraction_stopped(wr, capsys):
+    mc.run(wr, SAMPLES, T, n=32, chunk_size=16, progress=True)
+    err = capsys.readouterr().err.replace("\r", "\n").splitlines()
+    last = [line for line in err if line.strip()][-1]
+    assert "32/32" in last and "run/s" in last and "stopped=" in last
+    mc.run(wr, SAMPLES, T, n=32, chunk_size=16, progress=False)
+    assert capsys.readouterr().err == ""
+
+
 def test_more_bad_input(wr):
     with pytest.raises(ValueError, match="seed must be a nonnegative integer"):
         mc.run(wr, SAMPLES, T, n=4, seed=-1, progress=False)

@@ -107,7 +107,13 @@ def open_store(store, spec: dict, values: dict, names) -> Store:
                 "folder"
             )
         shutil.rmtree(path)  # an interrupted creation (our marker, no specification): afresh
-    _create(path, spec, values, names)
+    try:
+        _create(path, spec, values, names)
+    except OSError as e:  # (an unwritable or impossible folder: before anything runs)
+        raise ValueError(
+            f"store={str(path)!r} cannot be created ({e.strerror or e}); give a folder you can "
+            "write"
+        ) from None
     return Store(path, spec)
 
 

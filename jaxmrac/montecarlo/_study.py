@@ -25,7 +25,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _validate
+from ..sim import _layout
 from ..sim._batch import BatchRunner
+from ..sim.metrics import check_user_metrics
 from ..sim.status import Status
 from ..sim.system import ClosedLoop
 from ._samplers import Sampler, grid, name_rng
@@ -305,15 +307,36 @@ def system_hash(system) -> str:
     return h.hexdigest()[:16]
 
 
-def make_hash(make) -> str | None:
-    """A hash of a `make` function by its pickle (a module-level function, or an instance of a
-    class holding the system), or None if it cannot be pickled (a lambda, a local function)."""
+def make_hash(make, probe=None) -> str | None:
+    """A hash of a `make` function, or None if it cannot be pickled (a lambda, a local function).
+
+    It hashes the pickle (an instance of a class pickles with the system it holds; a
+    module-level function pickles by its *name* only), the function's code, and `probe`, the
+    system it builds for the first run: so that a module-level function whose code, or whose
+    global base system (``BASE = wing_rock(mu=85)``), changed between two runs of a script is
+    a different study."""
     import pickle
 
     try:
-        return hashlib.sha256(pickle.dumps(make)).hexdigest()[:16]
+        blob = pickle.dumps(make)
     except Exception:  # (pickle raises several kinds)
         return None
+    h = hashlib.sha256(blob)
+    code = getattr(make, "__code__", None) or getattr(type(make).__call__, "__code__", None)
+    if code is not None:
+        h.update(_code_bytes(code))
+    if probe is not None:
+        h.update(system_hash(probe).encode())
+    return h.hexdigest()[:16]
+
+
+def _code_bytes(code) -> bytes:
+    """A code object's bytecode, names and constants (nested code objects recursively; the
+    repr of a code object holds its address, which changes between processes)."""
+    parts = [code.co_code, repr(code.co_names).encode()]
+    for c in code.co_consts:
+        parts.append(_code_bytes(c) if hasattr(c, "co_code") else repr(c).encode())
+    return b"\0".join(parts)
 
 
 def _hash_arrays(arrays) -> str:
@@ -326,13 +349,14 @@ def _hash_arrays(arrays) -> str:
 
 
 def specification(system, samples, n, seed, t_final, chunk_size, metrics, values, keys=None,
-                  study_id=None) -> dict:  # fmt: skip
+                  study_id=None, probe=None) -> dict:  # fmt: skip
     """The study's JSON specification: what identifies it (the store refuses to resume a
-    study whose specification differs)."""
+    study whose specification differs); `probe`: what a `make` function builds for the first
+    run (`make_hash`)."""
     if isinstance(system, ClosedLoop):
         ident = system_hash(system)
     else:
-        ident = make_hash(system)
+        ident = make_hash(system, probe)
     return {
         "n": int(n),
         "seed": int(seed),
@@ -416,15 +440,37 @@ def run(
         chunk_size = default_chunk_size(n)
     chunk_size = _validate.positive_int("chunk_size", chunk_size)
     chunk_size = min(chunk_size, n)
-    user = {} if metrics is None else dict(metrics)
+    user = check_user_metrics(metrics)
+    clash = sorted(set(user) & (set(samples) | {"run"}))
+    if clash:
+        raise ValueError(
+            f"metric name(s) {clash} are also the name of a sampled parameter (or of the "
+            "study's 'run' coordinate): a study has one column per name; rename the metric"
+        )
     names = METRICS + tuple(k for k in user if k not in METRICS)
     if keys is not None:
         keys = jnp.asarray(keys)
         if keys.shape[:1] != (n,):
             raise ValueError(f"keys must hold one key per run ({n}), got shape {keys.shape}")
+    if isinstance(system_or_make, ClosedLoop):
+        make, shared = _Replace(tuple(samples)), system_or_make
+    elif callable(system_or_make):
+        make, shared = _Make(system_or_make), None
+    else:
+        raise ValueError(
+            "system_or_make must be a ClosedLoop or a function values -> ClosedLoop, got "
+            f"{type(system_or_make).__name__}"
+        )
+    # the runner checks the horizon, the layout and the metrics against the system (no
+    # compilation yet): before a store is created, so that a wrong argument leaves none behind
+    runner = BatchRunner(make, t_final, chunk_size, None, False, 1, False, user or None,
+                         devices, layout)  # fmt: skip
+    first = {k: jnp.asarray(values[k][:1]) for k in samples}
+    runner._prepare(shared, first)
     all_metrics = {k: user.get(k, k) for k in names}
+    probe = None if isinstance(system_or_make, ClosedLoop) else make(shared, _layout.first(first))
     spec = specification(system_or_make, samples, n, seed, t_final, chunk_size, all_metrics,
-                         values, keys, study_id)  # fmt: skip
+                         values, keys, study_id, probe)  # fmt: skip
     st = None
     if store is not None:
         if spec["system"] is None and study_id is None:
@@ -438,15 +484,6 @@ def run(
         st = open_store(store, spec, values, names)
     if keys is None:
         keys = run_keys(seed, n)
-    if isinstance(system_or_make, ClosedLoop):
-        make, shared = _Replace(tuple(samples)), system_or_make
-    elif callable(system_or_make):
-        make, shared = _Make(system_or_make), None
-    else:
-        raise ValueError(
-            "system_or_make must be a ClosedLoop or a function values -> ClosedLoop, got "
-            f"{type(system_or_make).__name__}"
-        )
     n_chunks = math.ceil(n / chunk_size)
     done = set() if st is None else st.done()
     if executor is not None:
@@ -455,15 +492,21 @@ def run(
                 "executor= needs store= (a folder on a filesystem every worker can reach): the "
                 "workers write their chunks there"
             )
-        job = dict(make=make, shared=shared, t_final=t_final, chunk_size=chunk_size,
-                   metrics=user or None, names=names, layout=layout, spec=spec,
-                   path=str(st.path))  # fmt: skip
+        job = dict(
+            make=make,
+            shared=shared,
+            t_final=t_final,
+            chunk_size=chunk_size,
+            metrics=user or None,
+            names=names,
+            layout=layout,
+            spec=spec,
+            path=str(st.path.resolve()),
+        )  # fmt: skip (each worker: the same folder)
         todo = [c for c in range(n_chunks) if c not in done]
         prog = _Progress(progress, n, n - _runs_in(todo, n, chunk_size), on_chunk)
         _run_on(executor, job, values, keys, todo, n, chunk_size, prog)
         return st.read()
-    runner = BatchRunner(make, t_final, chunk_size, None, False, 1, False, user or None,
-                         devices, layout)  # fmt: skip
     out = {k: np.full(n, np.nan) for k in names}
     prog = _Progress(progress, n, n - _runs_in(set(range(n_chunks)) - done, n, chunk_size),
                      on_chunk)  # fmt: skip
@@ -573,6 +616,13 @@ def compare(arms: dict, metric: str = "ise") -> Comparison:
     ref = arms[names[0]]
     if metric not in ref.metrics:
         raise ValueError(f"metric {metric!r} is not in arm {names[0]!r}: {sorted(ref.metrics)}")
+    for k in names:
+        if not arms[k].complete:
+            s = arms[k]
+            raise ValueError(
+                f"arm {k!r} is a partial store ({int(np.sum(~s.ran))} of {s.n} runs not run "
+                "yet): rerun its study on the same store to finish it before comparing"
+            )
     for k in names[1:]:
         s = arms[k]
         same = (
