@@ -1,4 +1,4 @@
-"""`jaxmrac bench [--quick] [--json PATH]`: `python -m benchmarks` of the source checkout."""
+"""`jaxmrac bench [--quick] [--json PATH] [--skip SECTION]`: `python -m benchmarks` of the source checkout."""
 
 from __future__ import annotations
 
@@ -29,6 +29,9 @@ def add_parser(sub):
     b.add_argument("--json", default=None, metavar="PATH",
                    help="where to write the results (default: benchmarks/results/bench.json in "
                    "the checkout)")  # fmt: skip
+    b.add_argument("--skip", action="append", default=[], metavar="SECTION",
+                   help="leave a section out (repeatable; the sections: python -m benchmarks "
+                   "--help)")  # fmt: skip
     return b
 
 
@@ -42,6 +45,8 @@ def run(args) -> int:
     cmd = [sys.executable, "-m", "benchmarks"]
     if args.quick:
         cmd.append("--quick")
+    for section in args.skip:
+        cmd += ["--skip", section]
     if args.json:  # relative to where the user is, not to the checkout
         cmd += ["--json", str(Path(args.json).resolve())]
     env = dict(os.environ)

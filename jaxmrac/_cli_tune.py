@@ -28,8 +28,8 @@ def add_parser(sub):
                    help="a sampled parameter of the training and held-out runs (as for "
                    "jaxmrac montecarlo)")  # fmt: skip
     t.add_argument("--cost", action="append", default=[], metavar="KEY=VALUE",
-                   help="a jaxmrac.tuning.Cost field, e.g. --cost rate=0.01 --cost t0=5 "
-                   "--cost aggregate='cvar'")  # fmt: skip
+                   help="a jaxmrac.tuning.Cost field (a Python literal, or a bare word for a "
+                   "string), e.g. --cost rate=0.01 --cost t0=5 --cost aggregate=cvar")  # fmt: skip
     t.add_argument("--n-train", type=int, default=32, help="training runs per step (32)")
     t.add_argument("--n-validation", type=int, default=None, help="held-out runs (n-train)")
     t.add_argument("--steps", type=int, default=100, help="optimiser steps (100)")
@@ -41,7 +41,7 @@ def add_parser(sub):
     t.add_argument("--t-final", type=float, default=30.0, help="horizon in s (default 30)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="tuning", help="output folder (default tuning/)")
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
     return t
 
@@ -68,6 +68,8 @@ def run(args, sampler, check_out) -> int:
     except RuntimeError:
         pass  # JAX already started in this process (main() called from Python): as it is
     try:
+        if args.steps < 1:
+            raise ValueError(f"--steps must be at least 1, got {args.steps}")
         kwargs = pairs(args.set)
         cost = tuning.Cost(**pairs(args.cost, "--cost"))
         samples = dict(sampler(s) for s in args.sample)

@@ -17,9 +17,17 @@ from pathlib import Path
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="jaxmrac", description=__doc__)
+    p = argparse.ArgumentParser(prog="jaxmrac", description=_description(__doc__),
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("reproduce", help="reproduce thesis figures into a folder")
+    r = sub.add_parser(
+        "reproduce",
+        help="reproduce thesis figures into a folder",
+        description="Reproduce thesis figures (Figs. 6-35) into a folder, print the number "
+        "behind every claim and whether it reproduces, and write the claims report "
+        "(DIR/claims.md, DIR/claims.json). Example: jaxmrac reproduce --figure 9 --out figures "
+        "--format png,pdf",
+    )
     g = r.add_mutually_exclusive_group(required=True)
     g.add_argument("--figure", type=int, action="append", help="thesis figure number (repeatable)")
     g.add_argument(
@@ -56,7 +64,7 @@ def _parser():
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--chunk-size", type=int, default=None, help="runs per compiled call")
     m.add_argument("--store", default=None, help="a folder for the results (resumes)")
-    m.add_argument("--no-progress", action="store_true")
+    m.add_argument("--no-progress", action="store_true", help="no progress bar")
     m.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
     from . import _cli_mubar, _cli_tune
 
@@ -66,6 +74,11 @@ def _parser():
 
     _cli_bench.add_parser(sub)
     return p
+
+
+def _description(doc: str) -> str:
+    """The module docstring as plain text for ``--help`` (no reST double backticks)."""
+    return doc.replace("``", "")
 
 
 SCENARIOS = ("wing_rock", "spacecraft", "flexible_uav")
@@ -110,6 +123,8 @@ def _literal(text: str, what: str):
     try:
         return ast.literal_eval(text)
     except (ValueError, SyntaxError):
+        if text.isidentifier():  # a bare word is a string: aggregate=cvar, control=pseudo
+            return text
         raise ValueError(f"{what}: {text!r} is not a Python literal") from None
 
 

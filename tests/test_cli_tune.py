@@ -30,6 +30,8 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
         (["--params", "gama"], "unknown parameter"),
         (["--cost", "aggregate='median'"], "aggregate"),
         (["--set", "mu"], "KEY=VALUE"),
+        (["--steps", "0"], "--steps must be at least 1"),
+        (["--cost", "rate=0.01.2"], "not a Python literal"),
     ):
         assert main(base + extra) == 2
         err = capsys.readouterr().err
@@ -40,6 +42,21 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
     assert "is a file" in capsys.readouterr().err
 
 
+def test_cli_tune_without_samples_keeps_the_order_of_the_names(tmp_path, capsys):
+    # no --sample and no noise: the held-out runs are the training runs (a warning), and the
+    # report's batch has no samples or keys to say its size; a bare word is a string
+    out = tmp_path / "t"
+    argv = ["tune", "wing_rock", "--params", "mu,gamma", "--n-train", "2", "--steps", "1",
+            "--t-final", "0.5", "--cost", "aggregate=cvar", "--out", str(out), "--no-progress",
+            "--no-cache"]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads((out / "tuning.json").read_text())
+    assert list(doc["values"]) == ["mu", "gamma"] and doc["report"]["tuned"]["n"] == 2
+    assert doc["settings"]["layout"] in ("trailing", "vmap")  # the one used, not "auto"
+    assert doc["settings"]["cost"]["aggregate"] == "cvar"
+    assert "tuned mu, gamma" in capsys.readouterr().out
+
+
 def test_cli_mubar_prints_the_designs_limit(capsys):
     # the wing rock at kappa = 8: 87.57 (thesis 87.59), docs/wing_rock.md
     assert main(["mubar", "wing_rock"]) == 0
@@ -47,6 +64,10 @@ def test_cli_mubar_prints_the_designs_limit(capsys):
     assert "mu_bar = 87.568" in out and "mu = 70 is below it" in out
     assert main(["mubar", "wing_rock", "--set", "kappa"]) == 2
     assert "KEY=VALUE" in capsys.readouterr().err
+    # the filtered law (3.2) filters the same output error M (y - C x_hat): the same mu_bar
+    for extra in ([], ["--set", "filtered=True"]):
+        assert main(["mubar", "spacecraft", "--set", "chapter=4", *extra]) == 0
+        assert "mu_bar = 5.24283" in capsys.readouterr().out
 
 
 def test_cli_help_lists_every_command(capsys):
@@ -56,4 +77,5 @@ def test_cli_help_lists_every_command(capsys):
         main(["--help"])
     out = capsys.readouterr().out
     for cmd in ("reproduce", "mubar", "montecarlo", "tune", "bench"):
-        assert cmd in out
+        assert f"- jaxmrac {cmd}" in out  # the command list, one per line, as written
+    assert "``" not in out

@@ -24,6 +24,7 @@ from jax.sharding import NamedSharding, PartitionSpec
 
 from .. import _validate
 from .. import design as _design
+from ..control.error import FilteredError
 from ..montecarlo._samplers import Sampler, grid
 from ..montecarlo._study import draw, run_keys, wilson
 from ..sim._batch import compile_batch
@@ -294,19 +295,20 @@ def tune(
     kept = last_step
     if keep == "best" and steps and np.isfinite(best[0]):
         _, kept, z = best
-    final = {k: np.asarray(v) for k, v in prob.values_of(z).items()}
+    final = prob.ordered(prob.values_of(z))
     history = {k: np.asarray(v) for k, v in hist.items()}
     history["validation_step"] = np.asarray(vsteps, dtype=int)
     history["validation_cost"] = np.asarray(vcost, dtype=float)
     tuned = prob.tuned_system(final)
     report = {}
     if val is not None:
-        report = {"initial": evaluate(prob, z_start, val), "tuned": evaluate(prob, z, val)}
+        report = {"initial": evaluate(prob, z_start, val, n_val),
+                  "tuned": evaluate(prob, z, val, n_val)}  # fmt: skip
     settings = dict(
         names=list(prob.names), n=prob.n, seed=seed, t_final=t_final, steps=steps,
         stopped_at=stopped_at, keep=keep, kept_step=kept, last_step=last_step,
         n_validation=n_val, validate_every=validate_every,
-        layout=prob.runner_layout, mode=prob.mode,
+        layout=prob.training_layout, mode=prob.mode,
         block=prob.block if prob.mode == "reverse" else None,
         optimizer="adam(0.05)" if optimizer is None else repr(optimizer),
         samples={k: repr(v) for k, v in prob.samples.items()},
@@ -315,7 +317,7 @@ def tune(
         mu_bar_tuned=(float(mu_bar_of(tuned, Q0)) if prob.observer_tuned and prob.mu_bar
                       is not None else prob.mu_bar),
     )  # fmt: skip
-    initial = {k: np.asarray(v) for k, v in prob.values_of(z_start).items()}
+    initial = prob.ordered(prob.values_of(z_start))
     return TuneResult(tuned, final, initial, history, report, settings)
 
 
@@ -523,6 +525,21 @@ class _Problem:
                 out[k] = self.constraints[k].value(z[k], mb)
         return {k: out[k] for k in self.names}
 
+    def ordered(self, values: dict) -> dict:
+        """`values` as NumPy arrays in the order the names were given (a jitted function
+        returns its dict sorted by key)."""
+        return {k: np.asarray(values[k]) for k in self.names}
+
+    @property
+    def training_layout(self) -> str:
+        """The batch layout the training runs use (``"auto"`` resolved once they ran)."""
+        r = (
+            self.forward_runner(self.n, self.runner_layout)
+            if self.mode == "forward"
+            else self.runner
+        )
+        return getattr(r, "layout", self.runner_layout)
+
     def system_values(self, values: dict) -> dict:
         """The system parameters of tuned `values`: each `Design` replaced by what it sets."""
         out = {k: v for k, v in values.items() if k not in self.designs}
@@ -611,7 +628,10 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
     $C_e = M C$ with the output map $M$ of its error signal; $Q_0$ default the identity.
     With `L` given (a traced value) it is `jaxmrac.design.mu_bar_jax`, differentiable."""
     obs = system.observer
-    M = getattr(getattr(system.adaptive, "error", None), "M", None)
+    err = getattr(system.adaptive, "error", None)
+    if isinstance(err, FilteredError):  # (3.2) filters the output error M(y - C x_hat)
+        err = err.error
+    M = getattr(err, "M", None)
     if M is None:
         raise ValueError(
             "this system has no output map M (no output-error signal): give mu_bar= to tune mu "
@@ -637,12 +657,16 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
     return float(_design.mu_bar(np.asarray(Ae), np.asarray(obs.B), np.asarray(Ce), np.asarray(Q0)))
 
 
-def evaluate(prob: _Problem, z, batch) -> dict:
-    """The held-out report of the gains `z`: the cost and its terms, the fraction of runs
+def evaluate(prob: _Problem, z, batch, n: int | None = None) -> dict:
+    """The held-out report of the gains `z` on the `n` runs of `batch` (`n` inferred from its
+    keys or samples, needed when it has neither): the cost and its terms, the fraction of runs
     stopped (Wilson 95 %), and over the bounded runs the mean ISE of the window, the RMS control
     rate and the overshoot."""
     vals, keys = batch
-    n = len(keys) if keys is not None else len(next(iter(vals.values())))
+    if n is None:
+        if keys is None and not vals:
+            raise ValueError("a batch without samples and keys does not say its size: give n=")
+        n = len(keys) if keys is not None else len(next(iter(vals.values())))
     runner = prob.forward_runner(n, prob.runner_layout)
     res, terms, _ = prob._run(runner, z, batch, n)
     m = res.metrics
@@ -652,7 +676,7 @@ def evaluate(prob: _Problem, z, batch) -> dict:
     n_stop = int(np.sum(~ok))
     ise = np.asarray(prob.cost.window_ise(m))
     out = dict(
-        values={k: np.asarray(v).tolist() for k, v in prob.values(z).items()},
+        values={k: v.tolist() for k, v in prob.ordered(prob.values(z)).items()},
         cost=float(prob.cost.reduce(jnp.asarray(per_run))),
         terms={k: float(np.mean(v)) for k, v in terms.items()},
         stopped=n_stop / len(status),
@@ -700,7 +724,8 @@ def plot_history(history: dict, path=None, kept: int | None = None):
     ax.set_ylabel("cost (–)")
     ax.legend(frameon=False)
     for ax, k in zip(axes[1:], names):
-        v = np.asarray(history[f"value_{k}"]).reshape(len(steps), -1)
+        v = np.asarray(history[f"value_{k}"])
+        v = v.reshape(len(steps), -1) if v.size else np.zeros((len(steps), 1))
         ax.plot(steps, v)
         if np.all(v > 0):
             ax.set_yscale("log")
@@ -772,13 +797,14 @@ def random_search(
     seconds = time.perf_counter() - t_start
     if best_z is None:
         raise ValueError(f"budget={budget} buys no candidate of n={prob.n} runs")
-    values = {k: np.asarray(v) for k, v in prob.values(best_z).items()}
-    start = {k: np.asarray(v) for k, v in prob.values(prob.z0).items()}
+    values = prob.ordered(prob.values(best_z))
+    start = prob.ordered(prob.values(prob.z0))
     report = {}
     if n_val:
         val = prob.batch(seed + VALIDATION_SEED_OFFSET, n_val, held_out=True)
         z0 = jax.device_put(prob.z0, prob.replicated)
-        report = {"initial": evaluate(prob, z0, val), "tuned": evaluate(prob, best_z, val)}
+        report = {"initial": evaluate(prob, z0, val, n_val),
+                  "tuned": evaluate(prob, best_z, val, n_val)}  # fmt: skip
     history = {k: np.asarray(v) for k, v in hist.items()}
     settings = dict(names=list(prob.names), n=prob.n, seed=seed, t_final=t_final,
                     steps=n_cand, n_validation=n_val, layout=prob.forward_runner(prob.n).layout,
