@@ -92,6 +92,41 @@ def test_vector_field_equals_the_dense_linear_system():
     np.testing.assert_allclose(got2, Af @ S2 + Bf @ U2, rtol=1e-12, atol=1e-9)
 
 
+def test_elevator_to_altitude_transfer_function_against_5_18_and_5_19():
+    """(5.18): h/de = -0.32 (s + 10.26)(s^2 + 0.47 s + 0.08) / [s (s^2 + 0.11 s + 0.09)
+    (s^2 + 5.53 s + 8.14)] times (5.19), the lateral factor (s + 9.64)(s + 1.15)(s^2 + 0.24 s +
+    0.02) over itself, of the 9-state model (A.4)-(A.16), from SciPy's ss2tf."""
+    gain, z, p = F.transfer_function_de_h()
+    assert abs(gain + 0.32) < 0.01  # -0.3245, printed to two digits
+
+    def take(roots, near):  # the root nearest `near`, removed from `roots`
+        i = int(np.argmin(np.abs(roots - near)))
+        return roots[i], np.delete(roots, i)
+
+    def quadratic(roots, near):  # [b, c] of s^2 + b s + c from a conjugate pair
+        r, roots = take(roots, near)
+        _, roots = take(roots, np.conj(r))
+        return np.array([-2 * r.real, abs(r) ** 2]), roots
+
+    lateral = [-9.64, -1.15, complex(-0.121, 0.0587), complex(-0.121, -0.0587)]
+    for lam in lateral:  # (5.19): the lateral poles, each cancelled by a zero
+        zl, z = take(z, lam)
+        pl, p = take(p, lam)
+        assert abs(zl - pl) < 1e-4 and abs(pl - lam) < 1e-3
+    z1, z = take(z, -10.26)
+    assert abs(z1 + 10.26) < 0.03  # -10.242
+    zq, z = quadratic(z, complex(-0.235, 0.153))
+    np.testing.assert_allclose(zq, [0.47, 0.08], atol=0.005)  # s^2 + 0.471 s + 0.0788
+    assert z.size == 0
+    p0, p = take(p, 0.0)
+    assert abs(p0) < 1e-9  # the altitude integrator
+    ph, p = quadratic(p, complex(-0.058, 0.298))
+    np.testing.assert_allclose(ph, [0.11, 0.09], atol=0.006)  # s^2 + 0.1152 s + 0.0921
+    sp, p = quadratic(p, complex(-2.76, 0.704))
+    np.testing.assert_allclose(sp, [5.53, 8.14], rtol=0.005)  # s^2 + 5.52 s + 8.113
+    assert p.size == 0
+
+
 def test_u0_three_routes_agree_on_58_ft_per_s():
     est = F.u0_estimates()
     assert est["gravity"] == pytest.approx(32.174 / 0.5529, rel=1e-12)

@@ -55,6 +55,23 @@ def test_M_is_the_normalised_M0_and_mu_is_below_mu_bar():
     assert 100 < mb < 130 < d["mu_bar"]
 
 
+def test_mu_bar_98_3_needs_an_unprinted_Q0_and_c_of_4_32_fails_for_the_identity():
+    """The numbers docs/flexible_uav.md quotes: mu_bar = 601.1 for Q0 = I; the printed 98.3 for
+    Q0 = 48.00 I (bisection); c = lambda_min(Q0) - mu ||N (I - Lambda) N^T|| of (4.32) at
+    Lambda_bar = 1.5, mu = 35: -7.77 (< 0: Theorem 4.3.1's condition fails) for Q0 = I, 33.58
+    for I/||M0||_F, 36.15 for 48.00 I (none is the printed 28.3)."""
+    d = flexible_uav_design()
+    assert d["mu_bar"] == pytest.approx(601.1, abs=0.1)
+    q98 = F.q0_for_mu_bar(d)
+    assert q98 == pytest.approx(48.00, abs=0.01)
+    assert jm.design.mu_bar(d["Ae"], d["B"], d["M"] @ d["C"], q98 * np.eye(6)) == pytest.approx(
+        98.3, abs=0.01
+    )
+    c = [F._c_432(d, Q0) for Q0 in (np.eye(6), np.eye(6) / np.linalg.norm(d["M0"]),
+                                     q98 * np.eye(6))]  # fmt: skip
+    np.testing.assert_allclose(c, [-7.77, 33.58, 36.15], atol=0.01)
+
+
 def test_pi_loop_has_zero_steady_state_error_whatever_lambda():
     """The integrator (5.8) drives h to h_c also with a wrong control effectiveness: the
     closed-loop DC gain from h_c to h is exactly 1, and a simulated step settles on it."""
@@ -118,10 +135,15 @@ def test_taps_hold_the_measured_outputs_at_whole_delays():
 
 
 def test_euler_weights_are_unstable_at_the_thesis_numbers_and_zoh_is_the_default():
-    s = flexible_uav("45-surrogate", coupling=0.0)
+    """Forward Euler is unstable once dt gamma |zeta|^2 / (2 mu) > 2 (|zeta|^2 up to 300, the
+    bias and 299 sigmoids: up to 17 at the thesis' numbers): on the 4-state model (no
+    unmodeled modes) the Euler rule loses the loop within 10 s, the default zoh rule does not."""
+    s = flexible_uav("4-state")
     assert s.adaptive.weight_rule == "zoh"
-    # dt gamma |zeta|^2 / (2 mu) with |zeta|^2 up to 300 (bias + 299 sigmoids)
-    assert 0.004 * 1000 * 300 / (2 * 35) > 2
+    zoh = jm.simulate(s, 10.0, save=False).metrics
+    euler = jm.simulate(flexible_uav("4-state", weight_rule="euler"), 10.0, save=False).metrics
+    assert int(zoh.status) == jm.sim.Status.ok
+    assert int(euler.status) != jm.sim.Status.ok and float(euler.t_diverged) < 10.0
 
 
 def test_bad_input_is_a_clear_error():

@@ -34,7 +34,7 @@ from ..sim.metrics import HighPassRMS
 from ._plot import figure, mark_divergence, save, until_divergence
 from ._report import Claim, FigureReport
 
-T_NOMINAL = 300.0  # the slowest closed-loop pole is -0.017 1/s: 300 s is five time constants
+T_NOMINAL = 300.0  # the slowest closed-loop pole is -0.019 1/s: 300 s is 5.7 time constants
 T_ADAPTIVE = 60.0
 K_DEFAULT = 1.0  # the scenario's default coupling, above the nominal boundary (Fig. 28)
 K_BOUNDED = 0.01  # Figs. 30-35: every adaptive variant of the 45-surrogate is bounded here
@@ -690,11 +690,16 @@ def reproduce_fig32_35(out_dir) -> FigureReport:
                                mu_divisor=1.0), T_ADAPTIVE)  # fmt: skip
     e1 = float(np.mean([_rms_err(r) for r in fil1]))
     r1 = _mean(fil1, "hp_uad") / _mean(unf, "hp_uad")
+    edge = simulate(s_fil.replace(coupling=2 * k), T_ADAPTIVE, jax.random.key(0),
+                    save=False).metrics  # (how close k is to the edge)  # fmt: skip
+    edge = dict(status=int(edge.status), t_div=float(edge.t_diverged))
     note35 = (
         f". With the divisor mu of (4.18)-(4.19) in the filtered laws too (they print "
         f"2 mu): tracking RMS {e1:.4g} ft, u_ad ratio {r1:.3f}: the printed 2 mu halves "
-        "the mu-term and the loop oscillates"
-    )
+        f"the mu-term and the loop oscillates. At k = {2 * k:g} the filtered law "
+        + (f"stops ({_status_name(edge['status'])} at t = {edge['t_div']:.1f} s)"
+           if edge["status"] else "stays bounded")
+    )  # fmt: skip
     on = f"45-state surrogate, k = {k:g}"
     paths = [_plot_adaptive(run, out_dir, f"fig{n}", legend_title=on)
              for n, run in ((32, f32), (33, f33), (34, unf[0]), (35, fil[0]))]  # fmt: skip
@@ -711,7 +716,11 @@ def reproduce_fig32_35(out_dir) -> FigureReport:
               "nominal loop already absorbs Lambda", **sur),
         Claim("Fig. 33 (gamma_W2 = 10): RMS |h - h_m| over t >= 10 s, relative to the nominal "
               "loop with the same Lambda", e33 / en, "adequate performance",
-              f33["status"] == 0 and e33 <= en, f"{e33:.4g} vs {en:.4g} ft", **sur),
+              f33["status"] == 0 and e33 <= en,
+              f"{e33:.4g} vs {en:.4g} ft. Not through W2: with gamma_W2 = 0 (Fig. 32) the "
+              f"error is {e32:.4g} ft ({100 * (e33 / e32 - 1):+.1f} % with W2 adapting); the "
+              "gain over the nominal loop is W1's (its W2 basis: sigmoids of x_hat, potential "
+              "1/50, as 5.5 prints it)", **sur),
         *_noise_claims(34, 35, unf, fil, f33, where, note35, at_k0=at_k0),
     ]  # fmt: skip
     return FigureReport("32-35", paths, claims)
