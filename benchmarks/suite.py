@@ -399,7 +399,7 @@ def run(plan, sections, *, ctx=None, log=print):
     t_start = time.perf_counter()
     results = dict(schema=SCHEMA, mode="quick" if plan.quick else "full",
                    date_utc=datetime.datetime.now(datetime.timezone.utc).isoformat(
-                       timespec="seconds"), machine=machine_info(),
+                       timespec="seconds"), revision=git_revision(), machine=machine_info(),
                    memory=dict(method=RSS_METHOD, peak_rss_mib_after={}), section_wall_s={},
                    errors={})  # fmt: skip
     ctx = {} if ctx is None else ctx
@@ -660,6 +660,21 @@ def render_markdown(tabs):
     return "\n".join(lines)
 
 
+def git_revision() -> str | None:
+    """The checkout's commit (short), with ``+changes`` if tracked files differ from it; None
+    outside a git checkout."""
+    import subprocess
+
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
+                             capture_output=True, check=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=ROOT, text=True, capture_output=True, check=True).stdout  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return rev + ("+changes" if dirty.strip() else "")
+
+
 def provenance(results):
     m = results.get("machine", {})
     mode = results.get("mode", "?")
@@ -667,6 +682,8 @@ def provenance(results):
     what = ("the quick set: fewer repeats, smaller spacecraft, UAV and Monte Carlo batches"
             if mode == "quick" else "the full set")  # fmt: skip
     date = (results.get("date_utc") or "")[:10]
+    if results.get("revision"):
+        date += f", at commit {results['revision']}"
     load = [m.get(f"load_average_1min_{k}") for k in ("start", "end")]
     busy = (f" (load average {load[0]:.1f} at the start, {load[1]:.1f} at the end, this run's "
             f"own included)" if None not in load else "")  # fmt: skip
