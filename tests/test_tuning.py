@@ -221,6 +221,29 @@ def test_gradient_in_the_filter_time_constant_tau_matches_central_differences():
     _fd_check(prob, prob.batch(0, 2))
 
 
+def test_gradient_in_the_chapter_4_gains_matches_central_differences_in_the_default_layout():
+    """gamma_W2, sigma_W2 (4.19) and gamma_d (4.20) of the Chapter 4 spacecraft under input
+    uncertainty, forward mode in the layout `tune` picks by default (batch-trailing)."""
+    system = jm.scenarios.spacecraft(4)
+    lams = np.array([[1.2, 0.6, 1.2], [0.8, 1.3, 0.9]])
+    prob = _problem(system, ("gamma_W2", "sigma_W2", "gamma_d"), 2.0, {"Lambda": lams}, 2,
+                    jm.tuning.Cost(tracking=1.0), layout="auto", mode="forward")  # fmt: skip
+    batch = prob.batch(0, 2)
+    _fd_check(prob, batch)
+    assert prob.forward_runner(2, prob.runner_layout).layout == "trailing"
+
+
+def test_held_out_runs_are_fresh_and_given_values_cannot_be_held_out():
+    system = jm.scenarios.wing_rock(mu=85.0)
+    prob = _problem(system, ("gamma",), 1.0, {"delta_gain": jm.montecarlo.uniform(0.8, 1.2)}, 4)
+    train = prob.batch(0, 4)[0]["delta_gain"]
+    held = prob.batch(0 + jm.tuning._tune.VALIDATION_SEED_OFFSET, 4, held_out=True)[0]
+    assert not np.any(np.isin(np.asarray(train), np.asarray(held["delta_gain"])))
+    fixed = _problem(system, ("gamma",), 1.0, {"delta_gain": np.array([0.9, 1.0, 1.1, 1.2])}, 4)
+    with pytest.raises(ValueError, match="which a held-out set would repeat"):
+        fixed.batch(1, 4, held_out=True)
+
+
 def test_observer_speed_kappa_is_tuned_through_the_differentiable_design():
     """κ of §2.4 as a `Design` setting L(κ): at κ = 10 it gives the thesis' printed
     L = [20.9762, 200]; μ stays below μ̄(L(κ)) computed independently by the NumPy design; the
