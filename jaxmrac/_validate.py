@@ -57,7 +57,7 @@ def check(name: str, x, range_: str = "positive", *, finite: bool = True, what: 
             first = ", ".join(f"[{', '.join(map(str, i))}] = {v[tuple(i)].item()!r}"
                               for i in bad[:SHOW_BAD])  # fmt: skip
             more = ", ..." if len(bad) > SHOW_BAD else ""
-            got = f"{len(bad)} of {v.size} entries outside it (shape {v.shape}): {first}{more}"
+            got = f"{len(bad)} of {v.size} entries that are not (shape {v.shape}): {first}{more}"
         raise ValueError(f"{name} must be {need}{extra}, got {got}")
     return v
 

@@ -123,9 +123,18 @@ def _literal(text: str, what: str):
     try:
         return ast.literal_eval(text)
     except (ValueError, SyntaxError):
-        if text.isidentifier():  # a bare word is a string: aggregate=cvar, control=pseudo
+        if text.lower() in NOT_WORDS:  # (`false` would be a string, and a true one)
+            raise ValueError(
+                f"{what}: {text!r} is ambiguous; write True, False or None as Python spells "
+                "them, and an infinity as 1e999"
+            ) from None
+        if text.isidentifier():  # a bare word is a string: aggregate=cvar, measurement=q
             return text
         raise ValueError(f"{what}: {text!r} is not a Python literal") from None
+
+
+#: bare words that look like another literal: refused, not read as strings
+NOT_WORDS = ("true", "false", "none", "null", "inf", "nan", "infinity")
 
 
 def _sampler(spec: str):

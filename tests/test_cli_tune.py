@@ -32,6 +32,7 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
         (["--set", "mu"], "KEY=VALUE"),
         (["--steps", "0"], "--steps must be at least 1"),
         (["--cost", "rate=0.01.2"], "not a Python literal"),
+        (["--set", "adaptive=false"], "'false' is ambiguous"),  # not the string 'false
     ):
         assert main(base + extra) == 2
         err = capsys.readouterr().err

@@ -377,7 +377,8 @@ def test_a_module_level_make_is_told_apart_by_what_it_builds(wr, tmp_path, monke
         import jaxmrac as jm
         BASE = jm.scenarios.wing_rock(mu=85.0)
         def make(v):
-            return BASE.replace(d0=v["d0"])
+            if "d0" in {"d0", "gamma", "mu"}:  # a frozenset constant: its order is seeded
+                return BASE.replace(d0=v["d0"])
         """
     ))  # fmt: skip
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -386,9 +387,44 @@ def test_a_module_level_make_is_told_apart_by_what_it_builds(wr, tmp_path, monke
     vals = {"d0": np.linspace(0.8, 1.2, 4)}
     a = mc.run(mc_make_mod.make, vals, T, store=tmp_path / "s", progress=False)
     assert a.complete
+    ran = []  # unchanged, it resumes: nothing runs
+    mc.run(mc_make_mod.make, vals, T, store=tmp_path / "s", progress=False,
+           on_chunk=lambda *c: ran.append(c))  # fmt: skip
+    assert ran == []
+    # and its hash is the same in another process, whatever the string hash's seed
+    code = ("import sys, jax; jax.config.update('jax_enable_x64', True); import jax.numpy as jnp; "
+            "sys.path.insert(0, sys.argv[1]); import mc_make_mod as m; "
+            "from jaxmrac.montecarlo._study import make_hash; "
+            "print(make_hash(m.make, m.make({'d0': jnp.asarray(0.8)})))")  # fmt: skip
+    hashes = {subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
+                             text=True, env=dict(os.environ, PYTHONHASHSEED=seed),
+                             check=True).stdout.strip() for seed in ("1", "2", "3")}  # fmt: skip
+    assert (
+        len(hashes) == 1
+        and json.loads((tmp_path / "s" / "jaxmrac_study.json").read_text())["system"] in hashes
+    )
     monkeypatch.setattr(mc_make_mod, "BASE", wr.replace(mu=30.0))
     with pytest.raises(ValueError, match=r"holds a different study \(it differs in \['system'\]"):
         mc.run(mc_make_mod.make, vals, T, store=tmp_path / "s", progress=False)
+
+
+def test_stores_written_before_the_hash_version(wr, tmp_path):
+    # a ClosedLoop study's hash did not change: its store resumes; a make function's did, and
+    # its store says why it is refused
+    vals = {"d0": np.linspace(0.8, 1.2, 4)}
+    for system, path in ((wr, tmp_path / "loop"), (_Scale(wr, 1.0), tmp_path / "make")):
+        mc.run(system, vals, T, store=path, progress=False)
+        spec_file = path / "jaxmrac_study.json"
+        spec = json.loads(spec_file.read_text())
+        del spec["system_hash_version"]
+        if path.name == "make":
+            spec["system"] = "0123456789abcdef"  # the pickle-only hash of an earlier version
+        spec_file.write_text(json.dumps(spec))
+    ran = []
+    mc.run(wr, vals, T, store=tmp_path / "loop", progress=False, on_chunk=lambda *c: ran.append(c))
+    assert ran == []
+    with pytest.raises(ValueError, match="written by an earlier jaxmrac"):
+        mc.run(_Scale(wr, 1.0), vals, T, store=tmp_path / "make", progress=False)
 
 
 def test_a_wrong_argument_leaves_no_store_and_partial_arms_are_not_compared(wr, tmp_path):
@@ -400,8 +436,12 @@ def test_a_wrong_argument_leaves_no_store_and_partial_arms_are_not_compared(wr, 
         with pytest.raises(ValueError, match=match):
             mc.run(wr, SAMPLES, t_final, n=8, store=path, progress=False, **kw)
         assert not path.exists()  # nothing left behind that would refuse the corrected rerun
-    with pytest.raises(ValueError, match=r"store='/proc/jaxmrac_x/s' cannot be created"):
-        mc.run(wr, SAMPLES, T, n=8, store="/proc/jaxmrac_x/s", progress=False)
+    (tmp_path / "a_file").write_text("x")
+    with pytest.raises(ValueError, match=r"store='.*a_file/s' cannot be created"):
+        mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "a_file" / "s", progress=False)
+    # a sample of a make function named like a metric would collide with its column
+    with pytest.raises(ValueError, match=r"sample name\(s\) \['ise'\] are also the name"):
+        mc.run(lambda v: wr.replace(d0=v["ise"]), {"ise": np.ones(2)}, T, progress=False)
     # a metric named like a sampled parameter would overwrite its column
     with pytest.raises(ValueError, match=r"metric name\(s\) \['gamma'\] are also the name"):
         mc.run(wr, SAMPLES, T, n=4, metrics={"gamma": jm.sim.metrics.MaxAbs("u_ad")},
@@ -427,7 +467,7 @@ def test_a_range_error_over_many_samples_names_the_first_runs_only(wr):
     with pytest.raises(ValueError) as err:
         mc.run(wr, {"d0": d0}, T, progress=False)
     msg = str(err.value)
-    assert "2 of 100000 entries outside it" in msg and "[7] = -1.0, [99] = -1.0" in msg
+    assert "2 of 100000 entries that are not" in msg and "[7] = -1.0, [99] = -1.0" in msg
     assert len(msg) < 400
 
 

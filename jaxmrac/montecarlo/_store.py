@@ -93,11 +93,18 @@ def open_store(store, spec: dict, values: dict, names) -> Store:
         raise ValueError(f"store={str(path)!r} is a file; give a folder (new or of this study)")
     if (path / SPEC).exists():
         theirs = json.loads((path / SPEC).read_text())
-        if theirs != json.loads(json.dumps(spec, sort_keys=True)):
-            diff = sorted(k for k in set(theirs) | set(spec) if theirs.get(k) != spec.get(k))
+        mine = json.loads(json.dumps(spec, sort_keys=True))
+        if "system_hash_version" not in theirs:  # (written before the version: same hash of a
+            mine.pop("system_hash_version", None)  # ClosedLoop, an older one of a make)
+        if theirs != mine:
+            diff = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
+            old = (", or this study written by an earlier jaxmrac, whose hash of a make function"
+                   " covered its pickle only (the two cannot be told apart)")  # fmt: skip
             raise ValueError(
-                f"store={str(path)!r} holds a different study (it differs in {diff}); give a new "
-                "folder, or delete that one"
+                f"store={str(path)!r} holds a different study (it differs in {diff})"
+                + (old if diff == ["system"] and "system_hash_version" not in theirs else "")
+                + "; give a new folder, or delete that one (its results stay readable with "
+                "jaxmrac.montecarlo.open_study)"
             )
         return Store(path, spec)
     if path.exists() and any(path.iterdir()):

@@ -18,8 +18,10 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 from collections.abc import Callable
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -297,14 +299,25 @@ def run_keys(seed: int, n: int):
 
 
 def system_hash(system) -> str:
-    """A hash of a closed loop's structure and values (two studies of the same loop agree)."""
+    """A hash of a closed loop's structure and values (two studies of the same loop agree, also
+    in another process: a function held by the system counts by its qualified name, not by its
+    address)."""
     leaves, treedef = jax.tree_util.tree_flatten(system)
-    h = hashlib.sha256(str(treedef).encode())
+    h = hashlib.sha256(re.sub(r" at 0x[0-9a-fA-F]+", "", str(treedef)).encode())
     for x in leaves:
-        a = np.asarray(x)
-        h.update(str((a.shape, a.dtype)).encode())
-        h.update(np.ascontiguousarray(a).tobytes())
+        if eqx.is_array_like(x):
+            a = np.asarray(x)
+            h.update(str((a.shape, a.dtype)).encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        else:  # (a callable or another object held as a leaf)
+            h.update(_name_of(x).encode())
     return h.hexdigest()[:16]
+
+
+def _name_of(x) -> str:
+    t = type(x)
+    own = f"{getattr(x, '__module__', '')}.{getattr(x, '__qualname__', '')}"
+    return f"{t.__module__}.{t.__qualname__}:{own}" if callable(x) else repr(x)
 
 
 def make_hash(make, probe=None) -> str | None:
@@ -331,12 +344,21 @@ def make_hash(make, probe=None) -> str | None:
 
 
 def _code_bytes(code) -> bytes:
-    """A code object's bytecode, names and constants (nested code objects recursively; the
-    repr of a code object holds its address, which changes between processes)."""
-    parts = [code.co_code, repr(code.co_names).encode()]
-    for c in code.co_consts:
-        parts.append(_code_bytes(c) if hasattr(c, "co_code") else repr(c).encode())
-    return b"\0".join(parts)
+    """A code object's bytecode, names and constants, the same in every process: nested code
+    objects recursively (the repr of a code object holds its address), the members of a
+    frozenset sorted (their order follows the string hash, which is seeded per process)."""
+    return b"\0".join([code.co_code, repr(code.co_names).encode(),
+                       *(_const_bytes(c) for c in code.co_consts)])  # fmt: skip
+
+
+def _const_bytes(c) -> bytes:
+    if hasattr(c, "co_code"):
+        return _code_bytes(c)
+    if isinstance(c, (frozenset, set)):
+        return b"{" + b",".join(sorted(_const_bytes(x) for x in c)) + b"}"
+    if isinstance(c, tuple):
+        return b"(" + b",".join(_const_bytes(x) for x in c) + b")"
+    return repr(c).encode()
 
 
 def _hash_arrays(arrays) -> str:
@@ -346,6 +368,11 @@ def _hash_arrays(arrays) -> str:
         h.update(str((a.shape, a.dtype)).encode())
         h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()[:16]
+
+
+#: 2: a `make` function is hashed with its code and the system it builds for the first run
+#: (`make_hash`); stores written before have no version, and the hash of the pickle alone
+SYSTEM_HASH_VERSION = 2
 
 
 def specification(system, samples, n, seed, t_final, chunk_size, metrics, values, keys=None,
@@ -371,6 +398,7 @@ def specification(system, samples, n, seed, t_final, chunk_size, metrics, values
         },  # fmt: skip
         "values_hash": _hash_arrays([values[k] for k in sorted(values)]),
         "system": ident,
+        "system_hash_version": SYSTEM_HASH_VERSION,
         "study_id": study_id,
         "metrics": list(metrics),
         "metrics_hash": hashlib.sha256(
@@ -448,6 +476,17 @@ def run(
             "study's 'run' coordinate): a study has one column per name; rename the metric"
         )
     names = METRICS + tuple(k for k in user if k not in METRICS)
+    taken = sorted(set(samples) & (set(names) | {"run"}))
+    if taken:  # (a make function's names are its own: they may be anything)
+        raise ValueError(
+            f"sample name(s) {taken} are also the name of a metric (or of the study's 'run' "
+            "coordinate): a study has one column per name; rename them in make's values"
+        )
+    if executor is not None and store is None:
+        raise ValueError(
+            "executor= needs store= (a folder on a filesystem every worker can reach): the "
+            "workers write their chunks there"
+        )
     if keys is not None:
         keys = jnp.asarray(keys)
         if keys.shape[:1] != (n,):
@@ -468,7 +507,9 @@ def run(
     first = {k: jnp.asarray(values[k][:1]) for k in samples}
     runner._prepare(shared, first)
     all_metrics = {k: user.get(k, k) for k in names}
-    probe = None if isinstance(system_or_make, ClosedLoop) else make(shared, _layout.first(first))
+    probe = None  # (what make builds for run 0: part of the study's identity in a store)
+    if store is not None and not isinstance(system_or_make, ClosedLoop):
+        probe = make(shared, _layout.first(first))
     spec = specification(system_or_make, samples, n, seed, t_final, chunk_size, all_metrics,
                          values, keys, study_id, probe)  # fmt: skip
     st = None
@@ -487,11 +528,6 @@ def run(
     n_chunks = math.ceil(n / chunk_size)
     done = set() if st is None else st.done()
     if executor is not None:
-        if st is None:
-            raise ValueError(
-                "executor= needs store= (a folder on a filesystem every worker can reach): the "
-                "workers write their chunks there"
-            )
         job = dict(
             make=make,
             shared=shared,
