@@ -373,3 +373,79 @@ def test_a_user_plant_declaring_batch_trailing_runs_in_that_layout():
     s_ss, _ = np.linalg.solve([[-2.0, -2.0], [4.0, -1.0 - 4.0 - 2.0]], [-3.0, -3.0])
     res = jm.simulate(make(v[2]), 20.0)
     assert float(res.y[-1, 0]) == pytest.approx(s_ss, abs=1e-6)
+
+
+class _SumU2(jm.sim.metrics.AbstractMetric):
+    """∫ |u|² dt written with a full reduction, jnp.sum: right for one run, wrong for a chunk."""
+
+    def init(self, signals, dt):
+        return jnp.zeros((), signals.u.dtype)
+
+    def update(self, state, signals, k, dt):
+        return state + dt * jnp.sum(signals.u**2)
+
+
+class _SumU2Declared(_SumU2):
+    batch_trailing: ClassVar[bool] = True  # (wrongly)
+
+
+class _MatmulError(eqx.Module):
+    """M (y - y_hat) with `@`: right for one run, not in the batch-trailing layout."""
+
+    M: jax.Array
+
+    @property
+    def m(self):
+        return self.M.shape[0]
+
+    def init(self, dtype=float):
+        return ()
+
+    def discretise(self, dt):
+        return None
+
+    def step(self, d, state, inputs):
+        e = self.M @ (inputs.y - inputs.y_hat)
+        return state, e, e
+
+
+def test_user_metrics_and_error_signals_never_mix_the_runs_of_a_chunk(stable):
+    # a metric or an error signal that does not declare batch_trailing runs its batches in the
+    # vmap layout (before: a jnp.sum metric read the sum over the chunk in every row); one that
+    # declares it wrongly is an error
+    gammas = jnp.array([200.0, 1000.0, 3000.0])
+    make = lambda g: stable.replace(gamma=g)  # noqa: E731
+    one = jax.vmap(lambda g: jm.simulate(make(g), 1.0, save=False,
+                                         metrics={"u2": _SumU2()}).metrics["u2"])(gammas)  # fmt: skip
+    assert len(set(np.asarray(one).round(6).tolist())) == 3
+    got = jm.simulate_batch(make, 1.0, params=gammas, metrics={"u2": _SumU2()})
+    np.testing.assert_allclose(got.metrics["u2"], one, rtol=1e-12)
+    runner = jm.compile_batch(make, 1.0, chunk_size=3, metrics={"u2": _SumU2()})
+    runner(gammas)
+    assert runner.layout == "vmap"
+    with pytest.raises(ValueError, match=r"metric 'u2' \(_SumU2Declared\) declares batch_trailing"):
+        jm.simulate_batch(make, 1.0, params=gammas, metrics={"u2": _SumU2Declared()})
+    err = _MatmulError(stable.adaptive.error.M)
+    with_err = eqx.tree_at(lambda s: s.adaptive.error, stable, err)
+    make_e = lambda g: with_err.replace(gamma=g)  # noqa: E731
+    want = jax.vmap(lambda g: jm.simulate(make_e(g), 1.0, save=False).metrics.ise)(gammas)
+    got = jm.simulate_batch(make_e, 1.0, params=gammas)
+    np.testing.assert_allclose(got.metrics.ise, want, rtol=1e-12)
+    with pytest.raises(ValueError, match=r"error signal \(_MatmulError\) does not declare"):
+        jm.simulate_batch(make_e, 1.0, params=gammas, layout="trailing")
+
+
+def test_metric_windows_past_the_horizon_and_narrow_metric_states(stable):
+    with pytest.raises(ValueError, match=r"metrics\['late'\] starts its window at t0=5 s"):
+        jm.simulate(stable, 1.0, metrics={"late": jm.sim.metrics.ISE(t0=5.0)})
+    with pytest.raises(ValueError, match=r"metrics\['late'\] starts its window"):
+        jm.simulate_batch(lambda g: stable.replace(gamma=g), 1.0, params=jnp.ones(2),
+                          metrics={"late": jm.sim.metrics.MaxAbs("u", t0=1.0)})  # fmt: skip
+
+    class Narrow(_SumU2):  # a float32 state in a float64 run: widened, not a carry-type error
+        def init(self, signals, dt):
+            return jnp.zeros((), jnp.float32)
+
+    a = jm.simulate(stable, 1.0, save=False, metrics={"u2": Narrow()}).metrics["u2"]
+    b = jm.simulate(stable, 1.0, save=False, metrics={"u2": _SumU2()}).metrics["u2"]
+    assert a.dtype == jnp.float64 and float(a) == float(b)

@@ -2,6 +2,8 @@
 saved histories (a plain NumPy reference), a user-written metric plugs in, the high-pass RMS
 agrees with SciPy, and batches give the same metrics in both layouts."""
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -19,6 +21,8 @@ DT = 0.005
 
 class AbsIntegral(M.AbstractMetric):
     """A user's metric: ∫ |u_ad| dt (the effort of the adaptive element)."""
+
+    batch_trailing: ClassVar[bool] = True  # (it reduces the leading axis only: sum0)
 
     def init(self, signals, dt):
         return jnp.zeros((), signals.u_ad.dtype)
@@ -114,9 +118,10 @@ def test_metrics_in_batches_equal_vmap_in_both_layouts():
     make = lambda s: eqx.tree_at(lambda m: m.plant.b, base, base.plant.b * s)
     scales = jnp.asarray(np.random.default_rng(0).uniform(0.8, 1.2, size=(5, 6)))
     mets = dict(USER, hp=M.HighPassRMS("u", 2.0), hpW=M.HighPassRMS("W", 2.0, order=2))
-    want = jax.vmap(lambda s: jm.simulate(make(s), 2.0, save=False, metrics=mets).metrics)(scales)
+    # (3 s: the windows from t0 = 2 s hold samples; a window past the horizon is an error)
+    want = jax.vmap(lambda s: jm.simulate(make(s), 3.0, save=False, metrics=mets).metrics)(scales)
     for layout in ("trailing", "vmap"):
-        got = jm.simulate_batch(make, 2.0, params=scales, metrics=mets, layout=layout, chunk_size=2)
+        got = jm.simulate_batch(make, 3.0, params=scales, metrics=mets, layout=layout, chunk_size=2)
         for name in mets:
             np.testing.assert_allclose(got.metrics[name], want[name], rtol=1e-10, atol=1e-14)
 

@@ -102,5 +102,19 @@ def test_a_name_claimed_by_two_components_is_an_error(wr):
             return {"L": jm.Parameter(lambda p: p.d0, "positive", "a clash with the observer")}
 
     s = eqx.tree_at(lambda m: m.plant, wr, Named())
-    with pytest.raises(ValueError, match=r"parameter name\(s\) \['L'\] are used by two"):
+    msg = r"parameter name\(s\) \['L'\] belong to both the plant and the observer"
+    with pytest.raises(ValueError, match=msg):
         s.parameters()
+    with pytest.raises(ValueError, match=msg):  # and at once when the loop is built
+        jm.ClosedLoop(Named(), wr.nominal, wr.observer, wr.reference, wr.Cr, wr.x0, wr.xhat0,
+                      wr.dt, adaptive=wr.adaptive)  # fmt: skip
+
+
+def test_two_names_of_one_leaf_with_the_same_value(wr):
+    # gamma and gamma_W1 (and d0, Lambda) name one leaf: equal values are one value
+    a = wr.replace(gamma=jnp.asarray(2.0), gamma_W1=jnp.asarray(2.0))
+    assert float(a.adaptive.channels[0].gamma) == 2.0
+    b = wr.replace(**{k: v + 0 for k, v in wr.parameters().items()})  # a copy of every value
+    assert eqx.tree_equal(b, wr)
+    with pytest.raises(ValueError, match="gamma and gamma_W1 name the same leaf with different"):
+        wr.replace(gamma=2.0, gamma_W1=3.0)

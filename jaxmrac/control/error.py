@@ -22,7 +22,7 @@ discretisation of $1/(\tau s + 1)^n$.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -48,6 +48,9 @@ class OutputError(eqx.Module):
     Arguments:
         M: the output map, shape `(m, p)` ($M_0$ of (2.29) or the identity).
     """
+
+    #: indexes and reduces leading axes only (`jaxmrac.ops`): runs batch-trailing
+    batch_trailing: ClassVar[bool] = True
 
     M: Float[Array, "m p"]
 
@@ -75,6 +78,9 @@ class StateError(eqx.Module):
     Arguments:
         error_map: $E = B^TP_m$, shape `(m, n_x)`.
     """
+
+    #: indexes and reduces leading axes only (`jaxmrac.ops`): runs batch-trailing
+    batch_trailing: ClassVar[bool] = True
 
     error_map: Float[Array, "m n_x"]
 
@@ -105,6 +111,9 @@ class FilteredError(eqx.Module):
         tau: the time constant τ > 0 of (3.2).
         order: the number of cascaded first-order sections (higher-order filtering, §3.3).
     """
+
+    #: indexes and reduces leading axes only (`jaxmrac.ops`): runs batch-trailing
+    batch_trailing: ClassVar[bool] = True
 
     error: OutputError | StateError
     tau: Float[Array, ""]

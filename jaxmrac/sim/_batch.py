@@ -38,7 +38,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from .._validate import positive_int
 from . import _layout
 from ._simulate import SimulationResult, _n_steps, _saving, _simulate, check_key
-from .metrics import check_user_metrics
+from .metrics import check_user_metrics, check_windows
 from .status import Status
 from .system import ClosedLoop
 
@@ -87,12 +87,14 @@ class BatchRunner:
         if not isinstance(probe, ClosedLoop):
             raise ValueError(f"system(params) must return a ClosedLoop, got {type(probe).__name__}")
         self.n_steps = _n_steps(self.t_final, probe.dt, self._every)
+        check_windows(self._user, float(self.t_final))
         self._noise = probe.noise is not None
         trailing = _layout.use_trailing(probe, self._user, self._layout_asked)
         if trailing:
             try:
                 system = self._make(shared, _layout.first(params))
                 _layout.check_trailing_plant(system.plant, system.x0)
+                _layout.check_trailing_metrics(system, self._user)
             except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
                 pass  # built under a transform: the user's plant was checked when concrete
         self.layout = "trailing" if trailing else "vmap"

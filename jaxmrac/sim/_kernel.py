@@ -153,13 +153,31 @@ def init(system, key, metrics: dict, bad=False):
         ),
     )
     template = _template(system, carry, y0)
-    carry = carry._replace(metrics={n: mt.init(template, dt) for n, mt in metrics.items()})
+    carry = carry._replace(
+        metrics={n: _widen(mt.init(template, dt), dtype) for n, mt in metrics.items()}
+    )
     consts = Consts(
         observer=system.observer.discretise(dt),
         reference_model=rm.discretise(dt),
         adaptive=None if a is None else a.discretise(dt),
     )
     return carry, consts
+
+
+def _widen(state, dtype):
+    """A metric's initial state with its floats narrower than the run's widened to it (a
+    float32 zero in a float64 run would change type in the first update; wider floats and
+    other dtypes are the metric's own choice)."""
+
+    def up(x):
+        x = jnp.asarray(x)
+        narrow = (
+            jnp.issubdtype(x.dtype, jnp.floating)
+            and jnp.finfo(x.dtype).bits < jnp.finfo(dtype).bits
+        )
+        return x.astype(dtype) if narrow else x
+
+    return jax.tree_util.tree_map(up, state)
 
 
 def _template(system, carry: Carry, y0) -> Signals:

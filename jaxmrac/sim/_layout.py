@@ -26,6 +26,12 @@ def trailing_reasons(system, metrics: dict) -> list[str]:
     parts = [("plant", system.plant), ("reference", system.reference)]
     if system.noise is not None:
         parts.append(("noise", system.noise))
+    a = system.adaptive
+    if a is not None:  # the error signal of the law, and the one inside a filter
+        err = a.error
+        parts.append(("error signal", err))
+        if hasattr(err, "error") and isinstance(err.error, eqx.Module):
+            parts.append(("filtered error signal", err.error))
     parts += [(f"metric {name!r}", m) for name, m in metrics.items()]
     for what, part in parts:
         if not getattr(type(part), "batch_trailing", False):
@@ -113,6 +119,66 @@ def check_trailing_plant(plant, x0):
             f"layout='vmap' (or set batch_trailing = False)"
         )
     _CHECKED.add(key)
+
+
+#: user metric structures that passed `check_trailing_metrics`
+_CHECKED_METRICS: set = set()
+
+
+def check_trailing_metrics(system, user: dict):
+    """A user metric that declares `batch_trailing` must treat trailing axes as a batch: its
+    `init`, two `update`s and `finalize` on two runs at once against one at a time (eagerly,
+    once per metric structure per process; skipped under a transform). A full reduction such
+    as ``jnp.sum`` would otherwise add up the runs of a chunk without an error."""
+    todo = {n: m for n, m in user.items()
+            if getattr(type(m), "batch_trailing", False) and type(m).__module__ != __package__ + ".metrics"}  # fmt: skip
+    todo = {
+        n: m for n, m in todo.items() if jax.tree_util.tree_structure(m) not in _CHECKED_METRICS
+    }
+    if not todo:
+        return
+    dt = system.dt
+    try:
+        with jax.ensure_compile_time_eval():
+            carry, _ = _kernel.init(system, jax.random.key(0), {})
+            tmpl = _kernel._template(system, carry, system.plant.output(system.x0))
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return
+
+    def run(i):  # distinct, nonzero signals for run i
+        def fill(z):
+            ramp = jnp.arange(1, z.size + 1, dtype=z.dtype).reshape(z.shape)
+            return z + (0.3 + 0.7 * i) * ramp / z.size if z.size else z
+
+        return jax.tree_util.tree_map(fill, tmpl)
+
+    sigs = [run(0), run(1)]
+    pair = lambda a, b: jnp.stack([a, b], axis=-1)  # noqa: E731
+    for name, m in todo.items():
+        with jax.ensure_compile_time_eval():
+            try:
+                one = []
+                for sg in sigs:
+                    st = m.update(m.update(m.init(tmpl, dt), sg, 0, dt), sg, 1, dt)
+                    one.append(m.finalize(st, dt))
+                st = jax.tree_util.tree_map(lambda x: pair(x, x), m.init(tmpl, dt))
+                wide = jax.tree_util.tree_map(pair, *sigs)
+                both = m.finalize(m.update(m.update(st, wide, 0, dt), wide, 1, dt), dt)
+                ok = all(
+                    np.shape(b) == np.shape(a0) + (2,)
+                    and np.allclose(b, np.stack([a0, a1], axis=-1), rtol=1e-6, atol=1e-12)
+                    for b, a0, a1 in zip(*(jax.tree_util.tree_leaves(x) for x in (both, *one)))
+                )
+            except Exception:  # (e.g. an index into the last axis)
+                ok = False
+        if not ok:
+            raise ValueError(
+                f"the metric {name!r} ({type(m).__name__}) declares batch_trailing = True, but "
+                "its update or finalize does not treat trailing axes as a batch (two runs at "
+                "once differ from one at a time): reduce the leading axes only "
+                "(jaxmrac.ops.sum0, max0), or set batch_trailing = False (the vmap layout)"
+            )
+        _CHECKED_METRICS.add(jax.tree_util.tree_structure(m))
 
 
 def trailing_chunk(make, shared, b, keys, opts, user):

@@ -20,7 +20,7 @@ from jaxtyping import Array
 
 from .._validate import positive_int
 from . import _kernel
-from .metrics import Metrics, check_user_metrics
+from .metrics import Metrics, check_user_metrics, check_windows
 from .signals import DEFAULT_SIGNALS, SaveAt, Signals
 from .system import ClosedLoop, input_ok
 
@@ -108,6 +108,7 @@ def simulate(
         raise ValueError("system has sensor noise: pass key=jax.random.key(seed)")
     key = check_key(key)
     user = check_user_metrics(metrics)
+    check_windows(user, float(t_final))
     return _dispatch(system, user, key, (n_steps, every, saved, bool(checkpoint)))
 
 

@@ -16,10 +16,14 @@ float narrower than float64 (`sum_init`, `sum_add`), so that a float32 run's met
 million samples agree with float64's to float32's own accuracy; float64 sums are plain.
 
 **Writing one.** `init(signals, dt)` returns the state for one run from a template of the
-signals (zeros of the right shapes); `update(state, signals, k, dt)` the state after sample
-`k`; `finalize(state, dt)` the value. Index and reduce the leading (event) axes only, with the
-helpers of `jaxmrac.ops` (`sum0`, `max0`), so that the metric also runs in the batch-trailing
-layout of `simulate_batch`; a metric that cannot sets ``batch_trailing = False``.
+signals (zeros of the right shapes; a float state narrower than the run's float is widened to
+it); `update(state, signals, k, dt)` the state after sample `k`; `finalize(state, dt)` the
+value. A metric that indexes and reduces the leading (event) axes only, with the helpers of
+`jaxmrac.ops` (`sum0`, `max0`), may declare ``batch_trailing = True`` (a class attribute) and
+then runs in the batch-trailing layout of `simulate_batch`; its methods are checked there once,
+on two runs at once against one at a time, so that a full reduction (``jnp.sum``), which would
+add up the runs of a chunk, is an error and not a silent sum. Without the declaration a batch
+with the metric runs in the ``vmap`` layout.
 """
 
 from __future__ import annotations
@@ -40,8 +44,8 @@ from .signals import Signals
 class AbstractMetric(eqx.Module):
     """A streaming metric over the `Signals` of every sample (module docstring)."""
 
-    #: the methods index and reduce leading axes only (`jaxmrac.ops`)
-    batch_trailing: ClassVar[bool] = True
+    #: the methods index and reduce leading axes only (`jaxmrac.ops`): declared by a subclass
+    batch_trailing: ClassVar[bool] = False
 
     def init(self, signals: Signals, dt: float):
         raise NotImplementedError
@@ -103,6 +107,8 @@ class ISE(AbstractMetric):
     r"""$\int_{t_0}^{T} |y_r - y_m|^2\,dt$, the integral of the squared tracking error against
     the reference model (2.13), by the rectangle rule over the samples $t_k \ge t_0$."""
 
+    batch_trailing: ClassVar[bool] = True
+
     t0: float = eqx.field(static=True, default=0.0)
 
     def __check_init__(self):
@@ -122,6 +128,8 @@ class ISE(AbstractMetric):
 class MaxAbsError(AbstractMetric):
     r"""$\max_{t_k \ge t_0} \|y_r - y_m\|_\infty$."""
 
+    batch_trailing: ClassVar[bool] = True
+
     t0: float = eqx.field(static=True, default=0.0)
 
     def __check_init__(self):
@@ -137,6 +145,8 @@ class MaxAbsError(AbstractMetric):
 
 class MaxAbs(AbstractMetric):
     r"""$\max_{t_k \ge t_0} \|v_k\|_\infty$ of a vector signal $v$ (default the control $u$)."""
+
+    batch_trailing: ClassVar[bool] = True
 
     signal: str = eqx.field(static=True, default="u")
     t0: float = eqx.field(static=True, default=0.0)
@@ -156,6 +166,8 @@ class MaxAbs(AbstractMetric):
 class IntegralSquare(AbstractMetric):
     r"""$\int_{t_0}^{T} \|v\|_2^2\,dt$ of a vector signal $v$ (default the control $u$: the
     control effort), by the rectangle rule over the samples $t_k \ge t_0$."""
+
+    batch_trailing: ClassVar[bool] = True
 
     signal: str = eqx.field(static=True, default="u")
     t0: float = eqx.field(static=True, default=0.0)
@@ -180,6 +192,8 @@ class ExcessSquare(AbstractMetric):
     the tracking error stays above the level $\ell$ (a barrier below the error bound, for
     tuning costs; continuously differentiable in the error)."""
 
+    batch_trailing: ClassVar[bool] = True
+
     level: float = eqx.field(static=True)
     t0: float = eqx.field(static=True, default=0.0)
 
@@ -201,6 +215,8 @@ class ExcessSquare(AbstractMetric):
 class RateSums(AbstractMetric):
     r"""$(\sum_{k\ge1} |(u_k - u_{k-1})/\Delta t|^2,\ \text{number of terms})$, the sums behind
     the RMS control rate (`Metrics.control_rate_rms`)."""
+
+    batch_trailing: ClassVar[bool] = True
 
     def init(self, signals, dt):
         return (sum_init(signals.u.dtype), sum_init(signals.u.dtype))
@@ -231,6 +247,8 @@ class Overshoot(AbstractMetric):
     $\max_k \max_i (y_{r,i} - r_i)\,\mathrm{sign}(r_i)/|r_i|$ over the channels with
     $r_i \ne 0$, and 0 if $y_r$ never passes $r$ (0.1 = 10 %)."""
 
+    batch_trailing: ClassVar[bool] = True
+
     def init(self, signals, dt):
         return jnp.zeros((), signals.y_r.dtype)
 
@@ -246,6 +264,8 @@ class SettlingTime(AbstractMetric):
     r"""The time after which $\|y_r - r\|_\infty \le$ `band` $\cdot\|r\|_\infty$ for good: the
     sample after the last one outside the band (0 if never outside, inf if still outside at
     the last sample)."""
+
+    batch_trailing: ClassVar[bool] = True
 
     band: float = eqx.field(static=True, default=0.02)
 
@@ -286,6 +306,8 @@ class HighPassRMS(AbstractMetric):
         order: the Butterworth order of each pass (4 as in the thesis figures' analysis).
         t0: start of the averaging window (s); the filter runs from $t = 0$.
     """
+
+    batch_trailing: ClassVar[bool] = True
 
     signal: str = eqx.field(static=True)
     cutoff_hz: float = eqx.field(static=True)
@@ -411,6 +433,18 @@ class Metrics(eqx.Module):
 _DEFAULT_NAMES = tuple(f for f in Metrics.__dataclass_fields__ if f != "extra") + (
     "control_rate_rms",
 )
+
+
+def check_windows(metrics: dict, t_final: float) -> None:
+    """A metric whose window starts at or after the horizon would read 0 (a perfect run): an
+    error instead."""
+    for name, m in metrics.items():
+        t0 = getattr(m, "t0", None)
+        if isinstance(t0, (int, float)) and t0 >= t_final:
+            raise ValueError(
+                f"metrics[{name!r}] starts its window at t0={t0:g} s, at or after the horizon "
+                f"t_final={t_final:g} s: its window is empty; give t0 < t_final"
+            )
 
 
 def check_user_metrics(metrics) -> dict:

@@ -101,6 +101,7 @@ class ClosedLoop(eqx.Module):
         _check_integrator(integrator)
         self.integrator = integrator
         self._check_shapes()
+        self.parameter_specs()  # (two components' parameters of one name: an error now)
 
     def _check_shapes(self):
         p, ob, nom = self.plant, self.observer, self.nominal
@@ -149,29 +150,38 @@ class ClosedLoop(eqx.Module):
 
     def parameter_specs(self) -> dict[str, Parameter]:
         """Every named number of the loop with its getter, range and meaning."""
-        specs = {}
+        specs, owner = {}, {}
 
-        def add(params, get=None):
+        def add(who, params, get=None):
             params = params if get is None else within(params, get)
             taken = sorted(set(specs) & set(params))
             if taken:  # a component's own name would hide another's
-                raise ValueError(f"parameter name(s) {taken} are used by two components")
+                others = sorted({owner[k] for k in taken})
+                raise ValueError(
+                    f"parameter name(s) {taken} belong to both the {' and '.join(others)} and "
+                    f"the {who}: names are unique in a closed loop; rename them in one of the "
+                    "two components' parameters()"
+                )
             specs.update(params)
+            owner.update(dict.fromkeys(params, who))
 
         P = Parameter
-        add(self.plant.parameters(), lambda s: s.plant)
-        add({"Kx": P(lambda s: s.nominal.Kx, "real", "state feedback K_x (2.11)"),
+        add("plant", self.plant.parameters(), lambda s: s.plant)
+        add("nominal controller",
+            {"Kx": P(lambda s: s.nominal.Kx, "real", "state feedback K_x (2.11)"),
              "Kr": P(lambda s: s.nominal.Kr, "real", "feedforward K_r (2.11)")})  # fmt: skip
         if isinstance(self.nominal, IntegralController):
-            add({"Ki": P(lambda s: s.nominal.Ki, "real", "integrator gain K_i (5.8)")})
-        add({"L": P(lambda s: s.observer.L, "real", "observer gain L (2.12)")})
+            add("nominal controller",
+                {"Ki": P(lambda s: s.nominal.Ki, "real", "integrator gain K_i (5.8)")})  # fmt: skip
+        add("observer", {"L": P(lambda s: s.observer.L, "real", "observer gain L (2.12)")})
         if self.adaptive is not None:
-            add(self.adaptive.parameters(), lambda s: s.adaptive)
+            add("adaptive element", self.adaptive.parameters(), lambda s: s.adaptive)
         if self.noise is not None:
-            add({"noise_psd": P(lambda s: s.noise.psd, "nonnegative", "sensor noise PSD")})
+            add("noise", {"noise_psd": P(lambda s: s.noise.psd, "nonnegative",
+                                          "sensor noise PSD")})  # fmt: skip
         if hasattr(self.reference, "parameters"):
-            add(self.reference.parameters(), lambda s: s.reference)
-        add({
+            add("reference", self.reference.parameters(), lambda s: s.reference)
+        add("closed loop", {
             "x0": P(lambda s: s.x0, "real", "initial plant state"),
             "xhat0": P(lambda s: s.xhat0, "real", "initial observer state"),
             "divergence_bound": P(lambda s: s.divergence_bound, "positive",
@@ -247,8 +257,10 @@ class ClosedLoop(eqx.Module):
         by_leaf = {}
         for name, leaf in zip(values, self._leaf_index(values)):
             first = by_leaf.setdefault(leaf, name)
-            if first != name and values[first] is not values[name]:
-                raise ValueError(f"{first} and {name} name the same leaf; give one")
+            if first != name and not _same_value(values[first], values[name]):
+                raise ValueError(
+                    f"{first} and {name} name the same leaf with different values; give one"
+                )
         names = list(by_leaf.values())
         new = []
         for name in names:
@@ -262,6 +274,14 @@ class ClosedLoop(eqx.Module):
             _validate.check(name, v, spec.range, finite=spec.finite, what=spec.doc)
             new.append(v)
         return eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
+
+
+def _same_value(a, b) -> bool:
+    """`a` is `b`, or both are concrete and equal (traced values only by identity)."""
+    if a is b:
+        return True
+    a, b = _validate.concrete(a), _validate.concrete(b)
+    return a is not None and b is not None and a.shape == b.shape and bool(np.all(a == b))
 
 
 def input_ok(v: np.ndarray, inf_allowed: bool) -> bool:
