@@ -421,6 +421,8 @@ def test_user_metrics_and_error_signals_never_mix_the_runs_of_a_chunk(stable):
     got = jm.simulate_batch(make, 1.0, params=gammas, metrics={"u2": _SumU2()})
     np.testing.assert_allclose(got.metrics["u2"], one, rtol=1e-12)
     runner = jm.compile_batch(make, 1.0, chunk_size=3, metrics={"u2": _SumU2()})
+    with pytest.raises(AttributeError, match="known after the runner's first call"):
+        _ = runner.layout
     runner(gammas)
     assert runner.layout == "vmap"
     with pytest.raises(ValueError, match=r"metric 'u2' \(_SumU2Declared\) declares batch_trailing"):

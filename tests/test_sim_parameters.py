@@ -118,3 +118,6 @@ def test_two_names_of_one_leaf_with_the_same_value(wr):
     assert eqx.tree_equal(b, wr)
     with pytest.raises(ValueError, match="gamma and gamma_W1 name the same leaf with different"):
         wr.replace(gamma=2.0, gamma_W1=3.0)
+    for bad in ("3", True):  # not silently 3.0 or 1.0
+        with pytest.raises(ValueError, match="gamma must be a number or an array"):
+            wr.replace(gamma=bad)

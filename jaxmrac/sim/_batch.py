@@ -60,7 +60,20 @@ class BatchRunner:
             device chunks on every device).
         t_final, n_steps, layout: the horizon, its number of samples, and the layout used
             (``"trailing"`` or ``"vmap"``).
+
+    `padded_size`, `n_steps` and `layout` are known once the runner has seen its system: after
+    the first call (reading them before is an `AttributeError` that says so).
     """
+
+    _AFTER_FIRST_CALL = ("padded_size", "n_steps", "layout")
+
+    def __getattr__(self, name):  # (only for attributes not set yet)
+        if name in BatchRunner._AFTER_FIRST_CALL:
+            raise AttributeError(
+                f"runner.{name} is known after the runner's first call, which builds the "
+                "system and chooses the layout; call it once first"
+            )
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def __init__(self, make, t_final, chunk_size, device_chunk, save, save_every, checkpoint,
                  metrics, devices, layout):  # fmt: skip
