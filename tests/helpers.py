@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 from typing import ClassVar
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -107,3 +108,25 @@ def loop_copies(hlo: str) -> list[str]:
         if m and m.group(1) in bodies:
             out += re.findall(r"= (\w+\[[\d,]*\])\S* copy\(", comp)
     return out
+
+
+class MatmulError(eqx.Module):
+    """A user's error signal: `scale` times the output error M (y - y_hat), written with `@`
+    (right for one run; it does not declare `batch_trailing`, so batches run in vmap)."""
+
+    M: jax.Array
+    scale: float = eqx.field(static=True, default=1.0)
+
+    @property
+    def m(self):
+        return self.M.shape[0]
+
+    def init(self, dtype=float):
+        return ()
+
+    def discretise(self, dt):
+        return None
+
+    def step(self, d, state, inputs):
+        e = self.scale * (self.M @ (inputs.y - inputs.y_hat))
+        return state, e, e

@@ -4,12 +4,11 @@ formulas, the weight bound check, named blocks, and its bad input."""
 import dataclasses
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
-from helpers import spacecraft, wing_rock
+from helpers import MatmulError, spacecraft, wing_rock
 
 import jaxmrac as jm
 from jaxmrac.control import Activation, AdaptiveElement, Channel, DelayLine, OutputError
@@ -159,32 +158,12 @@ def test_mu_and_mu_divisor_must_be_positive():
         AdaptiveElement([ch], 1.0, 70.0, weight_rule="rk4")
 
 
-class _ScaledError(eqx.Module):
-    """A user's error signal: twice the output error (written out, not an `OutputError`)."""
-
-    M: jax.Array
-
-    @property
-    def m(self):
-        return self.M.shape[0]
-
-    def init(self, dtype=float):
-        return ()
-
-    def discretise(self, dt):
-        return None
-
-    def step(self, d, state, inputs):
-        e = 2.0 * (self.M @ (inputs.y - inputs.y_hat))
-        return state, e, e
-
-
 def test_a_users_error_signal_plugs_in():
     """An error-signal Module of one's own (init / discretise / step / m) is used as given: it
     gives the run of the library's `OutputError` with the map 2 M."""
     s = wing_rock(mu=85.0)
     a = s.adaptive
-    mine = AdaptiveElement(a.channels, _ScaledError(a.error.M), a.mu, delay_line=a.delay_line)
+    mine = AdaptiveElement(a.channels, MatmulError(a.error.M, 2.0), a.mu, delay_line=a.delay_line)
     lib = AdaptiveElement(a.channels, OutputError(2.0 * a.error.M), a.mu, delay_line=a.delay_line)
     r1 = jm.simulate(eqx.tree_at(lambda m: m.adaptive, s, mine), 1.0, save=False)
     r2 = jm.simulate(eqx.tree_at(lambda m: m.adaptive, s, lib), 1.0, save=False)

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import MatmulError
 
 import jaxmrac as jm
 from jaxmrac._params import Parameter
@@ -389,26 +390,6 @@ class _SumU2Declared(_SumU2):
     batch_trailing: ClassVar[bool] = True  # (wrongly)
 
 
-class _MatmulError(eqx.Module):
-    """M (y - y_hat) with `@`: right for one run, not in the batch-trailing layout."""
-
-    M: jax.Array
-
-    @property
-    def m(self):
-        return self.M.shape[0]
-
-    def init(self, dtype=float):
-        return ()
-
-    def discretise(self, dt):
-        return None
-
-    def step(self, d, state, inputs):
-        e = self.M @ (inputs.y - inputs.y_hat)
-        return state, e, e
-
-
 def test_user_metrics_and_error_signals_never_mix_the_runs_of_a_chunk(stable):
     # a metric or an error signal that does not declare batch_trailing runs its batches in the
     # vmap layout (before: a jnp.sum metric read the sum over the chunk in every row); one that
@@ -427,13 +408,13 @@ def test_user_metrics_and_error_signals_never_mix_the_runs_of_a_chunk(stable):
     assert runner.layout == "vmap"
     with pytest.raises(ValueError, match=r"metric 'u2' \(_SumU2Declared\) declares batch_trailing"):
         jm.simulate_batch(make, 1.0, params=gammas, metrics={"u2": _SumU2Declared()})
-    err = _MatmulError(stable.adaptive.error.M)
+    err = MatmulError(stable.adaptive.error.M)
     with_err = eqx.tree_at(lambda s: s.adaptive.error, stable, err)
     make_e = lambda g: with_err.replace(gamma=g)  # noqa: E731
     want = jax.vmap(lambda g: jm.simulate(make_e(g), 1.0, save=False).metrics.ise)(gammas)
     got = jm.simulate_batch(make_e, 1.0, params=gammas)
     np.testing.assert_allclose(got.metrics.ise, want, rtol=1e-12)
-    with pytest.raises(ValueError, match=r"error signal \(_MatmulError\) does not declare"):
+    with pytest.raises(ValueError, match=r"error signal \(MatmulError\) does not declare"):
         jm.simulate_batch(make_e, 1.0, params=gammas, layout="trailing")
 
 
