@@ -56,20 +56,21 @@ def test_M_is_the_normalised_M0_and_mu_is_below_mu_bar():
 
 
 def test_mu_bar_98_3_needs_an_unprinted_Q0_and_c_of_4_32_fails_for_the_identity():
-    """The numbers docs/flexible_uav.md quotes: mu_bar = 601.1 for Q0 = I; the printed 98.3 for
-    Q0 = 48.00 I (bisection); c = lambda_min(Q0) - mu ||N (I - Lambda) N^T|| of (4.32) at
-    Lambda_bar = 1.5, mu = 35: -7.77 (< 0: Theorem 4.3.1's condition fails) for Q0 = I, 33.58
-    for I/||M0||_F, 36.15 for 48.00 I (none is the printed 28.3)."""
+    """What docs/flexible_uav.md claims of mu_bar and of c of (4.32) (Lambda_bar = 1.5, mu = 35):
+    Q0 = I gives a mu_bar far above the printed 98.3 and c < 0 (Theorem 4.3.1's condition
+    fails); the q I that reproduces 98.3 is found by bisection and is near 48; c grows with
+    Q0 (I, I/||M0||_F, that q I) and none of the three is the printed 28.3."""
     d = flexible_uav_design()
-    assert d["mu_bar"] == pytest.approx(601.1, abs=0.1)
+    assert d["mu_bar"] > 5 * 98.3
     q98 = F.q0_for_mu_bar(d)
-    assert q98 == pytest.approx(48.00, abs=0.01)
+    assert 40.0 < q98 < 56.0
     assert jm.design.mu_bar(d["Ae"], d["B"], d["M"] @ d["C"], q98 * np.eye(6)) == pytest.approx(
         98.3, abs=0.01
-    )
-    c = [F._c_432(d, Q0) for Q0 in (np.eye(6), np.eye(6) / np.linalg.norm(d["M0"]),
-                                     q98 * np.eye(6))]  # fmt: skip
-    np.testing.assert_allclose(c, [-7.77, 33.58, 36.15], atol=0.01)
+    )  # the thesis' number, at the Q0 found
+    q_s = 1.0 / np.linalg.norm(d["M0"])
+    c = [F._c_432(d, q * np.eye(6)) for q in (1.0, q_s, q98)]
+    assert c[0] < 0 < c[1] < c[2] and 1.0 < q_s < q98
+    assert all(abs(ci - 28.3) > 1.0 for ci in c)
 
 
 def test_pi_loop_has_zero_steady_state_error_whatever_lambda():

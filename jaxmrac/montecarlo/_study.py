@@ -306,12 +306,17 @@ def system_hash(system) -> str:
     h = hashlib.sha256(re.sub(r" at 0x[0-9a-fA-F]+", "", str(treedef)).encode())
     for x in leaves:
         if eqx.is_array_like(x):
-            a = np.asarray(x)
-            h.update(str((a.shape, a.dtype)).encode())
-            h.update(np.ascontiguousarray(a).tobytes())
+            _update_with_array(h, x)
         else:  # (a callable or another object held as a leaf)
             h.update(_name_of(x).encode())
     return h.hexdigest()[:16]
+
+
+def _update_with_array(h, a) -> None:
+    """Add an array's shape, dtype and bytes to the hash `h`."""
+    a = np.asarray(a)
+    h.update(str((a.shape, a.dtype)).encode())
+    h.update(np.ascontiguousarray(a).tobytes())
 
 
 def _name_of(x) -> str:
@@ -364,9 +369,7 @@ def _const_bytes(c) -> bytes:
 def _hash_arrays(arrays) -> str:
     h = hashlib.sha256()
     for a in arrays:
-        a = np.asarray(a)
-        h.update(str((a.shape, a.dtype)).encode())
-        h.update(np.ascontiguousarray(a).tobytes())
+        _update_with_array(h, a)
     return h.hexdigest()[:16]
 
 
@@ -528,17 +531,11 @@ def run(
     n_chunks = math.ceil(n / chunk_size)
     done = set() if st is None else st.done()
     if executor is not None:
-        job = dict(
-            make=make,
-            shared=shared,
-            t_final=t_final,
-            chunk_size=chunk_size,
-            metrics=user or None,
-            names=names,
-            layout=layout,
-            spec=spec,
-            path=str(st.path.resolve()),
-        )  # fmt: skip (each worker: the same folder)
+        # (the store's path made absolute, not resolved: every worker reaches the same folder,
+        # through the same links)
+        job = dict(make=make, shared=shared, t_final=t_final, chunk_size=chunk_size,
+                   metrics=user or None, names=names, layout=layout, spec=spec,
+                   path=str(st.path.absolute()))  # fmt: skip
         todo = [c for c in range(n_chunks) if c not in done]
         prog = _Progress(progress, n, n - _runs_in(todo, n, chunk_size), on_chunk)
         _run_on(executor, job, values, keys, todo, n, chunk_size, prog)

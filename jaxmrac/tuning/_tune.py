@@ -24,7 +24,6 @@ from jax.sharding import NamedSharding, PartitionSpec
 
 from .. import _validate
 from .. import design as _design
-from ..control.error import FilteredError
 from ..montecarlo._samplers import Sampler, grid
 from ..montecarlo._study import draw, run_keys, wilson
 from ..sim._batch import compile_batch
@@ -629,8 +628,7 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
     With `L` given (a traced value) it is `jaxmrac.design.mu_bar_jax`, differentiable."""
     obs = system.observer
     err = getattr(system.adaptive, "error", None)
-    if isinstance(err, FilteredError):  # (3.2) filters the output error M(y - C x_hat)
-        err = err.error
+    err = getattr(err, "error", err)  # (a FilteredError (3.2): the output error it filters)
     M = getattr(err, "M", None)
     if M is None:
         raise ValueError(
