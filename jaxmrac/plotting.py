@@ -10,6 +10,12 @@ as crosses coloured by cause, a CDF counts them as $+\infty$ (the curve ends bel
 bounded fraction), a histogram leaves them out and says how many in its legend, a scatter puts
 them in a strip above the axes. Runs that have not run yet (status −1, a study read from its
 store before it finished) are left out everywhere.
+
+**Axis labels carry units.** A metric of `METRIC_LABELS` is labelled with its definition and
+its unit in terms of the loop's output and input units (the study does not know them: "y unit"
+is rad for the wing rock, ft for the UAV); any other metric or sampled name is labelled by its
+name. Every function takes ``xlabel=`` / ``ylabel=`` (and the maps ``label=`` for the colour
+bar) to give the physical unit: ``cdf(arms, "ise", xlabel="ISE (rad² s)")``.
 """
 
 from __future__ import annotations
@@ -17,6 +23,22 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+#: the default axis label of each built-in metric of `jaxmrac.sim.Metrics`, with its unit
+METRIC_LABELS = {
+    "ise": "ISE ∫|y − y_m|² dt (y unit² s)",
+    "max_abs_error": "max |y − y_m| (y unit)",
+    "max_abs_u": "max |u| (u unit)",
+    "sum_du2": "Σ |Δu/Δt|² (u unit²/s²)",
+    "control_rate_rms": "RMS of Δu/Δt (u unit/s)",
+    "t_diverged": "stop time (s)",
+}
+
+
+def metric_label(name: str) -> str:
+    """The default axis label of a metric: `METRIC_LABELS`, else its name."""
+    return METRIC_LABELS.get(name, name)
+
 
 #: one colour per `Status` code (ok, error_bound, non_finite, state_bound, non_finite_input)
 STATUS_COLORS = ("#4c9a2a", "#d1495b", "#7b2cbf", "#edae49", "#555555")
@@ -105,14 +127,15 @@ def _stopped_crosses(ax, x, y, st, names):
 
 
 def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_index=None,
-              ax=None, **kw):  # fmt: skip
+              ax=None, xlabel=None, ylabel=None, label=None, **kw):  # fmt: skip
     """`robustness_map` of a study over two of its sampled names (`x_index`: the entry of a
     name with entries, e.g. 0 for λ₁), coloured by ``"status"`` or by a metric. A grid study
-    (`jaxmrac.montecarlo.grid` over both names) draws a mesh, any other a scatter."""
+    (`jaxmrac.montecarlo.grid` over both names) draws a mesh, any other a scatter. The labels
+    default to the names (`metric_label` for the colour bar)."""
     xv, yv = _entry(study, x, x_index), _entry(study, y, y_index)
     st = study.metrics["status"]
-    xl = x if x_index is None else f"{x}[{x_index}]"
-    yl = y if y_index is None else f"{y}[{y_index}]"
+    xl = xlabel or _name_label(x, x_index)
+    yl = ylabel or _name_label(y, y_index)
     if color == "status":
         r = study.ran
         return robustness_map(xv[r], yv[r], None, status=st[r], ax=ax, xlabel=xl, ylabel=yl,
@@ -121,6 +144,7 @@ def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_i
         raise ValueError(
             f"color must be 'status' or a metric of the study: {sorted(study.metrics)}"
         )
+    label = label or metric_label(color)
     ran = study.ran
     xv, yv, st = xv[ran], yv[ran], st[ran]
     v = np.asarray(study.metrics[color], float)[ran]
@@ -130,9 +154,13 @@ def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_i
         ix, iy = np.searchsorted(ux, xv), np.searchsorted(uy, yv)
         V, S = np.full((ux.size, uy.size), np.nan), np.zeros((ux.size, uy.size), int)
         V[ix, iy], S[ix, iy] = v, st
-        return robustness_map(ux, uy, V, status=S, ax=ax, xlabel=xl, ylabel=yl, label=color,
+        return robustness_map(ux, uy, V, status=S, ax=ax, xlabel=xl, ylabel=yl, label=label,
                               **kw)  # fmt: skip
-    return robustness_map(xv, yv, v, status=st, ax=ax, xlabel=xl, ylabel=yl, label=color, **kw)
+    return robustness_map(xv, yv, v, status=st, ax=ax, xlabel=xl, ylabel=yl, label=label, **kw)
+
+
+def _name_label(name, index):
+    return name if index is None else f"{name}[{index}]"
 
 
 def _entry(study, name, index):
@@ -150,9 +178,10 @@ def _arms(arms):
     return arms if isinstance(arms, dict) else {"study": arms}
 
 
-def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False):
+def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False, *, xlabel=None):
     """Empirical CDFs of `metric`, one per arm (``{name: Study}`` or one `Study`); stopped runs
-    count as +inf, so each curve ends at its arm's bounded fraction."""
+    count as +inf, so each curve ends at its arm's bounded fraction. `xlabel` defaults to
+    `metric_label`."""
     ax = _axes(ax)
     for name, s in _arms(arms).items():
         v = np.sort(np.asarray(s.metrics[metric], float)[s.bounded])
@@ -160,8 +189,8 @@ def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False):
         k = n - v.size
         ax.step(v, np.arange(1, v.size + 1) / n, where="post",
                 label=f"{name} ({k} of {n} stopped)")  # fmt: skip
-    ax.set_xlabel(metric)
-    ax.set_ylabel("fraction of runs")
+    ax.set_xlabel(xlabel or metric_label(metric))
+    ax.set_ylabel("fraction of runs (–)")
     ax.set_ylim(0, 1.02)
     if log_x:
         ax.set_xscale("log")
@@ -170,23 +199,24 @@ def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False):
     return ax
 
 
-def histogram(arms, metric: str = "ise", bins=40, ax=None):
+def histogram(arms, metric: str = "ise", bins=40, ax=None, *, xlabel=None):
     """Histograms of `metric` over each arm's bounded runs (the stopped ones are counted in the
-    legend, not drawn)."""
+    legend, not drawn). `xlabel` defaults to `metric_label`."""
     ax = _axes(ax)
     for name, s in _arms(arms).items():
         v = np.asarray(s.metrics[metric], float)[s.bounded]
         k = int(np.sum(s.ran)) - v.size
         ax.hist(v, bins=bins, alpha=0.6, label=f"{name} ({k} stopped, not shown)")
-    ax.set_xlabel(metric)
-    ax.set_ylabel("runs")
+    ax.set_xlabel(xlabel or metric_label(metric))
+    ax.set_ylabel("runs (count)")
     ax.legend(fontsize=8)
     return ax
 
 
-def scatter(study, x: str, metric: str = "ise", *, x_index=None, ax=None):
+def scatter(study, x: str, metric: str = "ise", *, x_index=None, ax=None, xlabel=None,
+            ylabel=None):  # fmt: skip
     """`metric` against a sampled name; stopped runs as crosses in a strip above the bounded
-    runs' range, coloured by cause."""
+    runs' range, coloured by cause. The labels default to the name and `metric_label`."""
     ax = _axes(ax)
     xv = _entry(study, x, x_index)
     v = np.asarray(study.metrics[metric], float)
@@ -202,7 +232,7 @@ def scatter(study, x: str, metric: str = "ise", *, x_index=None, ax=None):
                        transform=ax.get_xaxis_transform(), clip_on=False,
                        label=f"stopped: {names[code]}")  # fmt: skip
         ax.legend(fontsize=8, loc="best")
-    ax.set_xlabel(x if x_index is None else f"{x}[{x_index}]")
-    ax.set_ylabel(metric)
+    ax.set_xlabel(xlabel or _name_label(x, x_index))
+    ax.set_ylabel(ylabel or metric_label(metric))
     ax.grid(True, alpha=0.3)
     return ax

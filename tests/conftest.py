@@ -34,3 +34,17 @@ def _free_compiled_programs():
     are module-scoped)."""
     yield
     jax.clear_caches()
+
+
+@pytest.fixture(autouse=True)
+def _figures_follow_the_conventions(request):
+    """Every figure a test writes through `jaxmrac.figures._plot.save` (the thesis figures, the
+    maps, the tuning curves) follows the paper conventions that `_plot.conventions` checks: no
+    title naming the figure, a unit on every labelled axis, no overlapping labels."""
+    from jaxmrac.figures import _plot
+
+    _plot.PROBLEMS.clear()
+    yield
+    bad = {p.name: v for p, v in _plot.PROBLEMS.items() if v}
+    _plot.PROBLEMS.clear()
+    assert not bad, f"figures that break the conventions of jaxmrac.figures._plot: {bad}"

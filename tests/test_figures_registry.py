@@ -163,6 +163,7 @@ def test_save_writes_each_format_at_the_chosen_resolution(tmp_path):
         fig, ax = _plot.figure(figsize=(2.0, 1.0))
         ax.plot([0, 1], [0, 1])
         ax.set_xlabel("t (s)")
+        ax.set_ylabel("y (m)")
         with figures.save_options(fmt, dpi=50):
             path = _plot.save(fig, tmp_path / fmt, "tiny.png")  # the suffix follows the format
         assert path == tmp_path / fmt / f"tiny.{fmt}"
@@ -207,3 +208,40 @@ def test_readme_reproduction_table_is_the_generated_one(tmp_path):
     assert _readme.update_readme(copy, _readme.catalog_figures())
     text = copy.read_text()
     assert text.startswith("before\n") and text.endswith("after\n") and "stale" not in text
+
+
+def test_the_conventions_check_finds_titles_missing_units_and_overlaps():
+    """`_plot.conventions` (run on every figure `save` writes; `tests/conftest.py` asserts it
+    finds nothing) finds each thing it looks for, and nothing in a figure that follows them."""
+    from jaxmrac.figures import _plot
+
+    def fig_with(**kw):
+        fig, (a, b) = _plot.figure(2, 1, figsize=(4.0, 4.0))
+        for ax in (a, b):
+            ax.plot([0, 1], [0, 1e5])
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel(kw.get("ylabel", "h (ft)"))
+        if "title" in kw:
+            a.set_title(kw["title"])
+        if "suptitle" in kw:
+            fig.suptitle(kw["suptitle"])
+        if "ticks" in kw:  # many long horizontal tick labels on a narrow axis
+            b.set_xticks(np.linspace(0, 1, 20), [f"label {i}" for i in range(20)])
+        if "cbar" in kw:
+            fig.colorbar(a.scatter([0, 1], [0, 1], c=[0, 1]), ax=a, label=kw["cbar"])
+        return fig
+
+    import numpy as np
+
+    assert _plot.conventions(fig_with()) == []
+    assert _plot.conventions(fig_with(title="nominal loop")) == []  # a panel's name is fine
+    assert _plot.conventions(fig_with(cbar="ISE (rad² s)")) == []
+    assert _plot.conventions(fig_with(title="Fig. 9: wing rock")) == [
+        "axes 0: title 'Fig. 9: wing rock' names the figure"
+    ]
+    assert _plot.conventions(fig_with(suptitle="Fig. 9")) == ["suptitle 'Fig. 9'"]
+    missing = _plot.conventions(fig_with(ylabel="altitude"))
+    assert missing == [f"axes {i}: y label 'altitude' has no unit" for i in (0, 1)]
+    assert _plot.conventions(fig_with(ylabel="h ()")) != []  # empty parentheses are no unit
+    assert _plot.conventions(fig_with(cbar="ISE")) == ["axes 2: y label 'ISE' has no unit"]
+    assert _plot.conventions(fig_with(ticks=True)) == ["axes 1: x tick labels overlap"]

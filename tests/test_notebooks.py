@@ -1,26 +1,44 @@
-"""Every notebook's code cells run top to bottom in a fresh Python process (as a kernel would:
-`jm.configure_cpu()` must come before JAX starts), with the Agg backend and no Jupyter, at the
-reduced size of their `JAXMRAC_NOTEBOOK_SIZE` knob."""
+"""Every notebook runs top to bottom in a fresh Jupyter kernel (nbclient, the engine behind
+`jupyter nbconvert --execute`), at the reduced size of its `JAXMRAC_NOTEBOOK_SIZE` knob, with the
+compilation cache off so that each run compiles what it uses. A cell that raises fails the test
+with the cell's source and the kernel's traceback."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
+import nbformat
 import pytest
+from nbclient import NotebookClient
+from nbclient.exceptions import CellExecutionError
 
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 
 
+def test_notebooks_are_committed_without_outputs():
+    # README.md: outputs would go stale with every change of the library, so none are committed.
+    for path in NOTEBOOKS:
+        raw = json.loads(path.read_text())
+        no_id = [i for i, c in enumerate(raw["cells"]) if "id" not in c]
+        assert not no_id, f"{path.name}: cells {no_id} have no id (nbformat 4.5 requires one)"
+        nb = nbformat.read(path, as_version=4)
+        nbformat.validate(nb)
+        stale = [i for i, c in enumerate(nb.cells) if c.cell_type == "code" and c.outputs]
+        assert not stale, f"{path.name}: cells {stale} carry outputs; strip them before committing"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_runs(path, tmp_path):
-    nb = json.loads(path.read_text())
-    code = "\n".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code")
-    script = tmp_path / (path.stem + ".py")
-    script.write_text(code)
-    env = dict(os.environ, JAXMRAC_NOTEBOOK_SIZE="small", MPLBACKEND="Agg", JAXMRAC_NO_CACHE="1")
-    out = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, timeout=900)  # fmt: skip
-    assert out.returncode == 0, f"{path.name} failed:\n{out.stderr[-4000:]}"
+def test_notebook_runs(path, tmp_path, monkeypatch):
+    # The kernel is a child process and inherits this environment.
+    monkeypatch.setenv("JAXMRAC_NOTEBOOK_SIZE", "small")
+    monkeypatch.setenv("JAXMRAC_NO_CACHE", "1")
+    monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's inline backend, as in Jupyter
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(nb, timeout=900, kernel_name="python3",
+                            resources={"metadata": {"path": str(tmp_path)}})  # fmt: skip
+    try:
+        client.execute()
+    except CellExecutionError as err:
+        pytest.fail(f"{path.name} failed:\n{str(err)[-4000:]}")
+    ran = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.execution_count for c in ran), f"{path.name}: a code cell did not run"

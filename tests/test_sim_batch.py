@@ -417,6 +417,28 @@ def test_user_metrics_and_error_signals_never_mix_the_runs_of_a_chunk(stable):
     with pytest.raises(ValueError, match=r"error signal \(MatmulError\) does not declare"):
         jm.simulate_batch(make_e, 1.0, params=gammas, layout="trailing")
 
+    class MatmulDeclared(MatmulError):  # `@` mixes a chunk's runs: caught by the check
+        batch_trailing = True
+
+    wrong = eqx.tree_at(lambda s: s.adaptive.error, stable, MatmulDeclared(err.M))
+    with pytest.raises(ValueError, match="error signal MatmulDeclared declares batch_trailing"):
+        jm.simulate_batch(lambda g: wrong.replace(gamma=g), 1.0, params=gammas)
+    filtered = eqx.tree_at(lambda s: s.adaptive.error, stable,
+                           jm.control.FilteredError(MatmulDeclared(err.M), 0.1))  # fmt: skip
+    with pytest.raises(ValueError, match="error signal MatmulDeclared declares batch_trailing"):
+        jm.simulate_batch(lambda g: filtered.replace(gamma=g), 1.0, params=gammas)
+
+    class MatvecError(MatmulError):  # the same signal on leading axes: runs batch-trailing
+        batch_trailing = True
+
+        def step(self, d, state, inputs):
+            e = self.scale * jm.ops.matvec(self.M, inputs.y - inputs.y_hat)
+            return state, e, e
+
+    right = eqx.tree_at(lambda s: s.adaptive.error, stable, MatvecError(err.M))
+    got = jm.simulate_batch(lambda g: right.replace(gamma=g), 1.0, params=gammas)
+    np.testing.assert_allclose(got.metrics.ise, want, rtol=1e-12)
+
 
 def test_metric_windows_past_the_horizon_and_narrow_metric_states(stable):
     with pytest.raises(ValueError, match=r"metrics\['late'\] starts its window at t0=5 s"):

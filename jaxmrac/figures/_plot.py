@@ -19,6 +19,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.transforms import Bbox
 
 #: the formats `save` writes
 FORMATS = ("png", "pdf", "svg")
@@ -119,6 +120,59 @@ def mark_divergence(ax, t_div, label, color, t=None):
     )
 
 
+def _has_unit(label: str) -> bool:
+    """Whether an axis label ends in a unit in parentheses: "t (s)", "q (–)", "$u$ (N m)"."""
+    label = label.strip()
+    return label.endswith(")") and "(" in label and label.rfind("(") < len(label) - 2
+
+
+def conventions(fig) -> list[str]:
+    """What in `fig` breaks the conventions of this module (an empty list when nothing): a
+    suptitle or an axes title naming the figure ("Fig. 9: ..."; the caption belongs to the
+    report, a panel title such as the loop's name is allowed), an axis with tick labels whose
+    label has no unit in parentheses (the colorbars' too; "(–)" for dimensionless), tick
+    labels of one axis that overlap each other, or axis labels that overlap each other (measured
+    on the laid-out figure)."""
+    problems = []
+    if fig._suptitle is not None and fig._suptitle.get_text():
+        problems.append(f"suptitle {fig._suptitle.get_text()!r}")
+    fig.draw_without_rendering()  # the constrained layout is final: extents are measured
+    renderer = fig._get_renderer()
+    boxes = []
+    for i, ax in enumerate(fig.axes):
+        if not ax.get_visible():
+            continue
+        title = ax.get_title()
+        if title.lstrip().lower().startswith("fig"):
+            problems.append(f"axes {i}: title {title!r} names the figure")
+        for which, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
+            shown = [t for t in axis.get_ticklabels() if t.get_visible() and t.get_text()]
+            label = axis.get_label()
+            if shown and not _has_unit(label.get_text()):
+                problems.append(f"axes {i}: {which} label {label.get_text()!r} has no unit")
+            if label.get_text():
+                boxes.append((f"axes {i} {which} label", label.get_window_extent(renderer)))
+            ext = [t.get_window_extent(renderer) for t in shown]
+            if any(_overlap(a, b) for a, b in zip(ext, ext[1:])):
+                problems.append(f"axes {i}: {which} tick labels overlap")
+    for a in range(len(boxes)):
+        for b in range(a + 1, len(boxes)):
+            (na, ba), (nb, bb) = boxes[a], boxes[b]
+            if _overlap(ba, bb):
+                problems.append(f"{na} overlaps {nb}")
+    return problems
+
+
+def _overlap(a, b) -> bool:
+    common = Bbox.intersection(a, b)
+    return common is not None and common.width * common.height > 4.0  # px², not a touch
+
+
+#: what `conventions` found in each figure `save` wrote, by the path it returned (tests assert
+#: it is empty)
+PROBLEMS: dict[Path, list[str]] = {}
+
+
 def save(fig, out_dir, name: str, *, format=None, dpi: int | None = None) -> Path:
     """Write `fig` to `out_dir`/`name` with the suffix of its format; returns the path (of the
     first format, when several are chosen: `siblings` gives them all).
@@ -144,4 +198,5 @@ def save(fig, out_dir, name: str, *, format=None, dpi: int | None = None) -> Pat
         with matplotlib.rc_context({"pdf.fonttype": 42, "svg.hashsalt": "jaxmrac"}):
             fig.savefig(paths[-1], format=fmt, dpi=dpi, metadata=metadata)
     _WRITTEN[paths[0]] = paths
+    PROBLEMS[paths[0]] = conventions(fig)
     return paths[0]

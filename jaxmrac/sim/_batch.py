@@ -108,6 +108,7 @@ class BatchRunner:
                 system = self._make(shared, _layout.first(params))
                 _layout.check_trailing_plant(system.plant, system.x0)
                 _layout.check_trailing_metrics(system, self._user)
+                _layout.check_trailing_error(system)
             except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
                 pass  # built under a transform: the user's plant was checked when concrete
         self.layout = "trailing" if trailing else "vmap"

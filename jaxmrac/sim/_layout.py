@@ -121,6 +121,25 @@ def check_trailing_plant(plant, x0):
     _CHECKED.add(key)
 
 
+def _distinct(tmpl, c):
+    """`tmpl` with every array plus `c` times a ramp (distinct, nonzero test signals)."""
+
+    def fill(z):
+        ramp = jnp.arange(1, z.size + 1, dtype=z.dtype).reshape(z.shape)
+        return z + c * ramp / z.size if z.size else z
+
+    return jax.tree_util.tree_map(fill, tmpl)
+
+
+def _two_equal_one_by_one(both, one0, one1) -> bool:
+    """Whether the results of two runs at once (trailing axis 2) are those of each alone."""
+    return all(
+        np.shape(b) == np.shape(a0) + (2,)
+        and np.allclose(b, np.stack([a0, a1], axis=-1), rtol=1e-6, atol=1e-12)
+        for b, a0, a1 in zip(*(jax.tree_util.tree_leaves(x) for x in (both, one0, one1)))
+    )
+
+
 #: user metric structures that passed `check_trailing_metrics`
 _CHECKED_METRICS: set = set()
 
@@ -145,14 +164,7 @@ def check_trailing_metrics(system, user: dict):
     except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
         return
 
-    def run(i):  # distinct, nonzero signals for run i
-        def fill(z):
-            ramp = jnp.arange(1, z.size + 1, dtype=z.dtype).reshape(z.shape)
-            return z + (0.3 + 0.7 * i) * ramp / z.size if z.size else z
-
-        return jax.tree_util.tree_map(fill, tmpl)
-
-    sigs = [run(0), run(1)]
+    sigs = [_distinct(tmpl, 0.3), _distinct(tmpl, 1.0)]
     pair = lambda a, b: jnp.stack([a, b], axis=-1)  # noqa: E731
     for name, m in todo.items():
         with jax.ensure_compile_time_eval():
@@ -164,11 +176,7 @@ def check_trailing_metrics(system, user: dict):
                 st = jax.tree_util.tree_map(lambda x: pair(x, x), m.init(tmpl, dt))
                 wide = jax.tree_util.tree_map(pair, *sigs)
                 both = m.finalize(m.update(m.update(st, wide, 0, dt), wide, 1, dt), dt)
-                ok = all(
-                    np.shape(b) == np.shape(a0) + (2,)
-                    and np.allclose(b, np.stack([a0, a1], axis=-1), rtol=1e-6, atol=1e-12)
-                    for b, a0, a1 in zip(*(jax.tree_util.tree_leaves(x) for x in (both, *one)))
-                )
+                ok = _two_equal_one_by_one(both, *one)
             except Exception:  # (e.g. an index into the last axis)
                 ok = False
         if not ok:
@@ -179,6 +187,77 @@ def check_trailing_metrics(system, user: dict):
                 "(jaxmrac.ops.sum0, max0), or set batch_trailing = False (the vmap layout)"
             )
         _CHECKED_METRICS.add(jax.tree_util.tree_structure(m))
+
+
+#: user error-signal structures that passed `check_trailing_error`
+_CHECKED_ERRORS: set = set()
+
+
+def check_trailing_error(system):
+    """A user error signal that declares `batch_trailing` (the law's, or the one inside a
+    `FilteredError`) must treat trailing axes as a batch: two `step`s of the law's error on two
+    runs at once against one at a time (eagerly, once per structure per process; skipped under
+    a transform). A ``M @ (y - y_hat)`` would otherwise mix the runs of a chunk."""
+    from ..control.laws import AdaptiveInputs
+
+    a = system.adaptive
+    if a is None:
+        return
+    err = a.error
+    parts = [err] + ([err.error] if isinstance(getattr(err, "error", None), eqx.Module) else [])
+    user = [e for e in parts if type(e).__module__ != "jaxmrac.control.error"]
+    if not any(getattr(type(e), "batch_trailing", False) for e in user):
+        return
+    try:
+        leaves, treedef = jax.tree_util.tree_flatten(err)
+        key = (treedef, tuple(np.shape(x) for x in leaves if eqx.is_array(x)))
+        if key in _CHECKED_ERRORS:
+            return
+        with jax.ensure_compile_time_eval():
+            carry, _ = _kernel.init(system, jax.random.key(0), {})
+            y = system.nominal.measurement(carry.nominal, system.plant.output(system.x0))
+            tmpl = AdaptiveInputs(
+                delay_line=jnp.zeros((0,), y.dtype),
+                observer_state=carry.observer.xhat,
+                u_x=jnp.zeros((system.plant.n_u,), y.dtype),
+                u_r=jnp.zeros((system.plant.n_u,), y.dtype),
+                state=system.plant.modeled_state(system.x0),
+                y=y,
+                y_hat=system.observer.output(carry.observer),
+                x_m=carry.reference_model.x_m,
+            )
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return
+
+    def run(i, k):  # distinct, nonzero inputs for run i at step k
+        return _distinct(tmpl, 0.3 + 0.7 * i + 0.2 * k)
+
+    def two_steps(e, inputs):
+        d, st, outs = e.discretise(system.dt), e.init(system.x0.dtype), []
+        for x in inputs:
+            st, ek, e_law = e.step(d, st, x)
+            outs.append((st, ek, e_law))
+        return outs
+
+    pair = lambda a, b: jnp.stack([a, b], axis=-1)  # noqa: E731
+    with jax.ensure_compile_time_eval():
+        try:
+            one = [two_steps(err, [run(i, 0), run(i, 1)]) for i in (0, 1)]
+            wide_err = jax.tree_util.tree_map(lambda x: x[..., None] if eqx.is_array(x) else x, err)
+            wide = [jax.tree_util.tree_map(pair, run(0, k), run(1, k)) for k in (0, 1)]
+            both = two_steps(wide_err, wide)
+            ok = _two_equal_one_by_one(both, *one)
+        except Exception:  # (e.g. a matmul on the wrong axes)
+            ok = False
+    if not ok:
+        name = type(user[0]).__name__
+        raise ValueError(
+            f"the error signal {name} declares batch_trailing = True, but its step does not "
+            "treat trailing axes as a batch (two runs at once differ from one at a time): "
+            "index and reduce the leading axes only (jaxmrac.ops.matvec instead of @), or set "
+            "batch_trailing = False (the vmap layout)"
+        )
+    _CHECKED_ERRORS.add(key)
 
 
 def trailing_chunk(make, shared, b, keys, opts, user):

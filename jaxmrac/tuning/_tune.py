@@ -707,13 +707,14 @@ def format_report(report: dict) -> str:
 
 def plot_history(history: dict, path=None, kept: int | None = None):
     """The training cost per step, the held-out cost, and each tuned value (log scale where
-    positive); `kept`: the step of the returned point, marked where it is not the last."""
-    import matplotlib.pyplot as plt
+    positive); `kept`: the step of the returned point, marked where it is not the last. A
+    `matplotlib.figure.Figure` (no `pyplot`: no backend is chosen and no figure is kept open);
+    `path`: saved there too."""
+    from matplotlib.figure import Figure
 
     names = [k[len("value_") :] for k in history if k.startswith("value_")]
-    fig, axes = plt.subplots(1 + len(names), 1, figsize=(6.4, 2.2 * (1 + len(names))),
-                             sharex=True, layout="constrained")  # fmt: skip
-    axes = np.atleast_1d(axes)
+    fig = Figure(figsize=(6.4, 2.2 * (1 + len(names))), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1 + len(names), 1, sharex=True, squeeze=False)[:, 0])
     ax = axes[0]
     steps = np.arange(len(history["cost"]))
     ax.plot(steps, history["cost"], label="training")
