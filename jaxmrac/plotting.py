@@ -12,9 +12,9 @@ them in a strip above the axes. Runs that have not run yet (status −1, a study
 store before it finished) are left out everywhere.
 
 **Axis labels carry units.** A metric of `METRIC_LABELS` is labelled with its definition and
-its unit in terms of the loop's output and input units (the study does not know them: "y unit"
-is rad for the wing rock, ft for the UAV); any other metric or sampled name is labelled by its
-name. Every function takes ``xlabel=`` / ``ylabel=`` (and the maps ``label=`` for the colour
+its unit in terms of the units of the regulated output $y_r$ and the input $u$ (the study does
+not know them: "y_r unit" is rad for the wing rock, ft for the UAV); any other metric or
+sampled name is labelled by its name. Every function takes ``xlabel=`` / ``ylabel=`` (and the maps ``label=`` for the colour
 bar) to give the physical unit: ``cdf(arms, "ise", xlabel="ISE (rad² s)")``.
 """
 
@@ -26,8 +26,8 @@ import numpy as np
 
 #: the default axis label of each built-in metric of `jaxmrac.sim.Metrics`, with its unit
 METRIC_LABELS = {
-    "ise": "ISE ∫|y − y_m|² dt (y unit² s)",
-    "max_abs_error": "max |y − y_m| (y unit)",
+    "ise": "ISE ∫|y_r − y_m|² dt (y_r unit² s)",
+    "max_abs_error": "max |y_r − y_m| (y_r unit)",
     "max_abs_u": "max |u| (u unit)",
     "sum_du2": "Σ |Δu/Δt|² (u unit²/s²)",
     "control_rate_rms": "RMS of Δu/Δt (u unit/s)",
@@ -134,8 +134,8 @@ def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_i
     default to the names (`metric_label` for the colour bar)."""
     xv, yv = _entry(study, x, x_index), _entry(study, y, y_index)
     st = study.metrics["status"]
-    xl = xlabel or _name_label(x, x_index)
-    yl = ylabel or _name_label(y, y_index)
+    xl = _name_label(x, x_index) if xlabel is None else xlabel
+    yl = _name_label(y, y_index) if ylabel is None else ylabel
     if color == "status":
         r = study.ran
         return robustness_map(xv[r], yv[r], None, status=st[r], ax=ax, xlabel=xl, ylabel=yl,
@@ -144,7 +144,7 @@ def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_i
         raise ValueError(
             f"color must be 'status' or a metric of the study: {sorted(study.metrics)}"
         )
-    label = label or metric_label(color)
+    label = metric_label(color) if label is None else label
     ran = study.ran
     xv, yv, st = xv[ran], yv[ran], st[ran]
     v = np.asarray(study.metrics[color], float)[ran]
@@ -189,7 +189,7 @@ def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False, *, xlabel=None)
         k = n - v.size
         ax.step(v, np.arange(1, v.size + 1) / n, where="post",
                 label=f"{name} ({k} of {n} stopped)")  # fmt: skip
-    ax.set_xlabel(xlabel or metric_label(metric))
+    ax.set_xlabel(metric_label(metric) if xlabel is None else xlabel)
     ax.set_ylabel("fraction of runs (–)")
     ax.set_ylim(0, 1.02)
     if log_x:
@@ -207,7 +207,7 @@ def histogram(arms, metric: str = "ise", bins=40, ax=None, *, xlabel=None):
         v = np.asarray(s.metrics[metric], float)[s.bounded]
         k = int(np.sum(s.ran)) - v.size
         ax.hist(v, bins=bins, alpha=0.6, label=f"{name} ({k} stopped, not shown)")
-    ax.set_xlabel(xlabel or metric_label(metric))
+    ax.set_xlabel(metric_label(metric) if xlabel is None else xlabel)
     ax.set_ylabel("runs (count)")
     ax.legend(fontsize=8)
     return ax
@@ -232,7 +232,7 @@ def scatter(study, x: str, metric: str = "ise", *, x_index=None, ax=None, xlabel
                        transform=ax.get_xaxis_transform(), clip_on=False,
                        label=f"stopped: {names[code]}")  # fmt: skip
         ax.legend(fontsize=8, loc="best")
-    ax.set_xlabel(xlabel or _name_label(x, x_index))
-    ax.set_ylabel(ylabel or metric_label(metric))
+    ax.set_xlabel(_name_label(x, x_index) if xlabel is None else xlabel)
+    ax.set_ylabel(metric_label(metric) if ylabel is None else ylabel)
     ax.grid(True, alpha=0.3)
     return ax

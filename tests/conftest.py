@@ -23,6 +23,31 @@ os.environ.setdefault("JAXMRAC_NO_CACHE", "1")
 
 import pytest  # noqa: E402
 
+# The test modules that take longest (seconds on the 2-core CI machine, measured with
+# `--durations=0`), heaviest first. `pytest -n 2 --dist loadscope` (the README's command) sends
+# each module to one worker in the order collected (`--no-loadscope-reorder` in pyproject.toml:
+# xdist would otherwise order modules by their number of tests, and a module of four long
+# figure tests started last leaves the other worker idle for minutes); the longest first is the
+# classic greedy schedule. Modules not listed follow in their usual order.
+HEAVIEST_FIRST = (
+    "test_tuning.py",
+    "test_notebooks.py",
+    "test_figures_uav.py",
+    "test_sim_batch.py",
+    "test_sim_simulate.py",
+    "test_figures_spacecraft.py",
+    "test_montecarlo.py",
+    "test_sim_bad_input.py",
+    "test_cli_tune.py",
+    "test_docs.py",
+    "test_sim_metrics.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(HEAVIEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # (stable)
+
 
 @pytest.fixture(autouse=True, scope="module")
 def _free_compiled_programs():
@@ -37,14 +62,16 @@ def _free_compiled_programs():
 
 
 @pytest.fixture(autouse=True)
-def _figures_follow_the_conventions(request):
-    """Every figure a test writes through `jaxmrac.figures._plot.save` (the thesis figures, the
-    maps, the tuning curves) follows the paper conventions that `_plot.conventions` checks: no
-    title naming the figure, a unit on every labelled axis, no overlapping labels."""
+def _figures_follow_the_conventions():
+    """Every figure a test writes through `jaxmrac.figures._plot.save` (the thesis figures and
+    the reproductions' maps and curves, as `jaxmrac reproduce` writes them) follows the paper
+    conventions that `_plot.conventions` checks: no title naming the figure, a unit on every
+    axis with tick labels, no overlapping labels. (`jaxmrac.plotting`, the Monte Carlo plots
+    of a user's study, labels sampled names by their names: the user gives their units.)"""
     from jaxmrac.figures import _plot
 
-    _plot.PROBLEMS.clear()
+    _plot.PROBLEMS = {}
     yield
     bad = {p.name: v for p, v in _plot.PROBLEMS.items() if v}
-    _plot.PROBLEMS.clear()
+    _plot.PROBLEMS = None
     assert not bad, f"figures that break the conventions of jaxmrac.figures._plot: {bad}"

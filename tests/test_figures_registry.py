@@ -245,3 +245,25 @@ def test_the_conventions_check_finds_titles_missing_units_and_overlaps():
     assert _plot.conventions(fig_with(ylabel="h ()")) != []  # empty parentheses are no unit
     assert _plot.conventions(fig_with(cbar="ISE")) == ["axes 2: y label 'ISE' has no unit"]
     assert _plot.conventions(fig_with(ticks=True)) == ["axes 1: x tick labels overlap"]
+    assert _plot.conventions(fig_with(ylabel="e(t)")) != []  # a function's argument, no unit
+    assert _plot.conventions(fig_with(title="Figure 3")) != []
+    assert _plot.conventions(fig_with(title="fighter, nominal")) == []
+
+    fig, ax = _plot.figure(figsize=(4.0, 3.0))  # a twin: its hidden shared axis is not checked
+    ax.plot([0, 1], [0, 1])
+    ax.set(xlabel="t (s)", ylabel="h (ft)")
+    ax.twinx().set_ylabel("u (deg)")
+    ax.set_title("Fig. 3", loc="left")  # a figure title on the left is one too
+    fig.supylabel("altitude")
+    assert _plot.conventions(fig) == ["supylabel 'altitude' has no unit",
+                                      "axes 0: title 'Fig. 3' names the figure"]  # fmt: skip
+    fig, ax = _plot.figure(figsize=(4.0, 3.0))  # an image panel, axes off
+    ax.imshow(np.eye(3))
+    ax.axis("off")
+    assert _plot.conventions(fig) == []
+    fig, ax = _plot.figure(figsize=(1.5, 3.0))  # minor labels of a short log axis collide
+    ax.semilogx([1.0, 9.0], [0.0, 1.0])
+    ax.set(xlabel="f (Hz)", ylabel="g (–)")
+    ax.set_xlim(1.0, 9.0)
+    ax.set_xticks(np.arange(2.0, 10.0), [f"{i}×10⁰" for i in range(2, 10)], minor=True)
+    assert "axes 0: x tick labels overlap" in _plot.conventions(fig)

@@ -256,12 +256,12 @@ def test_plots_mark_the_stopped_runs_and_save_every_format(wr, tmp_path):
     assert y[-1] == pytest.approx((study.n - k) / study.n)  # ends at the bounded fraction
     ax = plotting.histogram(study, "ise")
     assert f"{k} stopped, not shown" in ax.get_legend().get_texts()[0].get_text()
-    assert ax.get_xlabel() == "ISE ∫|y − y_m|² dt (y unit² s)"  # the unit, in the loop's
+    assert ax.get_xlabel() == "ISE ∫|y_r − y_m|² dt (y_r unit² s)"  # the unit, in the loop's
     ax = plotting.scatter(study, "d0", "ise", xlabel="d0 (1/s²)", ylabel="ISE (rad² s)")
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("d0 (1/s²)", "ISE (rad² s)")
     ax = plotting.study_map(study, "d0", "gamma", "max_abs_error", xlabel="d0 (1/s²)")
     assert ax.get_xlabel() == "d0 (1/s²)" and ax.get_ylabel() == "gamma"
-    assert ax.figure.axes[1].get_ylabel() == "max |y − y_m| (y unit)"  # the colour bar's
+    assert ax.figure.axes[1].get_ylabel() == "max |y_r − y_m| (y_r unit)"  # the colour bar's
     plotting.study_map(study, "d0", "gamma")  # by status
     for suffix in ("png", "pdf", "svg"):
         p = plotting.save(ax, tmp_path / f"h.{suffix}")

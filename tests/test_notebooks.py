@@ -4,6 +4,7 @@ compilation cache off so that each run compiles what it uses. A cell that raises
 with the cell's source and the kernel's traceback."""
 
 import json
+import sys
 from pathlib import Path
 
 import nbformat
@@ -26,6 +27,18 @@ def test_notebooks_are_committed_without_outputs():
         assert not stale, f"{path.name}: cells {stale} carry outputs; strip them before committing"
 
 
+def _this_python_kernel(folder: Path) -> str:
+    """A kernelspec in `folder` that starts this interpreter's ipykernel (found first through
+    JUPYTER_PATH, so that a user's own "python3" kernelspec cannot run another Python)."""
+    spec = folder / "kernels" / "jaxmrac-tests"
+    spec.mkdir(parents=True)
+    argv = [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"]
+    spec.joinpath("kernel.json").write_text(
+        json.dumps({"argv": argv, "display_name": "jaxmrac tests", "language": "python"})
+    )
+    return spec.name
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path, monkeypatch):
@@ -33,8 +46,10 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXMRAC_NOTEBOOK_SIZE", "small")
     monkeypatch.setenv("JAXMRAC_NO_CACHE", "1")
     monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's inline backend, as in Jupyter
+    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path / "jupyter"))
+    kernel = _this_python_kernel(tmp_path / "jupyter")
     nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=900, kernel_name="python3",
+    client = NotebookClient(nb, timeout=600, kernel_name=kernel,  # (seconds per cell)
                             resources={"metadata": {"path": str(tmp_path)}})  # fmt: skip
     try:
         client.execute()
@@ -42,3 +57,6 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
         pytest.fail(f"{path.name} failed:\n{str(err)[-4000:]}")
     ran = [c for c in nb.cells if c.cell_type == "code"]
     assert all(c.execution_count for c in ran), f"{path.name}: a code cell did not run"
+    if path.name == "tuning.ipynb":  # the tuning curves (a Figure, the cell's value) are shown
+        cell = next(c for c in ran if "result.plot()" in c.source)
+        assert any("image/png" in o.get("data", {}) for o in cell.outputs), cell.outputs

@@ -440,6 +440,53 @@ def test_user_metrics_and_error_signals_never_mix_the_runs_of_a_chunk(stable):
     np.testing.assert_allclose(got.metrics.ise, want, rtol=1e-12)
 
 
+def test_the_error_signal_check_with_three_channels_a_state_and_under_jit():
+    """`check_trailing_error` on the spacecraft (m = 3): a correct user signal passes alone,
+    inside a `FilteredError` and with a state of its own (the two runs' state widened as the
+    trailing layout holds it); `@` fails; under `jit` with traced plant values it still checks
+    (its inputs are built from shapes), and it skips a signal whose own leaves are traced.
+    (A `FilteredError` calls its inner signal without a state: the inner one is stateless.)"""
+    from jaxmrac.sim import _layout
+
+    class MatvecError(MatmulError):
+        batch_trailing = True
+
+        def step(self, d, state, inputs):
+            e = self.scale * jm.ops.matvec(self.M, inputs.y - inputs.y_hat)
+            return state, e, e
+
+    class Integrating(MatvecError):  # e_law = the running sum of e (a state of shape (m,))
+        def init(self, dtype=float):
+            return jnp.full((self.m,), 0.5, dtype)
+
+        def step(self, d, state, inputs):
+            _, e, _ = super().step(d, state, inputs)
+            return state + e, e, state + e
+
+    class MatmulDeclared(MatmulError):
+        batch_trailing = True
+
+    sc = jm.scenarios.spacecraft(chapter=2)
+    M = sc.adaptive.error.M
+    with_error = lambda s, e: eqx.tree_at(lambda c: c.adaptive.error, s, e)  # noqa: E731
+    for err in (MatvecError(M), Integrating(M), jm.control.FilteredError(MatvecError(M), 0.5),
+                jm.control.FilteredError(MatvecError(M), 0.5, order=2)):  # fmt: skip
+        _layout._CHECKED_ERRORS.clear()
+        _layout.check_trailing_error(with_error(sc, err))  # no error
+    with pytest.raises(ValueError, match="error signal MatmulDeclared declares"):
+        _layout.check_trailing_error(with_error(sc, MatmulDeclared(M)))
+
+    def traced(x0, err):  # a Monte Carlo over x0 built inside a jitted function
+        _layout.check_trailing_error(with_error(sc.replace(x0=x0), err))
+        return x0
+
+    _layout._CHECKED_ERRORS.clear()
+    jax.jit(lambda x0: traced(x0, MatvecError(M)))(sc.x0)
+    with pytest.raises(ValueError, match="error signal MatmulDeclared declares"):
+        jax.jit(lambda x0: traced(x0, MatmulDeclared(M)))(sc.x0)
+    jax.jit(lambda M: traced(sc.x0, MatmulDeclared(M)))(M)  # its M traced: skipped here
+
+
 def test_metric_windows_past_the_horizon_and_narrow_metric_states(stable):
     with pytest.raises(ValueError, match=r"metrics\['late'\] starts its window at t0=5 s"):
         jm.simulate(stable, 1.0, metrics={"late": jm.sim.metrics.ISE(t0=5.0)})

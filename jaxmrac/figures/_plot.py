@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import re
 from pathlib import Path
 
 import matplotlib
@@ -120,41 +121,62 @@ def mark_divergence(ax, t_div, label, color, t=None):
     )
 
 
+_UNIT = re.compile(r"\s\([^()]*[^\s()][^()]*\)$")  # " (s)", " (N m)", " (–)" at the end
+_NAMES_FIGURE = re.compile(r"^\s*fig(ure|\.)?\s*\d", re.IGNORECASE)  # "Fig. 9", "Figure 9"
+
+
 def _has_unit(label: str) -> bool:
-    """Whether an axis label ends in a unit in parentheses: "t (s)", "q (–)", "$u$ (N m)"."""
-    label = label.strip()
-    return label.endswith(")") and "(" in label and label.rfind("(") < len(label) - 2
+    """Whether an axis label ends in a unit in parentheses after a space: "t (s)", "q (–)",
+    "$u$ (N m)"; not "e(t)" or "h ()"."""
+    return bool(_UNIT.search(label.strip()))
 
 
 def conventions(fig) -> list[str]:
-    """What in `fig` breaks the conventions of this module (an empty list when nothing): a
-    suptitle or an axes title naming the figure ("Fig. 9: ..."; the caption belongs to the
-    report, a panel title such as the loop's name is allowed), an axis with tick labels whose
-    label has no unit in parentheses (the colorbars' too; "(–)" for dimensionless), tick
-    labels of one axis that overlap each other, or axis labels that overlap each other (measured
-    on the laid-out figure)."""
+    """What in `fig` breaks the conventions of this module (an empty list when nothing):
+
+    - a suptitle, or an axes title naming the figure ("Fig. 9: ...", in any of its three
+      places): the caption belongs to the report (a panel title such as the loop's name is
+      allowed);
+    - a shown axis with tick labels (major or minor) whose label has no unit in parentheses
+      ("(–)" for a dimensionless quantity; colour bars included, their unit on the long axis),
+      and a `supxlabel`/`supylabel` without one;
+    - tick labels of one axis that overlap each other, or axis labels that overlap each other
+      (measured on the laid-out figure).
+
+    An axes turned off (``ax.axis("off")``) and a hidden axis (the shared one of a `twinx`) are
+    not checked."""
     problems = []
-    if fig._suptitle is not None and fig._suptitle.get_text():
-        problems.append(f"suptitle {fig._suptitle.get_text()!r}")
+    for what, text in (("suptitle", fig._suptitle), ("supxlabel", fig._supxlabel),
+                       ("supylabel", fig._supylabel)):  # fmt: skip
+        t = text.get_text() if text is not None else ""
+        if what == "suptitle" and t:  # a figure's title is its caption: the report's
+            problems.append(f"suptitle {t!r}")
+        if what != "suptitle" and t and not _has_unit(t):
+            problems.append(f"{what} {t!r} has no unit")
     fig.draw_without_rendering()  # the constrained layout is final: extents are measured
     renderer = fig._get_renderer()
     boxes = []
     for i, ax in enumerate(fig.axes):
-        if not ax.get_visible():
+        if not ax.get_visible() or not ax.axison:
             continue
-        title = ax.get_title()
-        if title.lstrip().lower().startswith("fig"):
-            problems.append(f"axes {i}: title {title!r} names the figure")
+        for loc in ("left", "center", "right"):
+            title = ax.get_title(loc)
+            if _NAMES_FIGURE.search(title):
+                problems.append(f"axes {i}: title {title!r} names the figure")
         for which, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
-            shown = [t for t in axis.get_ticklabels() if t.get_visible() and t.get_text()]
+            if not axis.get_visible():
+                continue
             label = axis.get_label()
-            if shown and not _has_unit(label.get_text()):
-                problems.append(f"axes {i}: {which} label {label.get_text()!r} has no unit")
             if label.get_text():
                 boxes.append((f"axes {i} {which} label", label.get_window_extent(renderer)))
-            ext = [t.get_window_extent(renderer) for t in shown]
+            ticks = axis.get_majorticklabels() + axis.get_minorticklabels()
+            ticks = [t for t in ticks if t.get_visible() and t.get_text()]
+            along = (lambda b: b.x0) if which == "x" else (lambda b: b.y0)
+            ext = sorted((t.get_window_extent(renderer) for t in ticks), key=along)
             if any(_overlap(a, b) for a, b in zip(ext, ext[1:])):
                 problems.append(f"axes {i}: {which} tick labels overlap")
+            if ticks and not _has_unit(label.get_text()):
+                problems.append(f"axes {i}: {which} label {label.get_text()!r} has no unit")
     for a in range(len(boxes)):
         for b in range(a + 1, len(boxes)):
             (na, ba), (nb, bb) = boxes[a], boxes[b]
@@ -168,9 +190,9 @@ def _overlap(a, b) -> bool:
     return common is not None and common.width * common.height > 4.0  # px², not a touch
 
 
-#: what `conventions` found in each figure `save` wrote, by the path it returned (tests assert
-#: it is empty)
-PROBLEMS: dict[Path, list[str]] = {}
+#: None, or (while the tests run: `tests/conftest.py` sets it to a dict) what `conventions`
+#: found in each figure `save` wrote, by the path it returned; each test asserts it is empty
+PROBLEMS: dict[Path, list[str]] | None = None
 
 
 def save(fig, out_dir, name: str, *, format=None, dpi: int | None = None) -> Path:
@@ -198,5 +220,6 @@ def save(fig, out_dir, name: str, *, format=None, dpi: int | None = None) -> Pat
         with matplotlib.rc_context({"pdf.fonttype": 42, "svg.hashsalt": "jaxmrac"}):
             fig.savefig(paths[-1], format=fmt, dpi=dpi, metadata=metadata)
     _WRITTEN[paths[0]] = paths
-    PROBLEMS[paths[0]] = conventions(fig)
+    if PROBLEMS is not None:
+        PROBLEMS[paths[0]] = conventions(fig)
     return paths[0]

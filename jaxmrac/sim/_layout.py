@@ -121,6 +121,19 @@ def check_trailing_plant(plant, x0):
     _CHECKED.add(key)
 
 
+def _traced(tree) -> bool:
+    """Whether any leaf of `tree` is being traced (its values are not known here)."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+def _zeros_shaped(f):
+    """Zeros of the shapes and dtypes of what `f()` returns (computed abstractly: concrete even
+    when `f` reads values that are being traced)."""
+    shapes = jax.eval_shape(f)
+    with jax.ensure_compile_time_eval():
+        return jax.tree_util.tree_map(lambda z: jnp.zeros(z.shape, z.dtype), shapes)
+
+
 def _distinct(tmpl, c):
     """`tmpl` with every array plus `c` times a ramp (distinct, nonzero test signals)."""
 
@@ -133,7 +146,8 @@ def _distinct(tmpl, c):
 
 def _two_equal_one_by_one(both, one0, one1) -> bool:
     """Whether the results of two runs at once (trailing axis 2) are those of each alone."""
-    return all(
+    same = jax.tree_util.tree_structure(both) == jax.tree_util.tree_structure(one0)
+    return same and all(
         np.shape(b) == np.shape(a0) + (2,)
         and np.allclose(b, np.stack([a0, a1], axis=-1), rtol=1e-6, atol=1e-12)
         for b, a0, a1 in zip(*(jax.tree_util.tree_leaves(x) for x in (both, one0, one1)))
@@ -151,18 +165,20 @@ def check_trailing_metrics(system, user: dict):
     as ``jnp.sum`` would otherwise add up the runs of a chunk without an error."""
     todo = {n: m for n, m in user.items()
             if getattr(type(m), "batch_trailing", False) and type(m).__module__ != __package__ + ".metrics"}  # fmt: skip
-    todo = {
-        n: m for n, m in todo.items() if jax.tree_util.tree_structure(m) not in _CHECKED_METRICS
+    todo = {  # (a metric with traced leaves is checked when the runner is called eagerly)
+        n: m
+        for n, m in todo.items()
+        if jax.tree_util.tree_structure(m) not in _CHECKED_METRICS and not _traced(m)
     }
     if not todo:
         return
     dt = system.dt
-    try:
-        with jax.ensure_compile_time_eval():
-            carry, _ = _kernel.init(system, jax.random.key(0), {})
-            tmpl = _kernel._template(system, carry, system.plant.output(system.x0))
-    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
-        return
+
+    def signals():  # the recorded signals at t = 0, as the kernel builds them
+        carry, _ = _kernel.init(system, jax.random.key(0), {})
+        return _kernel._template(system, carry, system.plant.output(system.x0))
+
+    tmpl = _zeros_shaped(signals)
 
     sigs = [_distinct(tmpl, 0.3), _distinct(tmpl, 1.0)]
     pair = lambda a, b: jnp.stack([a, b], axis=-1)  # noqa: E731
@@ -208,44 +224,50 @@ def check_trailing_error(system):
     user = [e for e in parts if type(e).__module__ != "jaxmrac.control.error"]
     if not any(getattr(type(e), "batch_trailing", False) for e in user):
         return
-    try:
-        leaves, treedef = jax.tree_util.tree_flatten(err)
-        key = (treedef, tuple(np.shape(x) for x in leaves if eqx.is_array(x)))
-        if key in _CHECKED_ERRORS:
-            return
-        with jax.ensure_compile_time_eval():
-            carry, _ = _kernel.init(system, jax.random.key(0), {})
-            y = system.nominal.measurement(carry.nominal, system.plant.output(system.x0))
-            tmpl = AdaptiveInputs(
-                delay_line=jnp.zeros((0,), y.dtype),
-                observer_state=carry.observer.xhat,
-                u_x=jnp.zeros((system.plant.n_u,), y.dtype),
-                u_r=jnp.zeros((system.plant.n_u,), y.dtype),
-                state=system.plant.modeled_state(system.x0),
-                y=y,
-                y_hat=system.observer.output(carry.observer),
-                x_m=carry.reference_model.x_m,
-            )
-    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+    if _traced(err):  # (e.g. tau under grad: checked when the runner is called eagerly)
         return
+    leaves, treedef = jax.tree_util.tree_flatten(err)
+    key = (treedef, tuple(np.shape(x) for x in leaves if eqx.is_array(x)))
+    if key in _CHECKED_ERRORS:
+        return
+
+    def inputs():  # the error signal's inputs at t = 0, as the kernel builds them
+        carry, _ = _kernel.init(system, jax.random.key(0), {})
+        y = system.nominal.measurement(carry.nominal, system.plant.output(system.x0))
+        n_u = system.plant.n_u
+        return AdaptiveInputs(
+            delay_line=jnp.zeros((0,), y.dtype),
+            observer_state=carry.observer.xhat,
+            u_x=jnp.zeros((n_u,), y.dtype),
+            u_r=jnp.zeros((n_u,), y.dtype),
+            state=system.plant.modeled_state(system.x0),
+            y=y,
+            y_hat=system.observer.output(carry.observer),
+            x_m=carry.reference_model.x_m,
+        )
+
+    tmpl = _zeros_shaped(inputs)
 
     def run(i, k):  # distinct, nonzero inputs for run i at step k
         return _distinct(tmpl, 0.3 + 0.7 * i + 0.2 * k)
 
-    def two_steps(e, inputs):
+    pair = lambda a, b: jnp.stack([a, b], axis=-1)  # noqa: E731
+
+    def two_steps(e, inputs, wide=False):
         d, st, outs = e.discretise(system.dt), e.init(system.x0.dtype), []
+        if wide:  # the state of two runs, as the trailing layout holds it
+            st = jax.tree_util.tree_map(lambda x: pair(x, x), st)
         for x in inputs:
             st, ek, e_law = e.step(d, st, x)
             outs.append((st, ek, e_law))
         return outs
 
-    pair = lambda a, b: jnp.stack([a, b], axis=-1)  # noqa: E731
     with jax.ensure_compile_time_eval():
         try:
             one = [two_steps(err, [run(i, 0), run(i, 1)]) for i in (0, 1)]
             wide_err = jax.tree_util.tree_map(lambda x: x[..., None] if eqx.is_array(x) else x, err)
             wide = [jax.tree_util.tree_map(pair, run(0, k), run(1, k)) for k in (0, 1)]
-            both = two_steps(wide_err, wide)
+            both = two_steps(wide_err, wide, wide=True)
             ok = _two_equal_one_by_one(both, *one)
         except Exception:  # (e.g. a matmul on the wrong axes)
             ok = False
