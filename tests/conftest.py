@@ -25,10 +25,10 @@ import pytest  # noqa: E402
 
 # The test modules that take longest (seconds on the 2-core CI machine, measured with
 # `--durations=0`), heaviest first. `pytest -n 2 --dist loadscope` (the README's command) sends
-# each module to one worker in the order collected (`--no-loadscope-reorder` in pyproject.toml:
-# xdist would otherwise order modules by their number of tests, and a module of four long
-# figure tests started last leaves the other worker idle for minutes); the longest first is the
-# classic greedy schedule. Modules not listed follow in their usual order.
+# each module to one worker in the order collected (`pytest_configure` turns xdist's reordering
+# off: it would order modules by their number of tests, and a module of four long figure tests
+# started last leaves the other worker idle for minutes); the longest first is the classic
+# greedy schedule. Modules not listed follow in their usual order.
 HEAVIEST_FIRST = (
     "test_tuning.py",
     "test_notebooks.py",
@@ -42,6 +42,11 @@ HEAVIEST_FIRST = (
     "test_docs.py",
     "test_sim_metrics.py",
 )
+
+
+def pytest_configure(config):
+    if hasattr(config.option, "loadscopereorder"):  # pytest-xdist >= 3.8 (--no-loadscope-reorder)
+        config.option.loadscopereorder = False
 
 
 def pytest_collection_modifyitems(config, items):

@@ -463,13 +463,22 @@ def test_the_error_signal_check_with_three_channels_a_state_and_under_jit():
             _, e, _ = super().step(d, state, inputs)
             return state + e, e, state + e
 
+    class FromLeaf(MatvecError):  # a state shaped like a leaf's row (not like e): (p,)
+        def init(self, dtype=float):
+            return jnp.zeros(self.M.shape[1:], dtype)
+
+        def step(self, d, state, inputs):
+            _, e, _ = super().step(d, state, inputs)
+            return state + inputs.y, e, e
+
     class MatmulDeclared(MatmulError):
         batch_trailing = True
 
     sc = jm.scenarios.spacecraft(chapter=2)
     M = sc.adaptive.error.M
     with_error = lambda s, e: eqx.tree_at(lambda c: c.adaptive.error, s, e)  # noqa: E731
-    for err in (MatvecError(M), Integrating(M), jm.control.FilteredError(MatvecError(M), 0.5),
+    for err in (MatvecError(M), Integrating(M), FromLeaf(M),
+                jm.control.FilteredError(MatvecError(M), 0.5),
                 jm.control.FilteredError(MatvecError(M), 0.5, order=2)):  # fmt: skip
         _layout._CHECKED_ERRORS.clear()
         _layout.check_trailing_error(with_error(sc, err))  # no error

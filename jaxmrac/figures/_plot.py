@@ -169,8 +169,11 @@ def conventions(fig) -> list[str]:
             label = axis.get_label()
             if label.get_text():
                 boxes.append((f"axes {i} {which} label", label.get_window_extent(renderer)))
-            ticks = axis.get_majorticklabels() + axis.get_minorticklabels()
-            ticks = [t for t in ticks if t.get_visible() and t.get_text()]
+            lo, hi = sorted(axis.get_view_interval())
+            ticks = [t for locs, labels in ((axis.get_majorticklocs(), axis.get_majorticklabels()),
+                                            (axis.get_minorticklocs(), axis.get_minorticklabels()))
+                     for loc, t in zip(locs, labels)
+                     if lo <= loc <= hi and t.get_visible() and t.get_text()]  # fmt: skip
             along = (lambda b: b.x0) if which == "x" else (lambda b: b.y0)
             ext = sorted((t.get_window_extent(renderer) for t in ticks), key=along)
             if any(_overlap(a, b) for a, b in zip(ext, ext[1:])):

@@ -254,8 +254,8 @@ def check_trailing_error(system):
     pair = lambda a, b: jnp.stack([a, b], axis=-1)  # noqa: E731
 
     def two_steps(e, inputs, wide=False):
-        d, st, outs = e.discretise(system.dt), e.init(system.x0.dtype), []
-        if wide:  # the state of two runs, as the trailing layout holds it
+        d, st, outs = e.discretise(system.dt), err.init(system.x0.dtype), []
+        if wide:  # each run's own state, the runs along the last axis (as the layout holds it)
             st = jax.tree_util.tree_map(lambda x: pair(x, x), st)
         for x in inputs:
             st, ek, e_law = e.step(d, st, x)
