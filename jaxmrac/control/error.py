@@ -107,7 +107,8 @@ class FilteredError(eqx.Module):
     \tilde y$ (3.2) (module docstring for the discretisation).
 
     Arguments:
-        error: the `OutputError` (or `StateError`) to filter.
+        error: the `OutputError` (or `StateError`, or a user's signal) to filter; it is
+            stepped without a state of its own (``NoState()``), so it must be stateless.
         tau: the time constant τ > 0 of (3.2).
         order: the number of cascaded first-order sections (higher-order filtering, §3.3).
     """
