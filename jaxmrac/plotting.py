@@ -14,8 +14,9 @@ store before it finished) are left out everywhere.
 **Axis labels carry units.** A metric of `METRIC_LABELS` is labelled with its definition and
 its unit in terms of the units of the regulated output $y_r$ and the input $u$ (the study does
 not know them: "y_r unit" is rad for the wing rock, ft for the UAV); any other metric or
-sampled name is labelled by its name. Every function takes ``xlabel=`` / ``ylabel=`` (and the maps ``label=`` for the colour
-bar) to give the physical unit: ``cdf(arms, "ise", xlabel="ISE (rad² s)")``.
+sampled name is labelled by its name. Every function takes ``xlabel=`` / ``ylabel=`` (and the
+maps ``label=`` for the colour bar) to give the physical unit:
+``cdf(arms, "ise", xlabel="ISE (rad² s)")``.
 """
 
 from __future__ import annotations

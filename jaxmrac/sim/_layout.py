@@ -66,8 +66,7 @@ def check_trailing_plant(plant, x0):
     its methods on two states at once against one at a time (one small compiled program, once
     per plant structure per process; skipped under a transform)."""
     try:
-        leaves, treedef = jax.tree_util.tree_flatten(plant)  # (static fields: in the treedef)
-        key = (treedef, tuple(np.shape(x) for x in leaves if eqx.is_array(x)))
+        key = _structure(plant)
         if key in _CHECKED:
             return
         x0 = np.asarray(x0, dtype=float)
@@ -121,6 +120,13 @@ def check_trailing_plant(plant, x0):
     _CHECKED.add(key)
 
 
+def _structure(tree):
+    """What a check's verdict depends on: the class, static fields (in the treedef) and leaf
+    shapes of a component, not its values."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    return treedef, tuple(np.shape(x) for x in leaves if eqx.is_array(x))
+
+
 def _traced(tree) -> bool:
     """Whether any leaf of `tree` is being traced (its values are not known here)."""
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
@@ -166,9 +172,7 @@ def check_trailing_metrics(system, user: dict):
     todo = {n: m for n, m in user.items()
             if getattr(type(m), "batch_trailing", False) and type(m).__module__ != __package__ + ".metrics"}  # fmt: skip
     todo = {  # (a metric with traced leaves is checked when the runner is called eagerly)
-        n: m
-        for n, m in todo.items()
-        if jax.tree_util.tree_structure(m) not in _CHECKED_METRICS and not _traced(m)
+        n: m for n, m in todo.items() if _structure(m) not in _CHECKED_METRICS and not _traced(m)
     }
     if not todo:
         return
@@ -202,7 +206,7 @@ def check_trailing_metrics(system, user: dict):
                 "once differ from one at a time): reduce the leading axes only "
                 "(jaxmrac.ops.sum0, max0), or set batch_trailing = False (the vmap layout)"
             )
-        _CHECKED_METRICS.add(jax.tree_util.tree_structure(m))
+        _CHECKED_METRICS.add(_structure(m))
 
 
 #: user error-signal structures that passed `check_trailing_error`
@@ -226,8 +230,7 @@ def check_trailing_error(system):
         return
     if _traced(err):  # (e.g. tau under grad: checked when the runner is called eagerly)
         return
-    leaves, treedef = jax.tree_util.tree_flatten(err)
-    key = (treedef, tuple(np.shape(x) for x in leaves if eqx.is_array(x)))
+    key = _structure(err)
     if key in _CHECKED_ERRORS:
         return
 
