@@ -33,7 +33,7 @@ jax.config.update("jax_enable_x64", True)
 
 from jaxmrac._json import plain  # noqa: E402
 from jaxmrac.sim.sensors import BandLimitedWhiteNoise  # noqa: E402
-from jaxmrac.tuning._tune import VALIDATION_SEED_OFFSET, _Problem, evaluate  # noqa: E402
+from jaxmrac.tuning._tune import _Problem  # noqa: E402  (the timings of its compiled pieces)
 
 
 def _time(f, *a, repeat=3):
@@ -149,26 +149,21 @@ def _budget_ratio(prob, batch):
     return _time(g, z, batch) / _time(fwd, z, batch)
 
 
-def _optuna(prob, ranges, batch, n_trials, seed):
+def _optuna(evaluator, ranges, n_trials, seed):
+    """TPE on the training runs of `evaluator` (a `jm.tuning.Evaluator` with
+    ``held_out=False``): the best values and every trial's cost."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    loss = prob.forward_loss(prob.n)
 
     def objective(trial):
-        z = {}
-        for k, (lo, hi) in ranges.items():
-            x = trial.suggest_float(k, lo, hi, log=lo > 0)
-            z[k] = jax.device_put(jnp.asarray(prob.constraints[k].start(np.float64(x))),
-                                  prob.replicated)  # fmt: skip
-        v = float(loss(z, batch))
+        values = {k: trial.suggest_float(k, lo, hi, log=lo > 0) for k, (lo, hi) in ranges.items()}
+        v = evaluator.cost(values)
         return v if np.isfinite(v) else 1e30
 
     study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=seed))
     study.optimize(objective, n_trials=n_trials)
-    best = {k: jnp.asarray(prob.constraints[k].start(np.float64(v)))
-            for k, v in study.best_params.items()}  # fmt: skip
-    return jax.device_put(best, prob.replicated), [t.value for t in study.trials]
+    return dict(study.best_params), [t.value for t in study.trials]
 
 
 def _row(arm, r):
@@ -207,11 +202,13 @@ def wing_rock(quick, out_dir):
     rs = jm.tuning.random_search(system, ranges, t_final=T, budget=budget, samples=samples, n=n,
                                  cost=cost, validation=n_val, progress=False)  # fmt: skip
     t_rs = time.perf_counter() - t0
-    val = prob.batch(0 + VALIDATION_SEED_OFFSET, n_val)
+    common = dict(t_final=T, samples=samples, cost=cost)
     t0 = time.perf_counter()
-    z_tpe, tpe_costs = _optuna(prob, ranges, train, budget // n, seed=0)
+    training = jm.tuning.Evaluator(system, names, n=n, held_out=False, **common)
+    best_tpe, tpe_costs = _optuna(training, ranges, budget // n, seed=0)
     t_tpe = time.perf_counter() - t0
-    tpe = evaluate(prob, z_tpe, val)
+    # tune's and random search's held-out set (seed 0, n_val runs)
+    tpe = jm.tuning.Evaluator(system, names, n=n_val, **common)(best_tpe)
     rows = [_row("thesis gains (mu = 85)", res.report["initial"]),
             _row("gradient (tune)", res.report["tuned"]),
             _row("random search", rs.report["tuned"]), _row("Optuna TPE", tpe)]  # fmt: skip
@@ -416,13 +413,11 @@ def spacecraft(quick, out_dir):
               f"({wall:.0f} s)", flush=True)  # fmt: skip
     # the noise term of every point (the w = 0 runs did not stream it): evaluate on one cost
     full = jm.tuning.Cost(tracking=1.0, noise=1.0, noise_signal="u_ad", noise_cutoff_hz=1.0)
-    prob = _problem(system, ("tau", "gamma"), T, samples, n, full)
-    val = prob.batch(0 + VALIDATION_SEED_OFFSET, n_val)
+    held_out = jm.tuning.Evaluator(system, ("tau", "gamma"), t_final=T, samples=samples,
+                                   n=n_val, cost=full)  # fmt: skip
     curve = []
     for p in points:
-        z = {k: jax.device_put(jnp.asarray(prob.constraints[k].start(np.float64(p[k]))),
-                               prob.replicated) for k in ("tau", "gamma")}  # fmt: skip
-        r = evaluate(prob, z, val)
+        r = held_out({k: p[k] for k in ("tau", "gamma")})
         curve.append(dict(p, tracking=r["terms"]["tracking"], noise=r["terms"]["noise"]))
         print(f"  w {p['weight']:7g} {p['arm']:7s} tau {p['tau']:.3g} gamma {p['gamma']:.4g}: "
               f"tracking {r['terms']['tracking']:.4g}, high-pass power of u_ad "

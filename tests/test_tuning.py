@@ -288,10 +288,11 @@ def test_tune_compiles_once_and_lowers_the_cost():
 
     seen = []
     jax.monitoring.register_event_duration_secs_listener(listen)
+    s = jm.scenarios.wing_rock(mu=85.0)
+    samples = {"delta_gain": jm.montecarlo.uniform(0.8, 1.2)}
     try:
         res = jm.tuning.tune(
-            jm.scenarios.wing_rock(mu=85.0), ("gamma", "mu"), t_final=4.0,
-            samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)}, n=4, steps=6,
+            s, ("gamma", "mu"), t_final=4.0, samples=samples, n=4, steps=6,
             validation=4, validate_every=100, progress=False,
             callback=lambda i, v, c: seen.append((i, len(compiles))),
         )  # fmt: skip
@@ -311,6 +312,24 @@ def test_tune_compiles_once_and_lowers_the_cost():
     assert res.values["mu"] < jm.tuning.mu_bar_of(res.system)
     assert res.report["tuned"]["values"]["gamma"] == pytest.approx(float(res.values["gamma"]))
     assert "held-out" in str(res)
+    # the public held-out evaluation finds the names the arms differ in and gives tune's
+    # report on the same runs (to rounding: tune's mu is a sigmoid of its variable)
+    rep = jm.tuning.evaluate({"initial": s, "tuned": res}, t_final=4.0, samples=samples, n=4)
+    for arm in ("initial", "tuned"):
+        for k in ("cost", "stopped", "mean_ise_bounded", "control_rate_rms"):
+            assert rep[arm][k] == pytest.approx(res.report[arm][k], rel=1e-12), (arm, k)
+        np.testing.assert_allclose(rep[arm]["per_run_cost"], res.report[arm]["per_run_cost"],
+                                   rtol=1e-12)  # fmt: skip
+    assert set(rep["tuned"]["values"]) == {"gamma", "mu"}  # (gamma, not its alias gamma_W1)
+    ev = jm.tuning.Evaluator(s, ("gamma", "mu"), t_final=4.0, samples=samples, n=4)
+    tuned = {k: float(v) for k, v in res.values.items()}
+    assert ev.cost(tuned) == ev.cost(res) == pytest.approx(rep["tuned"]["cost"], rel=1e-12)
+    # against a plain loop of single runs over the held-out draws (no noise: no keys)
+    assert ev.keys is None and ev.draws["delta_gain"].shape == (4,)
+    one = [float(jm.simulate(res.system.replace(delta_gain=g), 4.0, save=False).metrics.ise)
+           for g in ev.draws["delta_gain"]]  # fmt: skip
+    np.testing.assert_allclose(rep["tuned"]["ise"], one, rtol=1e-5)
+    assert not np.allclose(ev.draws["delta_gain"], ev.draws["delta_gain"][0])
 
 
 def test_optimizers_that_use_the_cost_get_it():
@@ -405,6 +424,32 @@ def test_tune_errors_before_tracing():
         jm.tuning.tune(s, ("gamma",), **dict(kw, t_final=2.0001))
     with pytest.raises(ValueError, match="aggregate"):
         jm.tuning.Cost(aggregate="median")
+    with pytest.raises(ValueError, match="at least one"):
+        jm.tuning.tune(s, (), **kw)
+
+
+def test_evaluation_errors_before_tracing():
+    s = jm.scenarios.wing_rock(mu=85.0)
+    kw = dict(t_final=2.0, n=2, samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)})
+    ev = jm.tuning.Evaluator(s, ("gamma",), **kw)
+    with pytest.raises(ValueError, match=r"\['sigma'\] are not among the evaluator's params"):
+        ev({"sigma": 1.0})
+    with pytest.raises(ValueError, match=r"differs from the evaluator's in \['sigma'\]"):
+        ev(s.replace(sigma=1e-3))
+    with pytest.raises(ValueError, match="gamma must be a finite number >= 0"):
+        ev({"gamma": -1.0})
+    with pytest.raises(ValueError, match="must have shape"):
+        ev({"gamma": np.ones(2)})
+    with pytest.raises(ValueError, match="not one loop"):
+        jm.tuning.evaluate({"a": s, "b": jm.scenarios.spacecraft(chapter=2)}, t_final=2.0)
+    with pytest.raises(ValueError, match="non-empty dict"):
+        jm.tuning.evaluate([s], t_final=2.0)
+    with pytest.raises(ValueError, match="would repeat"):  # given values cannot be held out
+        jm.tuning.Evaluator(s, t_final=2.0, n=2, samples={"delta_gain": np.array([0.9, 1.1])})
+    # ... but they can be the training runs
+    ev = jm.tuning.Evaluator(s, t_final=2.0, n=2, held_out=False,
+                             samples={"delta_gain": np.array([0.9, 1.1])})  # fmt: skip
+    np.testing.assert_array_equal(ev.draws["delta_gain"], [0.9, 1.1])
 
 
 def test_tuning_the_observer_keeps_mu_below_the_current_mu_bar():

@@ -11,7 +11,8 @@ and its aggregate (mean or CVaR); stopped runs keep it continuous (`jaxmrac.tuni
 Constraints are parameterisations (`Log`, `Softplus`, `Interval`, `BelowMuBar`, `Affine`).
 A `Design` tunes a value that sets parameters through a differentiable design (the observer
 speed-up κ: `jaxmrac.scenarios.wing_rock_observer_speed`). `random_search` is the black-box
-baseline at a given budget of forward runs. `docs/tuning.md` has the equations and the measured
+baseline at a given budget of forward runs. `evaluate` (and `Evaluator`, compiled once) reports
+systems on `tune`'s held-out runs, or any fixed set, side by side. `docs/tuning.md` has the equations and the measured
 comparison with random search and Optuna.
 """
 
@@ -24,6 +25,8 @@ from ._constraints import Softplus as Softplus
 from ._costs import Cost as Cost
 from ._costs import cvar as cvar
 from ._designs import Design as Design
+from ._evaluate import Evaluator as Evaluator
+from ._evaluate import evaluate as evaluate
 from ._tune import TuneResult as TuneResult
 from ._tune import format_report as format_report
 from ._tune import mu_bar_of as mu_bar_of
@@ -34,6 +37,8 @@ __all__ = [
     "tune",
     "TuneResult",
     "format_report",
+    "evaluate",
+    "Evaluator",
     "Cost",
     "cvar",
     "Design",

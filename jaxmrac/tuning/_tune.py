@@ -78,7 +78,7 @@ class TuneResult:
             ``grad_norm``, ``finite`` (whether the step was applied: `optax.apply_if_finite`),
             ``stopped`` (fraction of training runs stopped); ``validation_step`` and
             ``validation_cost`` every `validate_every` steps (NumPy arrays).
-        report: the held-out evaluation of ``"initial"`` and ``"tuned"`` (`evaluate`).
+        report: the held-out evaluation of ``"initial"`` and ``"tuned"`` (as `evaluate` gives it).
         settings: the arguments (names, n, seed, horizon, layout, steps, seconds).
     """
 
@@ -201,6 +201,8 @@ def tune(
     """
     if keep not in KEEP:
         raise ValueError(f"keep must be one of {KEEP}, got {keep!r}")
+    if isinstance(params, (tuple, list)) and not params:
+        raise ValueError("params must name at least one parameter to tune")
     prob = _Problem(system, params, t_final, samples, n, seed, cost, constraints, bounds,
                     mu_bar, Q0, block, layout, devices, mode)  # fmt: skip
     steps = _validate.integer("steps", steps, 0)
@@ -301,8 +303,8 @@ def tune(
     tuned = prob.tuned_system(final)
     report = {}
     if val is not None:
-        report = {"initial": evaluate(prob, z_start, val, n_val),
-                  "tuned": evaluate(prob, z, val, n_val)}  # fmt: skip
+        report = {"initial": _report(prob, z_start, val, n_val),
+                  "tuned": _report(prob, z, val, n_val)}  # fmt: skip
     settings = dict(
         names=list(prob.names), n=prob.n, seed=seed, t_final=t_final, steps=steps,
         stopped_at=stopped_at, keep=keep, kept_step=kept, last_step=last_step,
@@ -361,8 +363,6 @@ class _Problem:
         if bad:
             raise ValueError(f"params must be parameter names or jm.tuning.Design, got {bad}")
         self.names = tuple(_name(p) for p in params)
-        if not self.names:
-            raise ValueError("params must name at least one parameter to tune")
         if len(set(self.names)) != len(self.names):
             raise ValueError(f"params names a value twice: {list(self.names)}")
         unknown = [k for k in self.names if k not in specs and k not in self.designs]
@@ -655,7 +655,7 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
     return float(_design.mu_bar(np.asarray(Ae), np.asarray(obs.B), np.asarray(Ce), np.asarray(Q0)))
 
 
-def evaluate(prob: _Problem, z, batch, n: int | None = None) -> dict:
+def _report(prob: _Problem, z, batch, n: int | None = None) -> dict:
     """The held-out report of the gains `z` on the `n` runs of `batch` (`n` inferred from its
     keys or samples, needed when it has neither): the cost and its terms, the fraction of runs
     stopped (Wilson 95 %), and over the bounded runs the mean ISE of the window, the RMS control
@@ -802,8 +802,8 @@ def random_search(
     if n_val:
         val = prob.batch(seed + VALIDATION_SEED_OFFSET, n_val, held_out=True)
         z0 = jax.device_put(prob.z0, prob.replicated)
-        report = {"initial": evaluate(prob, z0, val, n_val),
-                  "tuned": evaluate(prob, best_z, val, n_val)}  # fmt: skip
+        report = {"initial": _report(prob, z0, val, n_val),
+                  "tuned": _report(prob, best_z, val, n_val)}  # fmt: skip
     history = {k: np.asarray(v) for k, v in hist.items()}
     settings = dict(names=list(prob.names), n=prob.n, seed=seed, t_final=t_final,
                     steps=n_cand, n_validation=n_val, layout=prob.forward_runner(prob.n).layout,
