@@ -11,6 +11,7 @@ import sys
 import textwrap
 import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -234,6 +235,13 @@ def test_bad_input_is_a_clear_error_before_anything_runs(wr):
         mc.loguniform(0.0, 1.0)
     with pytest.raises(ValueError, match="full factorial of 3 runs"):
         mc.run(wr, {"mu": mc.grid([60.0, 70.0, 80.0])}, T, n=4, progress=False)
+
+
+def test_run_under_jax_distributed_is_refused_with_the_way_out(wr, monkeypatch):
+    # (no multi-host machine here: the process count is what run reads)
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    with pytest.raises(ValueError, match=r"not supported under jax.distributed \(2 processes\)"):
+        mc.run(wr, SAMPLES, T, n=4, progress=False)
 
 
 # ------------------------------------------------------------------------------ plots, CLI

@@ -485,6 +485,13 @@ def run(
             f"sample name(s) {taken} are also the name of a metric (or of the study's 'run' "
             "coordinate): a study has one column per name; rename them in make's values"
         )
+    if executor is None and jax.process_count() > 1:
+        raise ValueError(
+            f"run is not supported under jax.distributed ({jax.process_count()} processes): "
+            "its runner gathers each chunk on this process' first device and the store has no "
+            "coordination between processes; run one study per process, or use the Dask "
+            "engine (executor=distributed.Client(...), one worker per host)"
+        )
     if executor is not None and store is None:
         raise ValueError(
             "executor= needs store= (a folder on a filesystem every worker can reach): the "
