@@ -97,9 +97,11 @@ def run(args, sampler, check_out) -> int:
 
 
 def write_json(res, path: Path, **extra):
-    """A `TuneResult` as plain JSON (no pickles): settings, values, history, report."""
+    """A `TuneResult` as plain JSON (no pickles): settings, values, the system parameters they
+    set (``scenario(**scenario_kwargs).replace(**parameters)`` rebuilds the tuned loop),
+    history, report."""
     report = {arm: {k: v for k, v in r.items() if k not in ("per_run_cost", "ise", "status")}
               for arm, r in res.report.items()}  # fmt: skip
     doc = dict(settings=res.settings, initial=res.initial, values=res.values,
-               history=res.history, report=report, **extra)  # fmt: skip
+               parameters=res.parameters, history=res.history, report=report, **extra)  # fmt: skip
     path.write_text(json.dumps(plain(doc), indent=1, allow_nan=False))

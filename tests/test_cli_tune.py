@@ -3,6 +3,9 @@ errors, and `jaxmrac --help`."""
 
 import json
 
+import numpy as np
+
+import jaxmrac as jm
 from jaxmrac.cli import main
 
 
@@ -20,6 +23,12 @@ def test_cli_tune_writes_history_report_and_curves(tmp_path, capsys):
     assert len(doc["history"]["cost"]) == 2
     assert set(doc["report"]) == {"initial", "tuned"}
     assert doc["values"]["kappa"] == doc["report"]["tuned"]["values"]["kappa"] != 8.0
+    # the parameters rebuild the tuned loop from the scenario: kappa set L = [2.09762 k, 2 k^2]
+    assert set(doc["parameters"]) == {"L", "gamma", "mu"}
+    k = doc["values"]["kappa"]
+    tuned = jm.scenarios.wing_rock(**doc["scenario_kwargs"]).replace(**doc["parameters"])
+    np.testing.assert_allclose(np.ravel(tuned.observer.L), [2.09762 * k, 2 * k * k], rtol=1e-5)
+    assert float(tuned.adaptive.mu) == doc["values"]["mu"]
     assert (out / "tuning_curves.png").stat().st_size > 5_000
     assert "held-out" in capsys.readouterr().out
 

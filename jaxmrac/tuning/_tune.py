@@ -80,6 +80,10 @@ class TuneResult:
             ``validation_cost`` every `validate_every` steps (NumPy arrays).
         report: the held-out evaluation of ``"initial"`` and ``"tuned"`` (as `evaluate` gives it).
         settings: the arguments (names, n, seed, horizon, layout, steps, seconds).
+        parameters: the system's parameters that the tuned values set (a `Design`'s value
+            replaced by what it sets: κ by the observer gain L), so that
+            ``system.replace(**result.parameters)`` rebuilds `system` from the starting one
+            (``jaxmrac tune`` writes them to its JSON).
     """
 
     system: ClosedLoop
@@ -88,6 +92,7 @@ class TuneResult:
     history: dict
     report: dict
     settings: dict
+    parameters: dict = dataclasses.field(default_factory=dict)
 
     def __str__(self):
         how = self.settings.get("mode", "random search")
@@ -319,7 +324,7 @@ def tune(
                       is not None else prob.mu_bar),
     )  # fmt: skip
     initial = prob.ordered(prob.values_of(z_start))
-    return TuneResult(tuned, final, initial, history, report, settings)
+    return TuneResult(tuned, final, initial, history, report, settings, prob.parameters(final))
 
 
 def _name(k) -> str:
@@ -546,6 +551,10 @@ class _Problem:
             if k in values:
                 out.update(d.parameters(values[k]))
         return out
+
+    def parameters(self, values: dict) -> dict:
+        """`system_values` as NumPy arrays (`TuneResult.parameters`)."""
+        return {k: np.asarray(v) for k, v in self.system_values(values).items()}
 
     def tuned_system(self, values: dict) -> ClosedLoop:
         """The system with tuned `values` (NumPy arrays; designs replaced by what they set)."""
@@ -808,4 +817,5 @@ def random_search(
     settings = dict(names=list(prob.names), n=prob.n, seed=seed, t_final=t_final,
                     steps=n_cand, n_validation=n_val, layout=prob.forward_runner(prob.n).layout,
                     budget=budget, seconds=seconds, cost=_cost_settings(prob.cost))  # fmt: skip
-    return TuneResult(prob.tuned_system(values), values, start, history, report, settings)
+    return TuneResult(prob.tuned_system(values), values, start, history, report, settings,
+                      prob.parameters(values))  # fmt: skip
