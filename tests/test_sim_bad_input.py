@@ -170,6 +170,10 @@ def test_empty_batches_and_devices_are_errors(stable):
         jm.simulate_batch(stable, T, keys=jax.random.split(jax.random.key(0), 2), devices=[])
     with pytest.raises(ValueError, match="devices must hold at least one device"):
         jm.compile_batch(_make(stable), T, chunk_size=2, devices=[])
+    with pytest.raises(ValueError, match="devices must be a list of jax devices"):
+        jm.compile_batch(_make(stable), T, chunk_size=2, devices="cpu")  # (not a platform)
+    with pytest.raises(ValueError, match=r"got 0 in it"):
+        jm.compile_batch(_make(stable), T, chunk_size=2, devices=[0])
 
 
 def test_numpy_integers_are_ints(stable):

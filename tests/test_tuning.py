@@ -444,12 +444,35 @@ def test_evaluation_errors_before_tracing():
         jm.tuning.evaluate({"a": s, "b": jm.scenarios.spacecraft(chapter=2)}, t_final=2.0)
     with pytest.raises(ValueError, match="non-empty dict"):
         jm.tuning.evaluate([s], t_final=2.0)
-    with pytest.raises(ValueError, match="would repeat"):  # given values cannot be held out
+    with pytest.raises(ValueError, match="would repeat.*or held_out=False"):  # given values
         jm.tuning.Evaluator(s, t_final=2.0, n=2, samples={"delta_gain": np.array([0.9, 1.1])})
+    with pytest.raises(ValueError, match=r"gamma \(params\) and gamma_W1 \(params\) name the"):
+        jm.tuning.Evaluator(s, ("gamma", "gamma_W1"), **kw)
+    with pytest.raises(ValueError, match=r"differ in \['Lambda'\], which samples= draws"):
+        jm.tuning.evaluate({"a": s, "b": s.replace(Lambda=1.1 * s.plant.d0)},
+                           **dict(kw, samples={"d0": jm.montecarlo.uniform(0.8, 1.2)}))  # fmt: skip
+    with pytest.raises(ValueError, match="seed must be a non-negative int"):
+        jm.tuning.Evaluator(s, **dict(kw, seed=None))
+    # every arm is checked before any runs, and priced alike: an infinite error_bound has no
+    # price for a stopped run, and the barrier's default level would differ between arms
+    with pytest.raises(ValueError, match="no finite error_bound"):
+        jm.tuning.evaluate({"a": s, "b": s.replace(error_bound=np.inf)}, **kw)
+    eb = float(s.error_bound)
+    with pytest.raises(ValueError, match="barrier_level"):
+        jm.tuning.evaluate({"a": s, "b": s.replace(error_bound=2 * eb)},
+                           **dict(kw, cost=jm.tuning.Cost(barrier=1.0)))  # fmt: skip
+    with pytest.raises(ValueError, match="devices must be a list of jax devices"):
+        jm.tuning.Evaluator(s, **dict(kw, devices="cpu"))
     # ... but they can be the training runs
     ev = jm.tuning.Evaluator(s, t_final=2.0, n=2, held_out=False,
                              samples={"delta_gain": np.array([0.9, 1.1])})  # fmt: skip
     np.testing.assert_array_equal(ev.draws["delta_gain"], [0.9, 1.1])
+    # mu = inf switches the mu-term off: a value, also in the first arm (whose values the
+    # runner starts from); the order of the arms changes nothing
+    ab = jm.tuning.evaluate({"off": s.replace(mu=np.inf), "on": s}, **kw)
+    ba = jm.tuning.evaluate({"on": s, "off": s.replace(mu=np.inf)}, **kw)
+    assert ab["off"]["values"]["mu"] == np.inf and ab["off"]["cost"] != ab["on"]["cost"]
+    assert [ab[k]["cost"] for k in ("off", "on")] == [ba[k]["cost"] for k in ("off", "on")]
 
 
 def test_tuning_the_observer_keeps_mu_below_the_current_mu_bar():

@@ -86,9 +86,19 @@ class BatchRunner:
         self._saved, self._every = _saving(save, save_every)
         self._checkpoint = bool(checkpoint)
         self._user = check_user_metrics(metrics)
+        if isinstance(devices, (str, jax.Device)):
+            raise ValueError(
+                f"devices must be a list of jax devices (e.g. jax.devices()[:2], or "
+                f"[jax.devices()[0]] for one), or None for all; got {devices!r}"
+            )
         self.devices = list(jax.devices() if devices is None else devices)
         if not self.devices:
             raise ValueError("devices must hold at least one device (or be None for all)")
+        bad = [d for d in self.devices if not isinstance(d, jax.Device)]
+        if bad:
+            raise ValueError(
+                f"devices must be a list of jax devices (from jax.devices()), got {bad[0]!r} in it"
+            )
         self._layout_asked = layout
         _layout.check_layout(layout)
         self._mesh = Mesh(np.asarray(self.devices), (_AXIS,))

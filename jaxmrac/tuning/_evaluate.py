@@ -17,6 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _validate
+from ..montecarlo._samplers import Sampler, grid
 from ..sim.system import ClosedLoop
 from . import _constraints as C
 from ._costs import Cost
@@ -36,7 +38,8 @@ class Evaluator:
         system: the loop every evaluated system is a copy of.
         params: the names (of ``system.parameters()``) in which the evaluated systems may
             differ from `system`; they are the compiled runner's arguments, so evaluating
-            another value does not compile again.
+            another value does not compile again. At most one name per leaf (``gamma`` or
+            ``gamma_W1``), none of them sampled.
         t_final: the horizon of every run (s).
         samples: ``{name: sampler or values}`` as for `jaxmrac.montecarlo.run` (None: `n` runs
             of the system, differing by their noise keys only).
@@ -46,16 +49,21 @@ class Evaluator:
         cost: a `Cost` (default ``Cost()``, as `tune`'s).
         held_out: True: the held-out runs (given values and grids in `samples` are an error:
             a held-out set would repeat them); False: the training runs of `seed`.
+        layout: the batch layout of the runs (``"auto"``, ``"trailing"``, ``"vmap"``;
+            `jaxmrac.sim.compile_batch`). The reports of two layouts agree to rounding;
+            ``layout=result.settings["layout"]`` runs `tune`'s.
         devices: devices to shard the runs over (default all).
 
     Attributes: ``draws`` (the sampled values of the runs by name, NumPy arrays) and ``keys``
-    (their noise keys; None without noise) say which runs they are.
+    (their noise keys; None without noise) say which runs they are, ``seed`` the seed they
+    were drawn with (``seed + VALIDATION_SEED_OFFSET`` for the held-out set).
 
-    A report (a dict) holds the evaluated ``values``, the batch ``cost`` and the mean of each
-    of its ``terms``, the fraction of runs ``stopped`` with its Wilson 95 % interval
-    (``stopped_ci``) and the count ``by_cause``, and over the bounded runs the mean ISE of the
-    cost's window (``mean_ise_bounded``) and the mean RMS control rate (``control_rate_rms``);
-    per run: ``per_run_cost``, ``ise`` and ``status`` (NumPy arrays).
+    A report (a dict) holds the evaluated ``values`` (by name of `params`), the batch ``cost``
+    and the mean of each of its ``terms``, the fraction of runs ``stopped`` with its Wilson
+    95 % interval (``stopped_ci``) and the count ``by_cause``, the mean tracking term
+    (``mean_tracking``, all runs), over the bounded runs the mean ISE of the cost's window
+    (``mean_ise_bounded``) and the mean RMS control rate (``control_rate_rms``), the number
+    of runs ``n``, and per run ``per_run_cost``, ``ise`` and ``status`` (NumPy arrays).
     """
 
     def __init__(
@@ -69,7 +77,9 @@ class Evaluator:
         seed: int = 0,
         cost: Cost | None = None,
         held_out: bool = True,
+        layout: str = "auto",
         devices=None,
+        _stacklevel: int = 2,
     ):
         if not isinstance(system, ClosedLoop):
             raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
@@ -82,16 +92,38 @@ class Evaluator:
             )
         if not isinstance(held_out, (bool, np.bool_)):
             raise ValueError(f"held_out must be True or False, got {held_out!r}")
+        seed = _validate.integer("seed", seed, 0)
+        samples = dict(samples or {})
+        _one_name_per_leaf(system, params, samples)
+        fixed = [k for k, v in samples.items() if not isinstance(v, Sampler) or isinstance(v, grid)]
+        if held_out and fixed:
+            raise ValueError(
+                f"samples {fixed} are given values or grids, which a held-out set would repeat: "
+                "give them as random samplers (jm.montecarlo.uniform, ...), or held_out=False "
+                "(the training runs of seed)"
+            )
+        cost = Cost() if cost is None else cost
+        if (
+            isinstance(cost, Cost) and cost.barrier > 0 and cost.barrier_level is None
+            and "error_bound" in set(params) | set(samples)
+        ):  # fmt: skip
+            raise ValueError(
+                "the barrier's level defaults to half the system's error_bound, which differs "
+                "between the evaluated systems here: give Cost(barrier_level=...) so that "
+                "every system is priced alike"
+            )
         # the identity parameterisation: the runner's argument z is the value itself
         ident = {k: C.Affine(offset=0.0, scale=1.0) for k in params}
-        with warnings.catch_warnings():  # (tuning's: its checkpoint block, μ not tuned with L)
-            warnings.simplefilter("ignore", RuntimeWarning)
-            self._prob = prob = _Problem(system, params, t_final, samples, n, seed, cost, ident,
-                                         None, None, None, None, "auto", devices)  # fmt: skip
+        self._prob = prob = _Problem(system, params, t_final, samples, n, seed, cost, ident,
+                                     None, None, None, None, layout, devices,
+                                     evaluation=True)  # fmt: skip
         self.system, self.names, self.n = system, prob.names, prob.n
         self.held_out = bool(held_out)
         self.seed = seed + VALIDATION_SEED_OFFSET if self.held_out else seed
-        self._batch = prob.batch(self.seed, prob.n, held_out=self.held_out)
+        if self.held_out and not samples and system.noise is None:
+            warnings.warn("no samples and no noise: the held-out runs are the training runs",
+                          RuntimeWarning, stacklevel=_stacklevel)  # fmt: skip
+        self._batch = prob.batch(self.seed, prob.n)
         self.draws = {k: np.asarray(v) for k, v in self._batch[0].items()}
         self.keys = self._batch[1]
         self._x0 = {k: np.asarray(v) for k, v in system.parameters().items() if k in self.names}
@@ -102,21 +134,23 @@ class Evaluator:
         if isinstance(arm, TuneResult):
             arm = arm.system
         if isinstance(arm, ClosedLoop):
-            values = {k: np.asarray(v) for k, v in arm.parameters().items() if k in self.names}
             _same_but(self.system, arm, self.names)
-            return values
-        if not isinstance(arm, dict):
+            values = {k: np.asarray(v) for k, v in arm.parameters().items() if k in self.names}
+        elif isinstance(arm, dict):
+            unknown = [k for k in arm if k not in self.names]
+            if unknown:
+                raise ValueError(
+                    f"{unknown} are not among the evaluator's params {list(self.names)}: give "
+                    "them in params= (the runner takes those names as arguments)"
+                )
+            arm = self.system.replace(**arm)  # the shapes and ranges, before tracing
+            values = {k: np.asarray(v) for k, v in arm.parameters().items() if k in self.names}
+        else:
             raise ValueError(
                 f"an arm is a ClosedLoop, a TuneResult or a dict of values, got {type(arm).__name__}"
             )
-        unknown = [k for k in arm if k not in self.names]
-        if unknown:
-            raise ValueError(
-                f"{unknown} are not among the evaluator's params {list(self.names)}: give them "
-                "in params= (the runner takes those names as arguments)"
-            )
-        self.system.replace(**arm)  # the shapes and ranges, with their errors, before tracing
-        return {k: np.asarray(arm.get(k, v)) for k, v in self._x0.items()}
+        self._prob.cost.check(arm, self._prob.t_final)  # (its error_bound: a finite price)
+        return values
 
     def _z(self, arm):
         values = self.values_of(arm)
@@ -128,8 +162,27 @@ class Evaluator:
         return _report(self._prob, self._z(arm), self._batch, self.n)
 
     def cost(self, arm) -> float:
-        """The batch cost of `arm` on the evaluator's runs (the report's ``cost``; cheaper)."""
+        """The batch cost of `arm` on the evaluator's runs (the report's ``cost``). The first
+        call compiles a program of its own (the cost alone); each call after it runs only
+        that, without the report's host-side work."""
         return float(self._prob.forward_loss(self.n)(self._z(arm), self._batch))
+
+
+def _one_name_per_leaf(system: ClosedLoop, params, samples: dict) -> None:
+    """An error where two of `params` and the sampled names reach one leaf (``gamma`` and
+    ``gamma_W1``, ``Lambda`` and ``d0``, or a name both in params and sampled)."""
+    specs = system.parameter_specs()
+    named = [(k, "params") for k in params if k in specs]  # (unknown names: _Problem's error)
+    named += [(k, "samples") for k in samples if k in specs]
+    seen = {}
+    for (name, where), leaf in zip(named, system._leaf_index([k for k, _ in named])):
+        if leaf in seen:
+            first, was = seen[leaf]
+            raise ValueError(
+                f"{first} ({was}) and {name} ({where}) name the same value of the loop: give "
+                "it once (a value the systems differ in cannot be sampled too)"
+            )
+        seen[leaf] = (name, where)
 
 
 def evaluate(
@@ -141,6 +194,7 @@ def evaluate(
     seed: int = 0,
     cost: Cost | None = None,
     held_out: bool = True,
+    layout: str = "auto",
     devices=None,
 ) -> dict:
     """Report several systems on the same runs: ``{label: report}`` (`Evaluator`'s reports).
@@ -152,7 +206,10 @@ def evaluate(
     only in named parameters (those are found and become the runner's arguments: one compilation for
     all arms). With `tune`'s `samples`, `seed` and `cost` and ``n`` its number of held-out runs,
     the runs are its held-out set, and the reports of its starting and tuned systems are its
-    ``report``. The other arguments are `Evaluator`'s.
+    ``report`` (to rounding: `tune` reaches its values through a parameterisation, and its
+    held-out runs use its layout, ``layout=result.settings["layout"]``), with the values by
+    system parameter (a design's κ as the L it sets). Every arm is checked before any runs.
+    The other arguments are `Evaluator`'s.
     """
     if not isinstance(arms, dict) or not arms:
         raise ValueError("arms must be a non-empty dict {label: ClosedLoop or TuneResult}")
@@ -169,8 +226,19 @@ def evaluate(
     for s in systems.values():
         names |= set(_differing(base, s))
     order = [k for k in base.parameters() if k in names]
+    specs = base.parameter_specs()
+    sampled = [k for k in dict(samples or {}) if k in specs]
+    leaf = dict(zip(order + sampled, base._leaf_index(order + sampled)))
+    clash = [k for k in order if leaf[k] in {leaf[j] for j in sampled}]
+    if clash:
+        raise ValueError(
+            f"the arms differ in {clash}, which samples= draws for every run: a value the arms "
+            "differ in cannot be sampled too"
+        )
     ev = Evaluator(base, order, t_final=t_final, samples=samples, n=n, seed=seed, cost=cost,
-                   held_out=held_out, devices=devices)  # fmt: skip
+                   held_out=held_out, layout=layout, devices=devices, _stacklevel=3)  # fmt: skip
+    for s in systems.values():  # every arm's errors before any runs
+        ev.values_of(s)
     return {label: ev(s) for label, s in systems.items()}
 
 
@@ -188,10 +256,10 @@ def _differing(base: ClosedLoop, other: ClosedLoop) -> list[str]:
         by_leaf[leaf] = name
     unnamed = [i for i in differ if i not in by_leaf]
     if unnamed:
+        paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(base)[0]]
         raise ValueError(
-            "the arms differ in something that is not a named parameter (leaves "
-            f"{unnamed} of the loop; the named ones are {sorted(names)}): evaluate them "
-            "separately"
+            f"the arms differ in {[paths[i] for i in unnamed]}, which is not a named parameter "
+            "(system.parameters() lists those): evaluate them separately"
         )
     return [by_leaf[i] for i in differ]
 

@@ -358,7 +358,9 @@ class _Problem:
     """The checked pieces of a tuning problem: names, constraints, batches, runners, loss."""
 
     def __init__(self, system, params, t_final, samples, n, seed, cost, constraints, bounds,
-                 mu_bar, Q0, block, layout, devices, mode="auto"):  # fmt: skip
+                 mu_bar, Q0, block, layout, devices, mode="auto", evaluation=False):  # fmt: skip
+        """(`evaluation`: for `Evaluator`, whose variables are the values themselves: no
+        start inside a constraint is needed, and tuning's warnings do not apply.)"""
         if not isinstance(system, ClosedLoop):
             raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
         params = (params,) if isinstance(params, (str, Design)) else tuple(params)
@@ -382,7 +384,7 @@ class _Problem:
         self.system = system
         self.t_final = _validate.number("t_final", t_final, what="the horizon (s)")
         self.n = _validate.integer("n", n, 1)
-        self.seed = seed
+        self.seed = _validate.integer("seed", seed, 0)
         self.samples = dict(samples or {})
         clash = [k for k in self.samples if k in self.names]
         if clash:
@@ -402,7 +404,7 @@ class _Problem:
         )
         if n_steps % self.block:
             raise ValueError(f"block={self.block} must divide the {n_steps} samples of t_final")
-        if self.block < 10 and n_steps > 100:
+        if self.block < 10 and n_steps > 100 and not evaluation:
             warnings.warn(f"the horizon's {n_steps} samples have no divisor near 50: reverse "
                           f"mode checkpoints every {self.block} samples (slow); choose a "
                           "horizon with a round number of samples", RuntimeWarning, stacklevel=3)  # fmt: skip
@@ -436,7 +438,7 @@ class _Problem:
                 self.mu_bar = float(mu_bar_of(system, Q0, L=jnp.asarray(system.observer.L)))
             else:
                 self.mu_bar = float(mu_bar) if mu_bar is not None else mu_bar_of(system, Q0)
-        if self.observer_tuned and "mu" in specs and "mu" not in self.names:
+        if self.observer_tuned and "mu" in specs and "mu" not in self.names and not evaluation:
             warnings.warn("the observer gain L is tuned (or set by a design) but mu is not: "
                           "nothing keeps mu below the mu_bar of the tuned observer (Theorem "
                           "2.3.1); tune mu too", RuntimeWarning, stacklevel=3)  # fmt: skip
@@ -447,7 +449,7 @@ class _Problem:
             for k in self.names
         }
         for k, v in self.z0.items():
-            if not np.all(np.isfinite(np.asarray(v))):
+            if not evaluation and not np.all(np.isfinite(np.asarray(v))):
                 raise ValueError(
                     f"{k} = {x0[k]} is not inside its constraint {self.constraints[k]}"
                 )
@@ -667,8 +669,8 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
 def _report(prob: _Problem, z, batch, n: int | None = None) -> dict:
     """The held-out report of the gains `z` on the `n` runs of `batch` (`n` inferred from its
     keys or samples, needed when it has neither): the cost and its terms, the fraction of runs
-    stopped (Wilson 95 %), and over the bounded runs the mean ISE of the window, the RMS control
-    rate and the overshoot."""
+    stopped (Wilson 95 %) and by cause, and over the bounded runs the mean ISE of the window
+    and the RMS control rate (the keys: `Evaluator`)."""
     vals, keys = batch
     if n is None:
         if keys is None and not vals:
@@ -703,11 +705,13 @@ def _report(prob: _Problem, z, batch, n: int | None = None) -> dict:
 
 
 def format_report(report: dict) -> str:
+    """``{label: report}`` as one line per label: cost, runs stopped, mean ISE, rate RMS."""
     lines = []
+    width = max([8] + [len(str(a)) for a in report])
     for arm, r in report.items():
         lo, hi = r["stopped_ci"]
         lines.append(
-            f"  {arm:8s} cost {r['cost']:.4g}  stopped {100 * r['stopped']:.1f} % "
+            f"  {arm:{width}s} cost {r['cost']:.4g}  stopped {100 * r['stopped']:.1f} % "
             f"[{100 * lo:.1f}, {100 * hi:.1f}]  mean ISE (bounded) {r['mean_ise_bounded']:.4g}  "
             f"rate RMS {r['control_rate_rms']:.4g}"
         )
