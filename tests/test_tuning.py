@@ -428,6 +428,21 @@ def test_tune_errors_before_tracing():
         jm.tuning.tune(s, (), **kw)
 
 
+def test_evaluator_study_is_a_montecarlo_study_of_its_draws():
+    s = jm.scenarios.wing_rock(mu=85.0)
+    ev = jm.tuning.Evaluator(s, ("gamma",), t_final=2.0, n=4,
+                             samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)})  # fmt: skip
+    a, b = ev.study(s), ev.study({"gamma": 3000.0})
+    ref = jm.montecarlo.run(s, {"delta_gain": ev.draws["delta_gain"]}, 2.0, progress=False)
+    for k in jm.montecarlo.METRICS:
+        np.testing.assert_allclose(a.metrics[k], ref.metrics[k], rtol=1e-12, err_msg=k)
+    np.testing.assert_allclose(a.metrics["cost"], ev(s)["per_run_cost"], rtol=1e-12)
+    c = jm.montecarlo.compare({"thesis": a, "gamma 3000": b})  # paired: the same runs
+    assert "gamma 3000" in str(c) and b.settings["values"] == {"gamma": 3000.0}
+    with pytest.raises(ValueError, match="not run on the same samples"):
+        jm.montecarlo.compare({"thesis": a, "montecarlo": ref})  # (its own seed's keys)
+
+
 def test_evaluation_errors_before_tracing():
     s = jm.scenarios.wing_rock(mu=85.0)
     kw = dict(t_final=2.0, n=2, samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)})

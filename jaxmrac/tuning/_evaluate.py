@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import _validate
 from ..montecarlo._samplers import Sampler, grid
+from ..montecarlo._study import METRICS, Study, _hash_arrays, _metrics_of, _typed
 from ..sim.system import ClosedLoop
 from . import _constraints as C
 from ._costs import Cost
@@ -160,6 +161,31 @@ class Evaluator:
     def __call__(self, arm) -> dict:
         """The report of `arm` on the evaluator's runs (see the class)."""
         return _report(self._prob, self._z(arm), self._batch, self.n)
+
+    def study(self, arm) -> Study:
+        """`arm`'s runs as a `jaxmrac.montecarlo.Study`: the draws as its samples; the built-in
+        metrics (`jaxmrac.montecarlo.METRICS`), the cost's streaming metrics and each run's
+        ``cost``; settings that say which runs these are (the seed, keys, horizon), so that
+        `jaxmrac.montecarlo.compare` pairs the studies of two arms run by one evaluator, and
+        `Study.summary` and `jaxmrac.plotting` (``cdf``, ``scatter`` over a drawn name) take
+        them as they take a study of `jaxmrac.montecarlo.run`."""
+        prob = self._prob
+        z = self._z(arm)
+        runner = prob.forward_runner(self.n, prob.runner_layout)
+        res, terms, values = prob._run(runner, z, self._batch, self.n)
+        names = METRICS + tuple(k for k in prob.metrics if k not in METRICS)
+        metrics = _metrics_of(res.metrics, names)
+        metrics["cost"] = np.asarray(prob.cost.per_run(terms), dtype=float)
+        keys = None
+        if self.keys is not None:  # (as montecarlo.run's specification: a hash of the keys)
+            keys = _hash_arrays([jax.random.key_data(self.keys) if _typed(self.keys)
+                                 else self.keys])  # fmt: skip
+        settings = {
+            "n": self.n, "seed": self.seed, "keys": keys, "t_final": prob.t_final,
+            "names": list(self.draws), "held_out": self.held_out,
+            "values": {k: np.asarray(v).tolist() for k, v in values.items()},
+        }  # fmt: skip
+        return Study(dict(self.draws), metrics, settings)
 
     def cost(self, arm) -> float:
         """The batch cost of `arm` on the evaluator's runs (the report's ``cost``). The first
