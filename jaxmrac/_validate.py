@@ -69,7 +69,11 @@ SHOW_BAD = 5
 
 
 def number(name: str, x, range_: str = "positive", *, finite: bool = True, what: str = ""):
-    """`x` as a Python float, checked as by `check` (and required to be a concrete scalar)."""
+    """`x` as a Python float, checked as by `check` (and required to be a concrete scalar; a
+    string or a bool is not a number here, though `float()` would take it)."""
+    if isinstance(x, (str, bytes, bool, np.bool_)):
+        extra = f" ({what})" if what else ""
+        raise ValueError(f"{name} must be a real number{extra}, got {x!r}")
     try:
         v = float(x)
     except (TypeError, ValueError):

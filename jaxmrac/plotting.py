@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _validate
+
 #: the default axis label of each built-in metric of `jaxmrac.sim.Metrics`, with its unit
 METRIC_LABELS = {
     "ise": "ISE ∫|y_r − y_m|² dt (y_r unit² s)",
@@ -66,6 +68,12 @@ def save(ax_or_fig, path, dpi: int = 150) -> Path:
     if path.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise ValueError(f"path must end in .png, .pdf or .svg, got {path.name!r}")
     fig = getattr(ax_or_fig, "figure", ax_or_fig)
+    if not callable(getattr(fig, "savefig", None)):
+        raise ValueError(
+            f"ax_or_fig must be a matplotlib Axes or Figure (what the plots return), got "
+            f"{type(ax_or_fig).__name__}"
+        )
+    dpi = _validate.number("dpi", dpi, what="dots per inch")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path
@@ -79,14 +87,33 @@ def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", l
     `pcolormesh`; on scattered samples (`x`, `y`, `value` of one length) a scatter. With
     `status` (`Status` codes of the same shape), stopped runs are drawn as crosses coloured by
     cause instead of by their (truncated) value; ``value=None`` colours every run by status.
+    Runs of status -1 (not run yet: a partial store) are left out.
     """
-    ax = _axes(ax)
     x, y = np.asarray(x, float), np.asarray(y, float)
-    names = _status_names()
+    if x.ndim != 1 or y.ndim != 1:
+        raise ValueError(f"x and y must be 1-D, got shapes {x.shape} and {y.shape}")
+    if value is None and status is None:
+        raise ValueError("give value= (what to colour by), status= (Status codes), or both")
     gridded = value is not None and np.ndim(value) == 2
+    want = (x.size, y.size) if gridded else (x.size,)
+    if not gridded and y.size != x.size:
+        raise ValueError(f"x and y of scattered samples must have one length, got "
+                         f"{x.size} and {y.size} (or give value of shape (len(x), len(y)))")  # fmt: skip
+    for arg, a in (("value", value), ("status", status)):
+        if a is not None and np.shape(a) != want:
+            raise ValueError(
+                f"{arg} must have shape {want} ({'the grid of x by y' if gridded else 'one per run'}), "
+                f"got {np.shape(a)}"
+            )
+    if status is not None:
+        status = np.asarray(status)
+        if not np.issubdtype(status.dtype, np.integer):
+            raise ValueError(f"status must hold integer Status codes, got dtype {status.dtype}")
+    ax = _axes(ax)
+    names = _status_names()
     if value is None:
-        st = np.asarray(status)
-        for code in np.unique(st):
+        st = status
+        for code in np.unique(st[st >= 0]):
             sel = st == code
             ax.scatter(x[sel], y[sel], s=14, color=STATUS_COLORS[code % len(STATUS_COLORS)],
                        label=names[code] if code < len(names) else str(code))  # fmt: skip
@@ -103,7 +130,7 @@ def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", l
             _stopped_crosses(ax, X.ravel(), Y.ravel(), st.ravel(), names)
     else:
         v = np.asarray(value, dtype=float)
-        ok = np.ones(v.shape, bool) if status is None else np.asarray(status) == 0
+        ok = np.ones(v.shape, bool) if status is None else status == 0
         sc = ax.scatter(x[ok], y[ok], c=v[ok], s=14, cmap=cmap, vmin=vmin, vmax=vmax)
         ax.figure.colorbar(sc, ax=ax, label=label)
         if status is not None:
@@ -118,12 +145,13 @@ def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", l
 
 
 def _stopped_crosses(ax, x, y, st, names):
-    for code in np.unique(st[st != 0]):
+    stopped = st > 0  # (-1: not run, left out)
+    for code in np.unique(st[stopped]):
         sel = st == code
         ax.scatter(x[sel], y[sel], marker="x", s=18, lw=1,
                    color=STATUS_COLORS[code % len(STATUS_COLORS)],
-                   label=f"stopped: {names[code]}")  # fmt: skip
-    if np.any(st != 0):
+                   label=f"stopped: {names[code] if code < len(names) else code}")  # fmt: skip
+    if np.any(stopped):
         ax.legend(fontsize=8, loc="best")
 
 
@@ -165,26 +193,61 @@ def _name_label(name, index):
 
 
 def _entry(study, name, index):
+    if not hasattr(study, "samples"):
+        raise ValueError(
+            f"study must be a jaxmrac.montecarlo.Study (what montecarlo.run returns), got "
+            f"{type(study).__name__}"
+        )
     if name not in study.samples:
         raise ValueError(f"{name!r} is not a sampled name of the study: {sorted(study.samples)}")
     v = np.asarray(study.samples[name])
-    if v.ndim > 1:
-        if index is None:
-            raise ValueError(f"{name!r} has entries {v.shape[1:]}: pass its index")
-        v = v.reshape(v.shape[0], -1)[:, index]
-    return v
+    if v.ndim == 1:
+        if index is not None:
+            raise ValueError(f"{name!r} is a scalar per run: it has no entries to index")
+        return v
+    flat = v.reshape(v.shape[0], -1)
+    if index is None:
+        raise ValueError(f"{name!r} has entries {v.shape[1:]}: pass its index")
+    if (
+        isinstance(index, (bool, np.bool_))
+        or not isinstance(index, (int, np.integer))
+        or not (0 <= index < flat.shape[1])
+    ):
+        raise ValueError(
+            f"the index of {name!r} must be an int in [0, {flat.shape[1]}), got {index!r}"
+        )
+    return flat[:, index]
 
 
-def _arms(arms):
-    return arms if isinstance(arms, dict) else {"study": arms}
+def _arms(arms, metric):
+    """``{name: Study}`` of `arms` (one `Study` or a dict of them), each holding `metric`."""
+    arms = arms if isinstance(arms, dict) else {"study": arms}
+    if not arms:
+        raise ValueError("arms must hold at least one study ({name: Study} or one Study)")
+    for name, s in arms.items():
+        _metric(s, metric, f"arms[{name!r}]")
+    return arms
+
+
+def _metric(study, metric, what="study"):
+    """`study.metrics[metric]` as floats, or an error naming what the study has."""
+    if not hasattr(study, "metrics") or not hasattr(study, "bounded"):
+        raise ValueError(
+            f"{what} must be a jaxmrac.montecarlo.Study (what montecarlo.run returns), got "
+            f"{type(study).__name__}"
+        )
+    if metric not in study.metrics:
+        raise ValueError(f"{metric!r} is not a metric of {what}: {sorted(study.metrics)}")
+    return np.asarray(study.metrics[metric], float)
 
 
 def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False, *, xlabel=None):
     """Empirical CDFs of `metric`, one per arm (``{name: Study}`` or one `Study`); stopped runs
     count as +inf, so each curve ends at its arm's bounded fraction. `xlabel` defaults to
     `metric_label`."""
+    arms = _arms(arms, metric)
     ax = _axes(ax)
-    for name, s in _arms(arms).items():
+    for name, s in arms.items():
         v = np.sort(np.asarray(s.metrics[metric], float)[s.bounded])
         n = int(np.sum(s.ran))
         k = n - v.size
@@ -203,8 +266,9 @@ def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False, *, xlabel=None)
 def histogram(arms, metric: str = "ise", bins=40, ax=None, *, xlabel=None):
     """Histograms of `metric` over each arm's bounded runs (the stopped ones are counted in the
     legend, not drawn). `xlabel` defaults to `metric_label`."""
+    arms = _arms(arms, metric)
     ax = _axes(ax)
-    for name, s in _arms(arms).items():
+    for name, s in arms.items():
         v = np.asarray(s.metrics[metric], float)[s.bounded]
         k = int(np.sum(s.ran)) - v.size
         ax.hist(v, bins=bins, alpha=0.6, label=f"{name} ({k} stopped, not shown)")
@@ -218,9 +282,9 @@ def scatter(study, x: str, metric: str = "ise", *, x_index=None, ax=None, xlabel
             ylabel=None):  # fmt: skip
     """`metric` against a sampled name; stopped runs as crosses in a strip above the bounded
     runs' range, coloured by cause. The labels default to the name and `metric_label`."""
-    ax = _axes(ax)
+    v = _metric(study, metric)
     xv = _entry(study, x, x_index)
-    v = np.asarray(study.metrics[metric], float)
+    ax = _axes(ax)
     ok, stopped = study.bounded, study.ran & ~study.bounded
     ax.scatter(xv[ok], v[ok], s=10, label="bounded")
     if np.any(stopped):  # in a strip just above the axes (x in data, y in axes coordinates)

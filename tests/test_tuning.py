@@ -6,6 +6,7 @@ import re
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from helpers import loop_copies
 
@@ -426,6 +427,42 @@ def test_tune_errors_before_tracing():
         jm.tuning.Cost(aggregate="median")
     with pytest.raises(ValueError, match="at least one"):
         jm.tuning.tune(s, (), **kw)
+    # each argument is named, before anything is traced
+    with pytest.raises(ValueError, match="tracking must be a real number"):
+        jm.tuning.Cost(tracking="1")
+    with pytest.raises(ValueError, match="noise_cutoff_hz must be a finite number > 0"):
+        jm.tuning.Cost(noise=1.0, noise_cutoff_hz=-1.0)
+    with pytest.raises(ValueError, match="below the Nyquist frequency 100 Hz"):
+        jm.tuning.tune(s, ("gamma",), cost=jm.tuning.Cost(noise=1.0, noise_cutoff_hz=150.0),
+                       **kw)  # fmt: skip
+    with pytest.raises(ValueError, match="the bounds of gamma must be a pair"):
+        jm.tuning.tune(s, ("gamma",), bounds={"gamma": (10.0,)}, **kw)
+    with pytest.raises(ValueError, match=r"reach below its range \(gamma >= 0\)"):
+        jm.tuning.tune(s, ("gamma",), bounds={"gamma": (-10.0, 2000.0)}, **kw)
+    with pytest.raises(ValueError, match="give bounds that contain it"):
+        jm.tuning.random_search(s, {"mu": (86.0, 200.0)}, t_final=2.0, budget=2, n=2)
+    with pytest.raises(ValueError, match="mu_bar must be a finite number > 0"):
+        jm.tuning.tune(s, ("mu",), mu_bar=-1.0, **kw)
+    with pytest.raises(ValueError, match="optimizer must be an optax transformation"):
+        jm.tuning.tune(s, ("gamma",), optimizer=optax.adam, **kw)
+    with pytest.raises(ValueError, match="callback must be a function"):
+        jm.tuning.tune(s, ("gamma",), callback=3, **kw)
+    with pytest.raises(ValueError, match="params must be a name"):
+        jm.tuning.tune(s, None, **kw)
+    with pytest.raises(ValueError, match="constraints must be a dict"):
+        jm.tuning.tune(s, ("gamma",), constraints=[C.Log()], **kw)
+    with pytest.raises(ValueError, match="Affine needs a nonzero scale"):
+        jm.tuning.tune(s, ("gamma",), constraints={"gamma": C.Affine(0.0, 0.0)}, **kw)
+    with pytest.raises(ValueError, match="Log scale must be a number"):
+        jm.tuning.tune(s, ("gamma",), constraints={"gamma": C.Log("1")}, **kw)
+    with pytest.raises(ValueError, match="Interval lo must be a real number"):
+        C.Interval("a", 2.0)
+    with pytest.raises(ValueError, match=r"alpha must be in \[0, 1\)"):
+        jm.tuning.cvar(jnp.arange(4.0), 2.0)
+    with pytest.raises(ValueError, match="cvar of no values"):
+        jm.tuning.cvar(jnp.zeros(0), 0.5)
+    with pytest.raises(ValueError, match="format_report takes"):
+        jm.tuning.format_report({"cost": 1.0, "stopped_ci": (0, 1)})
 
 
 def test_evaluator_study_is_a_montecarlo_study_of_its_draws():
@@ -519,6 +556,17 @@ def test_a_step_out_of_the_design_space_stops_at_the_point_before():
     assert list(res.history["finite"]) == [True, False]
     np.testing.assert_allclose(res.values["L"], np.asarray(s.parameters()["L"]))  # the start
     assert np.isfinite(float(res.values["mu"]))
+    # an optimiser whose step is NaN: the gains it gives are not finite, which no cost can
+    # price (a NaN gamma would otherwise run as "every run stopped"): the same stop
+    nan = optax.GradientTransformation(
+        lambda p: optax.EmptyState(),
+        lambda g, s, p=None: (jax.tree_util.tree_map(lambda x: jnp.full_like(x, jnp.nan), g), s),
+    )
+    for keep in ("best", "last"):
+        with pytest.warns(RuntimeWarning, match="made the values not finite"):
+            res = jm.tuning.tune(s, ("gamma",), t_final=1.0, n=2, steps=3, validation=0,
+                                 progress=False, optimizer=nan, keep=keep)  # fmt: skip
+        assert res.settings["stopped_at"] == 1 and float(res.values["gamma"]) == 1000.0
 
 
 def test_streaming_cost_metrics_match_the_histories():

@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _validate
+
 
 class Constraint(eqx.Module):
     """A map from an unconstrained $z$ to a parameter value (module docstring)."""
@@ -65,7 +67,9 @@ class Interval(Constraint):
     hi: float
 
     def __check_init__(self):
-        if not (np.isfinite(self.lo) and np.isfinite(self.hi) and self.lo < self.hi):
+        lo = _validate.number("Interval lo", self.lo, "real", what="the lower bound")
+        hi = _validate.number("Interval hi", self.hi, "real", what="the upper bound")
+        if not lo < hi:
             raise ValueError(f"Interval needs finite lo < hi, got ({self.lo}, {self.hi})")
 
     def _ends(self):
@@ -94,6 +98,7 @@ class BelowMuBar(Constraint):
     fraction: float = 0.999
 
     def __check_init__(self):
+        _validate.number("BelowMuBar fraction", self.fraction, "positive")
         if not 0 < self.fraction <= 1:
             raise ValueError(f"fraction must be in (0, 1], got {self.fraction}")
 
@@ -150,15 +155,31 @@ def default(name: str, spec, x0: np.ndarray) -> Constraint:
 def resolve(c: Constraint, x0: np.ndarray) -> Constraint:
     """`c` with its scale (or offset) filled in from the starting value where None."""
     x0 = np.asarray(x0, dtype=float)
+    name = type(c).__name__
     if isinstance(c, (Log, Softplus)):
         c = type(c)(scale=x0) if c.scale is None else c
-        if not np.all(np.asarray(c.scale) > 0):
-            raise ValueError(
-                f"{type(c).__name__} needs a positive scale (the start), got {c.scale}"
-            )
+        scale = _array(f"{name} scale", c.scale)
+        if not np.all(scale > 0):
+            raise ValueError(f"{name} needs a positive scale (the start), got {c.scale}")
         return c
     if isinstance(c, Affine):
         off = x0 if c.offset is None else c.offset
         sc = _scale(x0) if c.scale is None else c.scale
+        _array("Affine offset", off)
+        if not np.all(_array("Affine scale", sc) != 0):
+            raise ValueError(f"Affine needs a nonzero scale (x = offset + scale z), got {sc}")
         return Affine(offset=off, scale=sc)
     return c
+
+
+def _array(name: str, x) -> np.ndarray:
+    """`x` as a finite float array, or an error naming `name`."""
+    if isinstance(x, (str, bytes, bool, np.bool_)):
+        raise ValueError(f"{name} must be a number or an array of numbers, got {x!r}")
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or an array of numbers, got {x!r}") from None
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {x!r}")
+    return a

@@ -53,7 +53,12 @@ def cvar(x, alpha: float):
     max). The ceiling rounds the tail up to whole runs: with n = 32 and α = 0.9 it is the mean
     of the worst 4 runs (12.5 %), where the fractional weights of Rockafellar and Uryasev would
     take 3.2."""
-    x = jnp.ravel(x)
+    alpha = _validate.number("alpha", alpha, "nonnegative", what="the CVaR level")
+    if not alpha < 1:
+        raise ValueError(f"alpha must be in [0, 1), got {alpha}")
+    x = jnp.ravel(jnp.asarray(x))
+    if x.shape[0] == 0:
+        raise ValueError("cvar of no values: x must hold at least one")
     k = max(1, math.ceil((1.0 - alpha) * x.shape[0] - 1e-9))
     return jnp.mean(jax.lax.top_k(x, k)[0])
 
@@ -104,6 +109,12 @@ class Cost(eqx.Module):
         _validate.number("t0", self.t0, "nonnegative", what="the start of the window (s)")
         if self.aggregate not in AGGREGATES:
             raise ValueError(f"aggregate must be one of {AGGREGATES}, got {self.aggregate!r}")
+        _validate.number("alpha", self.alpha, "nonnegative", what="the CVaR level")
+        if not isinstance(self.noise_signal, str):
+            raise ValueError(
+                f"noise_signal must be a signal's name ('u_ad', 'u', ...), got {self.noise_signal!r}"
+            )
+        _validate.number("noise_cutoff_hz", self.noise_cutoff_hz, what="the noise term's cut-off")
         if not 0 <= self.alpha < 1:
             raise ValueError(f"alpha must be in [0, 1), got {self.alpha}")
         if self.barrier_level is not None:
@@ -140,6 +151,12 @@ class Cost(eqx.Module):
         """Errors before anything is traced: a window inside the horizon, a finite stop rate."""
         if not self.t0 < t_final:
             raise ValueError(f"Cost t0={self.t0} must be below the horizon t_final={t_final}")
+        nyquist = 0.5 / float(system.dt)
+        if self.noise > 0 and not self.noise_cutoff_hz < nyquist:
+            raise ValueError(
+                f"Cost noise_cutoff_hz={self.noise_cutoff_hz} must be below the Nyquist "
+                f"frequency {nyquist:g} Hz of the loop's dt={system.dt}"
+            )
         if self.stop_rate is None and not np.all(np.isfinite(np.asarray(system.error_bound))):
             raise ValueError(
                 "the system has no finite error_bound, so a stopped run's remaining window has "

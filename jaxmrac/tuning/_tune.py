@@ -208,6 +208,15 @@ def tune(
         raise ValueError(f"keep must be one of {KEEP}, got {keep!r}")
     if isinstance(params, (tuple, list)) and not params:
         raise ValueError("params must name at least one parameter to tune")
+    if optimizer is not None and not (
+        callable(getattr(optimizer, "init", None)) and callable(getattr(optimizer, "update", None))
+    ):
+        raise ValueError(
+            f"optimizer must be an optax transformation (e.g. optax.adam(0.05), called), got "
+            f"{optimizer!r}"
+        )
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback must be a function (step, values, cost), got {callback!r}")
     prob = _Problem(system, params, t_final, samples, n, seed, cost, constraints, bounds,
                     mu_bar, Q0, block, layout, devices, mode)  # fmt: skip
     steps = _validate.integer("steps", steps, 0)
@@ -250,8 +259,9 @@ def tune(
             vsteps.append(i)
             vcost.append(float(val_loss(z, val)))
         new, state, value, aux, gnorm = step(z, state, train)
-        finite = bool(np.isfinite(float(value)) and np.isfinite(float(gnorm)))
         values = {k: np.asarray(v) for k, v in aux["values"].items()}
+        finite_values = all(np.all(np.isfinite(v)) for v in values.values())
+        finite = bool(np.isfinite(float(value)) and np.isfinite(float(gnorm)) and finite_values)
         hist["cost"].append(float(value))
         hist["grad_norm"].append(float(gnorm))
         hist["finite"].append(finite)
@@ -273,9 +283,15 @@ def tune(
             # point with a finite cost and gradient (e.g. a tuned observer gain that made
             # A - LC unstable, where mu_bar does not exist)
             stopped_at, z = i, z_good
+            why = (
+                "the cost or its gradient is not finite at the current values"
+                if finite_values
+                else "the optimiser's last update made the values not finite (a NaN or "
+                "infinite step size?):"
+            )
             warnings.warn(
-                f"tune stopped at step {i}: the cost or its gradient is not finite at the "
-                f"current values {_values_text(values)}; the result is the point before",
+                f"tune stopped at step {i}: {why} {_values_text(values)}; the result is the "
+                "point before",
                 RuntimeWarning,
                 stacklevel=2,
             )
@@ -291,7 +307,10 @@ def tune(
         # the last update was not evaluated: if it left the set where the cost exists,
         # report the point before it
         last = float(prob.forward_loss(prob.n)(z, train))
-        if not np.isfinite(last):
+        at = prob.values_of(z)
+        if not np.isfinite(last) or not all(
+            np.all(np.isfinite(np.asarray(v))) for v in at.values()
+        ):
             stopped_at, z, last_step = steps, z_good, steps - 1
         elif last < best[0]:
             best = (last, steps, z)
@@ -363,6 +382,10 @@ class _Problem:
         start inside a constraint is needed, and tuning's warnings do not apply.)"""
         if not isinstance(system, ClosedLoop):
             raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
+        if not isinstance(params, (str, Design, tuple, list)):
+            raise ValueError(
+                f"params must be a name, a jm.tuning.Design, or a tuple of them, got {params!r}"
+            )
         params = (params,) if isinstance(params, (str, Design)) else tuple(params)
         specs = system.parameter_specs()
         self.designs = {p.name: p for p in params if isinstance(p, Design)}
@@ -415,11 +438,19 @@ class _Problem:
         for k, d in self.designs.items():
             specs[k], x0[k] = d, np.asarray(d.value, dtype=float)
         self.constraints = {}
+        for arg, given in (("constraints", constraints), ("bounds", bounds)):
+            if given is not None and not isinstance(given, dict):
+                raise ValueError(f"{arg} must be a dict {{name: ...}}, got {given!r}")
         constraints = {_name(k): c for k, c in dict(constraints or {}).items()}
-        for k, (lo, hi) in {_name(k): b for k, b in dict(bounds or {}).items()}.items():
+        for k, b in {_name(k): b for k, b in dict(bounds or {}).items()}.items():
             if k in constraints:
                 raise ValueError(f"{k} has both a constraint and bounds: give one")
-            constraints[k] = C.Interval(float(lo), float(hi))
+            if not isinstance(b, (tuple, list)) or len(b) != 2:
+                raise ValueError(f"the bounds of {k} must be a pair (lo, hi), got {b!r}")
+            constraints[k] = C.Interval(
+                _validate.number(f"the lower bound of {k}", b[0], "real"),
+                _validate.number(f"the upper bound of {k}", b[1], "real"),
+            )
         for k in constraints:
             if k not in self.names:
                 raise ValueError(f"constraint for {k!r}, which is not tuned (params={self.names})")
@@ -427,6 +458,12 @@ class _Problem:
             c = constraints.get(k) or C.default(k, specs[k], x0[k])
             if not isinstance(c, C.Constraint):
                 raise ValueError(f"constraints[{k!r}] must be a jaxmrac.tuning constraint")
+            rng = getattr(specs[k], "range", "real")
+            if isinstance(c, C.Interval) and rng in ("positive", "nonnegative") and c.lo < 0:
+                raise ValueError(
+                    f"the bounds of {k} ({c.lo:g}, {c.hi:g}) reach below its range ({k} >= 0): "
+                    "give a lower bound of at least 0"
+                )
             self.constraints[k] = C.resolve(c, x0[k])
         self.Q0 = Q0
         self.mu_bar = None
@@ -437,17 +474,28 @@ class _Problem:
             if self.observer_tuned:  # the value every step computes, at the starting L
                 self.mu_bar = float(mu_bar_of(system, Q0, L=jnp.asarray(system.observer.L)))
             else:
-                self.mu_bar = float(mu_bar) if mu_bar is not None else mu_bar_of(system, Q0)
+                self.mu_bar = (
+                    _validate.number("mu_bar", mu_bar, what="the limit of (2.24)")
+                    if mu_bar is not None else mu_bar_of(system, Q0)
+                )  # fmt: skip
         if self.observer_tuned and "mu" in specs and "mu" not in self.names and not evaluation:
             warnings.warn("the observer gain L is tuned (or set by a design) but mu is not: "
                           "nothing keeps mu below the mu_bar of the tuned observer (Theorem "
                           "2.3.1); tune mu too", RuntimeWarning, stacklevel=3)  # fmt: skip
-        self.z0 = {
-            k: jnp.asarray(
-                self.constraints[k].start(np.asarray(x0[k], float), self.mu_bar)
-            )  # fmt: skip
-            for k in self.names
-        }
+        self.z0 = {}
+        for k in self.names:
+            try:
+                self.z0[k] = jnp.asarray(
+                    self.constraints[k].start(np.asarray(x0[k], float), self.mu_bar)
+                )
+            except ValueError as err:
+                if not isinstance(self.constraints[k], C.Interval):
+                    raise
+                raise ValueError(
+                    f"{k}: {err}. The search starts from the system's own value (and reports "
+                    f"it as 'initial'): give bounds that contain it, or start elsewhere with "
+                    f"system.replace({k}=...)"
+                ) from None
         for k, v in self.z0.items():
             if not evaluation and not np.all(np.isfinite(np.asarray(v))):
                 raise ValueError(
@@ -637,6 +685,8 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
     r"""μ̄ (Lemma 2.2.1) of the system's design: $A_e = A - LC$ of its observer, $B$, and
     $C_e = M C$ with the output map $M$ of its error signal; $Q_0$ default the identity.
     With `L` given (a traced value) it is `jaxmrac.design.mu_bar_jax`, differentiable."""
+    if not isinstance(system, ClosedLoop):
+        raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
     obs = system.observer
     err = getattr(system.adaptive, "error", None)
     err = getattr(err, "error", err)  # (a FilteredError (3.2): the output error it filters)
@@ -648,7 +698,7 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
         )
     n_x = obs.A.shape[0]
     Q0 = jnp.eye(n_x) if Q0 is None else jnp.asarray(Q0, dtype=float)
-    Lm = obs.L if L is None else L
+    Lm = obs.L if L is None else jnp.asarray(L)
     try:
         Ae, Ce = obs.A - Lm @ obs.C, M @ obs.C
     except (TypeError, ValueError) as e:
@@ -706,6 +756,12 @@ def _report(prob: _Problem, z, batch, n: int | None = None) -> dict:
 
 def format_report(report: dict) -> str:
     """``{label: report}`` as one line per label: cost, runs stopped, mean ISE, rate RMS."""
+    if not isinstance(report, dict) or "stopped_ci" in report:
+        raise ValueError(
+            "format_report takes {label: report} (TuneResult.report, or what "
+            "jm.tuning.evaluate returns); for one report, format_report({'arm': report})"
+        )
+    report = {str(k): v for k, v in report.items()}
     lines = []
     width = max([8] + [len(str(a)) for a in report])
     for arm, r in report.items():
@@ -749,6 +805,11 @@ def plot_history(history: dict, path=None, kept: int | None = None):
                          xytext=(2, -10), textcoords="offset points")  # fmt: skip
     axes[-1].set_xlabel("optimiser step")
     if path is not None:
+        from pathlib import Path
+
+        if not isinstance(path, (str, Path)):
+            raise ValueError(f"path must be a file name (str or Path), got {path!r}")
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=150)
     return fig
 
