@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -46,7 +47,7 @@ def add_parser(sub):
     return t
 
 
-def run(args, sampler, check_out) -> int:
+def run(args, check_out) -> int:
     problem = check_out(args.out)
     if problem:
         print(f"jaxmrac tune: {problem}", file=sys.stderr)
@@ -61,7 +62,7 @@ def run(args, sampler, check_out) -> int:
     import optax
 
     from . import configure_cpu, scenarios, tuning
-    from .cli import pairs
+    from .cli import pairs, samples_of
 
     try:
         configure_cpu()  # one XLA device per core (a fresh `jaxmrac` process)
@@ -72,7 +73,9 @@ def run(args, sampler, check_out) -> int:
             raise ValueError(f"--steps must be at least 1, got {args.steps}")
         kwargs = pairs(args.set)
         cost = tuning.Cost(**pairs(args.cost, "--cost"))
-        samples = dict(sampler(s) for s in args.sample)
+        samples = samples_of(args.sample)
+        if not (math.isfinite(args.lr) and args.lr > 0):
+            raise ValueError(f"--lr must be a finite number > 0, got {args.lr}")
         names = tuple(k.strip() for k in args.params.split(",") if k.strip())
         system = getattr(scenarios, args.scenario)(**kwargs)
         if args.scenario == "wing_rock" and "kappa" in names:  # the design's observer speed

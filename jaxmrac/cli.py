@@ -153,6 +153,17 @@ def _sampler(spec: str):
     return name, getattr(mc, dist)(*values)
 
 
+def samples_of(specs) -> dict:
+    """The ``--sample`` options as ``{name: sampler}``; a name given twice is an error."""
+    out = {}
+    for spec in specs:
+        name, s = _sampler(spec)
+        if name in out:
+            raise ValueError(f"--sample {name} is given twice; give each name once")
+        out[name] = s
+    return out
+
+
 def _montecarlo(args) -> int:
     import jax
 
@@ -167,7 +178,7 @@ def _montecarlo(args) -> int:
         kwargs = pairs(args.set)
         if not args.sample:
             raise ValueError("give at least one --sample NAME=DIST(...)")
-        samples = dict(_sampler(s) for s in args.sample)
+        samples = samples_of(args.sample)
         if args.store is not None and Path(args.store).is_file():
             raise ValueError(f"--store {args.store} is a file; give a folder")
         system = getattr(scenarios, args.scenario)(**kwargs)
@@ -210,7 +221,7 @@ def main(argv=None) -> int:
     if args.command == "tune":
         from . import _cli_tune
 
-        return _cli_tune.run(args, _sampler, _check_out)
+        return _cli_tune.run(args, _check_out)
     if args.command == "mubar":
         from . import _cli_mubar
 

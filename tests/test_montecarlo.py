@@ -155,6 +155,12 @@ def test_store_resumes_refuses_another_study_and_reads_back(wr, tmp_path):
     (tmp_path / "other" / "notes.txt").write_text("x")
     with pytest.raises(ValueError, match="holds something else"):
         mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "other", progress=False)
+    # a damaged store is named as such (not a JSON or zarr traceback)
+    (path / "jaxmrac_study.json").write_text("{not json")
+    for f in (lambda: mc.open_study(path),
+              lambda: mc.run(wr, SAMPLES, T, n=40, chunk_size=16, store=path, progress=False)):  # fmt: skip
+        with pytest.raises(ValueError, match="is damaged"):
+            f()
 
 
 KILLED = textwrap.dedent(
@@ -235,6 +241,26 @@ def test_bad_input_is_a_clear_error_before_anything_runs(wr):
         mc.loguniform(0.0, 1.0)
     with pytest.raises(ValueError, match="full factorial of 3 runs"):
         mc.run(wr, {"mu": mc.grid([60.0, 70.0, 80.0])}, T, n=4, progress=False)
+    # each argument named (numbers that are strings or bools are refused, as NumPy would
+    # read them), before any store exists or anything runs
+    with pytest.raises(ValueError, match="uniform low must be a number"):
+        mc.uniform("0.5", 1.5)
+    with pytest.raises(ValueError, match="must hold numbers, not booleans"):
+        mc.grid([True, False])
+    with pytest.raises(ValueError, match="a sampler class: call it"):
+        mc.run(wr, {"gamma": mc.uniform}, T, n=2, progress=False)
+    with pytest.raises(ValueError, match="below 2\\*\\*63"):
+        mc.run(wr, SAMPLES, T, n=2, seed=2**64, progress=False)
+    with pytest.raises(ValueError, match="executor must be a Dask distributed.Client"):
+        mc.run(wr, SAMPLES, T, n=2, executor="local", store="unused", progress=False)
+    with pytest.raises(ValueError, match="on_chunk must be a function"):
+        mc.run(wr, SAMPLES, T, n=2, on_chunk=3, progress=False)
+    with pytest.raises(ValueError, match="store must be a folder path"):
+        mc.run(wr, SAMPLES, T, n=2, store=123, progress=False)
+    with pytest.raises(ValueError, match="wilson needs 0 <= k <= n"):
+        mc.wilson(5, 4)
+    with pytest.raises(ValueError, match="compare needs a dict"):
+        mc.compare([1, 2])
 
 
 def test_run_under_jax_distributed_is_refused_with_the_way_out(wr, monkeypatch):
@@ -278,6 +304,31 @@ def test_plots_mark_the_stopped_runs_and_save_every_format(wr, tmp_path):
         plotting.save(ax, tmp_path / "h.jpg")
     with pytest.raises(ValueError, match="not a sampled name"):
         plotting.study_map(study, "mu", "gamma")
+    with pytest.raises(ValueError, match=r"'bogus' is not a metric of arms\['a'\]"):
+        plotting.cdf({"a": study}, "bogus")
+    with pytest.raises(ValueError, match="must be a jaxmrac.montecarlo.Study"):
+        plotting.histogram([study])
+    with pytest.raises(ValueError, match="must be a matplotlib Axes or Figure"):
+        plotting.save(None, tmp_path / "h.png")
+    with pytest.raises(ValueError, match="is a scalar per run"):
+        plotting.scatter(study, "d0", "ise", x_index=5)
+
+
+def test_robustness_map_leaves_runs_not_run_out_and_checks_its_shapes():
+    from jaxmrac import plotting
+
+    x, y = np.arange(4.0), np.arange(4.0)
+    ax = plotting.robustness_map(x, y, None, status=[0, -1, 1, 0])  # -1: not run yet
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["ok", "error_bound"]
+    ax = plotting.robustness_map(x, y, np.ones(4), status=[0, -1, 1, 0])
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["stopped: error_bound"]
+    with pytest.raises(ValueError, match=r"status must have shape \(4,\)"):
+        plotting.robustness_map(x, y, np.ones(4), status=[0, 1])
+    with pytest.raises(ValueError, match="give value="):
+        plotting.robustness_map(x, y, None)
+    with pytest.raises(ValueError, match=r"value must have shape \(4, 3\)"):
+        plotting.robustness_map(x, np.arange(3.0), np.ones((3, 4)))
 
 
 def test_paired_comparison_needs_the_same_samples(wr):

@@ -46,6 +46,26 @@ class Sampler:
         return d
 
 
+def _numbers(sampler) -> None:
+    """Every field of `sampler` a finite number or array of numbers (not a string or a bool,
+    which NumPy would read as one), or an error naming it."""
+    for f in dataclasses.fields(sampler):
+        x = getattr(sampler, f.name)
+        what = f"{type(sampler).__name__} {f.name}"
+        a = None
+        if not isinstance(x, (str, bytes, bool, np.bool_)):
+            try:
+                a = np.asarray(x, dtype=float)
+            except (TypeError, ValueError):
+                pass
+        if a is None or (a.dtype == object):
+            raise ValueError(f"{what} must be a number or an array of numbers, got {x!r}")
+        if np.asarray(x).dtype == bool:
+            raise ValueError(f"{what} must hold numbers, not booleans, got {x!r}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{what} must be finite, got {x!r}")
+
+
 def _b(x, shape, name):
     a = np.asarray(x, dtype=float)
     try:
@@ -64,6 +84,7 @@ class uniform(Sampler):
     high: object
 
     def __post_init__(self):
+        _numbers(self)
         _ordered(self.low, self.high)
 
     def draw(self, n, shape, rng):
@@ -79,6 +100,7 @@ class loguniform(Sampler):
     high: object
 
     def __post_init__(self):
+        _numbers(self)
         _validate.check("low", np.asarray(self.low, dtype=float), what="loguniform needs low > 0")
         _ordered(self.low, self.high)
 
@@ -95,6 +117,7 @@ class normal(Sampler):
     std: object
 
     def __post_init__(self):
+        _numbers(self)
         _validate.check("std", np.asarray(self.std, dtype=float), "nonnegative")
 
     def draw(self, n, shape, rng):
@@ -113,6 +136,7 @@ class truncnormal(Sampler):
     high: object
 
     def __post_init__(self):
+        _numbers(self)
         _validate.check("std", np.asarray(self.std, dtype=float))
         _ordered(self.low, self.high, strict=True)
 
@@ -134,6 +158,7 @@ class _Box(Sampler):
     high: object
 
     def __post_init__(self):
+        _numbers(self)
         _ordered(self.low, self.high)
 
     def unit(self, n, d, rng) -> np.ndarray:
@@ -182,8 +207,17 @@ class grid(Sampler):
     values: object
 
     def __post_init__(self):
-        if np.asarray(self.values).shape[:1] in ((), (0,)):
+        if isinstance(self.values, (str, bytes)) or np.asarray(self.values, dtype=object).shape[
+            :1
+        ] in ((), (0,)):
             raise ValueError("grid needs a non-empty sequence of values")
+        try:
+            np.asarray(self.values, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"grid values must be numbers, or arrays of one shape, got {self.values!r}"
+            ) from None
+        _numbers(self)
 
     def points(self, shape) -> np.ndarray:
         v = np.asarray(self.values, dtype=float)
@@ -222,7 +256,12 @@ def _ordered(low, high, strict=False):
     lo, hi = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise ValueError(f"low and high must be finite, got {lo.tolist()}, {hi.tolist()}")
-    a, b = np.broadcast_arrays(lo, hi)
+    try:
+        a, b = np.broadcast_arrays(lo, hi)
+    except ValueError:
+        raise ValueError(
+            f"low and high must have one shape (or broadcast), got {lo.shape} and {hi.shape}"
+        ) from None
     if np.any(a > b) or (strict and np.any(a >= b)):
         word = "be below" if strict else "not exceed"
         raise ValueError(f"low must {word} high, got low={lo.tolist()}, high={hi.tolist()}")

@@ -86,13 +86,36 @@ def mark_done(path, c: int) -> None:
     os.replace(tmp, d / str(int(c)))
 
 
+def _path(store) -> Path:
+    """`store` as a folder path (``~`` expanded), or an error."""
+    if isinstance(store, bytes) or not isinstance(store, (str, os.PathLike)):
+        raise ValueError(f"store must be a folder path (str or os.PathLike), got {store!r}")
+    return Path(store).expanduser()
+
+
+def _spec_of(path: Path) -> dict:
+    """The specification a store holds, or an error saying the store is damaged."""
+    try:
+        spec = json.loads((path / SPEC).read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(
+            f"store={str(path)!r} is damaged: its {SPEC} cannot be read ({e}); give a new folder"
+        ) from None
+    if not isinstance(spec, dict) or not (path / ZARR).is_dir():
+        raise ValueError(
+            f"store={str(path)!r} is damaged: its {SPEC} or its {ZARR} is not what jaxmrac "
+            "wrote; give a new folder"
+        )
+    return spec
+
+
 def open_store(store, spec: dict, values: dict, names) -> Store:
     """Create the store for study `spec`, or open it to resume; refuse another study's."""
-    path = Path(store)
+    path = _path(store)
     if path.exists() and not path.is_dir():
         raise ValueError(f"store={str(path)!r} is a file; give a folder (new or of this study)")
     if (path / SPEC).exists():
-        theirs = json.loads((path / SPEC).read_text())
+        theirs = _spec_of(path)
         mine = json.loads(json.dumps(spec, sort_keys=True))
         if "system_hash_version" not in theirs:  # (written before the version: same hash of a
             mine.pop("system_hash_version", None)  # ClosedLoop, an older one of a make)
@@ -154,12 +177,18 @@ def open_study(store):
 
     from ._study import Study
 
-    path = Path(store)
+    path = _path(store)
     if not (path / SPEC).exists():
         raise ValueError(f"store={str(path)!r} holds no jaxmrac study ({SPEC} missing)")
-    spec = json.loads((path / SPEC).read_text())
-    with xr.open_zarr(path / ZARR, consolidated=False) as ds:
-        samples = {k: np.asarray(ds[k].values) for k in spec["names"]}
-        metrics = {k: np.asarray(ds[k].values) for k in spec["metrics"]}
+    spec = _spec_of(path)
+    try:
+        with xr.open_zarr(path / ZARR, consolidated=False) as ds:
+            samples = {k: np.asarray(ds[k].values) for k in spec["names"]}
+            metrics = {k: np.asarray(ds[k].values) for k in spec["metrics"]}
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(
+            f"store={str(path)!r} is damaged: its arrays cannot be read ({type(e).__name__}: "
+            f"{e}); give a new folder"
+        ) from None
     metrics["status"] = metrics["status"].astype(np.int32)
     return Study(samples, metrics, spec)

@@ -131,11 +131,19 @@ class Study:
         each metric over the **bounded** runs only (a stopped run's metrics are truncated at
         its stop and never enter them), and the `worst` bounded runs by metric `by` with their
         sample values. Returns a `Summary` (printable)."""
-        return Summary.of(self, quantiles, worst, by)
+        if isinstance(quantiles, (str, bytes)) or not np.iterable(quantiles):
+            raise ValueError(f"quantiles must be a sequence of levels in [0, 1], got {quantiles!r}")
+        qs = [_validate.number("quantiles", q, "nonnegative", what="a level") for q in quantiles]
+        if any(q > 1 for q in qs):
+            raise ValueError(f"quantiles must be levels in [0, 1], got {list(quantiles)}")
+        worst = _validate.integer("worst", worst, 0)
+        return Summary.of(self, tuple(quantiles), worst, by)
 
 
 def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     """The Wilson score interval of a binomial proportion k/n (95 % by default)."""
+    if not 0 <= k <= n:
+        raise ValueError(f"wilson needs 0 <= k <= n (k of n runs), got k={k}, n={n}")
     if n == 0:
         return (float("nan"), float("nan"))
     p = k / n
@@ -216,8 +224,7 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
     values each (with grids, `n` must be None or the factorial's size)."""
     if not isinstance(samples, dict) or not samples:
         raise ValueError("samples must be a non-empty dict {parameter name: values or sampler}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a nonnegative integer, got {seed!r}")
+    _check_seed(seed)
     shapes = _shapes(system, samples)
     grids = {k: s for k, s in samples.items() if isinstance(s, grid)}
     out = {}
@@ -226,7 +233,7 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
         size = math.prod(p.shape[0] for p in pts)
         if n is not None and n != size:
             raise ValueError(
-                f"n={n} but the grid names {list(grids)} make a full factorial of {size} runs; "
+                f"n={n!r} but the grid names {list(grids)} make a full factorial of {size} runs; "
                 "leave n=None"
             )
         n = size
@@ -235,14 +242,26 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
             out[k] = np.array(p[i], dtype=float)
     given = {k: v for k, v in samples.items() if not isinstance(v, Sampler)}
     for k, v in given.items():
-        a = np.asarray(v, dtype=float)
+        a = None
+        if not (isinstance(v, (str, bytes, bool, type)) or callable(v)):
+            try:
+                a = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                pass
+        if a is None or np.asarray(v).dtype == bool:
+            hint = " (a sampler class: call it, e.g. jm.montecarlo.uniform(0.8, 1.2))" if (
+                isinstance(v, type)
+            ) else ""  # fmt: skip
+            raise ValueError(
+                f"samples[{k!r}] must be a sampler or an array of per-run numbers, got {v!r}{hint}"
+            )
         if a.shape[1:] != shapes[k] or a.ndim != len(shapes[k]) + 1:
             raise ValueError(
                 f"samples[{k!r}] must have shape (n, *{shapes[k]}) (one value per run), got "
                 f"{a.shape}"
             )
         if n is not None and a.shape[0] != n:
-            raise ValueError(f"samples[{k!r}] has {a.shape[0]} runs, the study has n={n}")
+            raise ValueError(f"samples[{k!r}] has {a.shape[0]} runs, the study has n={n!r}")
         n = a.shape[0]
         out[k] = a
     if n is None:
@@ -292,8 +311,15 @@ def _check_ranges(system, values):
         _validate.check(f"samples[{k!r}]", v, p.range, finite=p.finite, what=p.doc)
 
 
+def _check_seed(seed) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+        raise ValueError(f"seed must be a nonnegative integer below 2**63, got {seed!r}")
+
+
 def run_keys(seed: int, n: int):
     """One key per run: run i gets `fold_in(key(seed), i)`."""
+    _check_seed(seed)
+    n = _validate.integer("n", n, 0)
     base = jax.random.key(int(seed))
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(n))
 
@@ -492,13 +518,24 @@ def run(
             "coordination between processes; run one study per process, or use the Dask "
             "engine (executor=distributed.Client(...), one worker per host)"
         )
+    if executor is not None and not callable(getattr(executor, "submit", None)):
+        raise ValueError(
+            f"executor must be a Dask distributed.Client (or None: this machine), got {executor!r}"
+        )
+    if on_chunk is not None and not callable(on_chunk):
+        raise ValueError(f"on_chunk must be a function on_chunk(index, lo, hi), got {on_chunk!r}")
     if executor is not None and store is None:
         raise ValueError(
             "executor= needs store= (a folder on a filesystem every worker can reach): the "
             "workers write their chunks there"
         )
     if keys is not None:
-        keys = jnp.asarray(keys)
+        try:
+            keys = jnp.asarray(keys)
+        except TypeError:
+            raise ValueError(
+                f"keys must be an array of PRNG keys (jax.random.split(key, n)), got {keys!r}"
+            ) from None
         if keys.shape[:1] != (n,):
             raise ValueError(f"keys must hold one key per run ({n}), got shape {keys.shape}")
     if isinstance(system_or_make, ClosedLoop):
@@ -650,8 +687,11 @@ def compare(arms: dict, metric: str = "ise") -> Comparison:
     """Compare arms (e.g. nominal, delay-line adaptive, a baseline) run on the **same**
     samples and keys (same names, values, seed): run i of every arm saw the same uncertainty
     and noise, so differences are paired. The first arm is the reference."""
-    if len(arms) < 2:
-        raise ValueError("compare needs at least two arms {name: Study}")
+    if not isinstance(arms, dict) or len(arms) < 2:
+        raise ValueError("compare needs a dict of at least two arms {name: Study}")
+    bad = [k for k, s in arms.items() if not isinstance(s, Study)]
+    if bad:
+        raise ValueError(f"arms {bad} are not a jaxmrac.montecarlo.Study (what run returns)")
     names = list(arms)
     ref = arms[names[0]]
     if metric not in ref.metrics:

@@ -86,7 +86,7 @@ class BatchRunner:
         self._saved, self._every = _saving(save, save_every)
         self._checkpoint = bool(checkpoint)
         self._user = check_user_metrics(metrics)
-        if isinstance(devices, (str, jax.Device)):
+        if isinstance(devices, (str, jax.Device)) or not (devices is None or np.iterable(devices)):
             raise ValueError(
                 f"devices must be a list of jax devices (e.g. jax.devices()[:2], or "
                 f"[jax.devices()[0]] for one), or None for all; got {devices!r}"
@@ -108,7 +108,10 @@ class BatchRunner:
         """Probe the system (once): its horizon, noise, layout and the padded size."""
         probe = jax.eval_shape(lambda s, b: self._make(s, _layout.first(b)), shared, params)
         if not isinstance(probe, ClosedLoop):
-            raise ValueError(f"system(params) must return a ClosedLoop, got {type(probe).__name__}")
+            got = type(probe).__name__
+            if isinstance(probe, jax.ShapeDtypeStruct):  # (an array or a number, traced)
+                got = f"an array or a number ({probe.dtype}{list(probe.shape)})"
+            raise ValueError(f"system(params) must return a ClosedLoop, got {got}")
         self.n_steps = _n_steps(self.t_final, probe.dt, self._every)
         check_windows(self._user, float(self.t_final))
         self._noise = probe.noise is not None
