@@ -73,7 +73,8 @@ def save(ax_or_fig, path, dpi: int = 150) -> Path:
             f"ax_or_fig must be a matplotlib Axes or Figure (what the plots return), got "
             f"{type(ax_or_fig).__name__}"
         )
-    dpi = _validate.number("dpi", dpi, what="dots per inch")
+    if dpi != "figure":  # (matplotlib's: the figure's own)
+        dpi = _validate.number("dpi", dpi, what="dots per inch")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path
@@ -208,14 +209,13 @@ def _entry(study, name, index):
     flat = v.reshape(v.shape[0], -1)
     if index is None:
         raise ValueError(f"{name!r} has entries {v.shape[1:]}: pass its index")
+    k = flat.shape[1]
     if (
         isinstance(index, (bool, np.bool_))
         or not isinstance(index, (int, np.integer))
-        or not (0 <= index < flat.shape[1])
+        or not (-k <= index < k)
     ):
-        raise ValueError(
-            f"the index of {name!r} must be an int in [0, {flat.shape[1]}), got {index!r}"
-        )
+        raise ValueError(f"the index of {name!r} must be an int in [-{k}, {k}), got {index!r}")
     return flat[:, index]
 
 

@@ -111,6 +111,7 @@ def test_user_metrics_and_tables(wr):
 def test_summary_against_closed_forms(wr):
     study = mc.run(wr, {"d0": mc.uniform(0.5, 1.5)}, 8.0, n=60, seed=1, progress=False)
     s = study.summary(quantiles=(0.5,))
+    assert study.summary(quantiles=(q for q in (0.5,))).quantiles == s.quantiles  # (a generator)
     st = study.metrics["status"]
     k = int(np.sum(st != 0))
     assert 0 < k < 60  # some runs stop (d0 far below 1), some do not
@@ -268,6 +269,9 @@ def test_run_under_jax_distributed_is_refused_with_the_way_out(wr, monkeypatch):
     monkeypatch.setattr(jax, "process_count", lambda: 2)
     with pytest.raises(ValueError, match=r"not supported under jax.distributed \(2 processes\)"):
         mc.run(wr, SAMPLES, T, n=4, progress=False)
+    # this process' own devices: a study of its own, as in one process
+    study = mc.run(wr, SAMPLES, T, n=4, devices=jax.local_devices(), progress=False)
+    assert study.complete
 
 
 # ------------------------------------------------------------------------------ plots, CLI

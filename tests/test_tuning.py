@@ -437,6 +437,8 @@ def test_tune_errors_before_tracing():
                        **kw)  # fmt: skip
     with pytest.raises(ValueError, match="the bounds of gamma must be a pair"):
         jm.tuning.tune(s, ("gamma",), bounds={"gamma": (10.0,)}, **kw)
+    prob = _problem(s, ("gamma",), 2.0, None, 2, bounds={"gamma": np.array([10.0, 2e3])})
+    assert (prob.constraints["gamma"].lo, prob.constraints["gamma"].hi) == (10.0, 2e3)
     with pytest.raises(ValueError, match=r"reach below its range \(gamma >= 0\)"):
         jm.tuning.tune(s, ("gamma",), bounds={"gamma": (-10.0, 2000.0)}, **kw)
     with pytest.raises(ValueError, match="give bounds that contain it"):
@@ -562,9 +564,10 @@ def test_a_step_out_of_the_design_space_stops_at_the_point_before():
         lambda p: optax.EmptyState(),
         lambda g, s, p=None: (jax.tree_util.tree_map(lambda x: jnp.full_like(x, jnp.nan), g), s),
     )
-    for keep in ("best", "last"):
-        with pytest.warns(RuntimeWarning, match="made the values not finite"):
-            res = jm.tuning.tune(s, ("gamma",), t_final=1.0, n=2, steps=3, validation=0,
+    for keep, steps, where in (("best", 3, "step 1"), ("last", 3, "step 1"),
+                               ("last", 1, r"the point after the last step \(1\)")):  # fmt: skip
+        with pytest.warns(RuntimeWarning, match=f"stopped at {where}: the optimiser's update"):
+            res = jm.tuning.tune(s, ("gamma",), t_final=1.0, n=2, steps=steps, validation=0,
                                  progress=False, optimizer=nan, keep=keep)  # fmt: skip
         assert res.settings["stopped_at"] == 1 and float(res.values["gamma"]) == 1000.0
 

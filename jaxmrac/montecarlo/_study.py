@@ -137,7 +137,7 @@ class Study:
         if any(q > 1 for q in qs):
             raise ValueError(f"quantiles must be levels in [0, 1], got {list(quantiles)}")
         worst = _validate.integer("worst", worst, 0)
-        return Summary.of(self, tuple(quantiles), worst, by)
+        return Summary.of(self, tuple(qs), worst, by)
 
 
 def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -511,12 +511,17 @@ def run(
             f"sample name(s) {taken} are also the name of a metric (or of the study's 'run' "
             "coordinate): a study has one column per name; rename them in make's values"
         )
-    if executor is None and jax.process_count() > 1:
+    if (
+        executor is None
+        and jax.process_count() > 1
+        and (devices is None or any(d.process_index != jax.process_index() for d in devices))
+    ):
         raise ValueError(
-            f"run is not supported under jax.distributed ({jax.process_count()} processes): "
-            "its runner gathers each chunk on this process' first device and the store has no "
-            "coordination between processes; run one study per process, or use the Dask "
-            "engine (executor=distributed.Client(...), one worker per host)"
+            f"run over the devices of several processes is not supported under jax.distributed "
+            f"({jax.process_count()} processes): its runner gathers each chunk on one device "
+            "and the store has no coordination between processes; give this process' own "
+            "devices (devices=jax.local_devices(), a store of its own), or use the Dask engine "
+            "(executor=distributed.Client(...), one worker per host)"
         )
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ValueError(

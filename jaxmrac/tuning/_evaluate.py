@@ -84,6 +84,8 @@ class Evaluator:
     ):
         if not isinstance(system, ClosedLoop):
             raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
+        if not isinstance(params, str) and not np.iterable(params):
+            params = (params,)  # (None, a Design: the message below)
         params = (params,) if isinstance(params, str) else tuple(params)
         bad = [p for p in params if not isinstance(p, str)]
         if bad:

@@ -78,7 +78,9 @@ class TuneResult:
             ``grad_norm``, ``finite`` (whether the step was applied: `optax.apply_if_finite`),
             ``stopped`` (fraction of training runs stopped); ``validation_step`` and
             ``validation_cost`` every `validate_every` steps (NumPy arrays).
-        report: the held-out evaluation of ``"initial"`` and ``"tuned"`` (as `evaluate` gives it).
+        report: the held-out evaluation of ``"initial"`` and ``"tuned"`` (the keys of an
+            `Evaluator` report; the values named as tuned, a `Design` by its own name, where
+            `evaluate` names the parameters it sets).
         settings: the arguments (names, n, seed, horizon, layout, steps, seconds).
         parameters: the system's parameters that the tuned values set (a `Design`'s value
             replaced by what it sets: κ by the observer gain L), so that
@@ -260,8 +262,8 @@ def tune(
             vcost.append(float(val_loss(z, val)))
         new, state, value, aux, gnorm = step(z, state, train)
         values = {k: np.asarray(v) for k, v in aux["values"].items()}
-        finite_values = all(np.all(np.isfinite(v)) for v in values.values())
-        finite = bool(np.isfinite(float(value)) and np.isfinite(float(gnorm)) and finite_values)
+        finite_cost = bool(np.isfinite(float(value)) and np.isfinite(float(gnorm)))
+        finite = finite_cost and _all_finite(values.values())
         hist["cost"].append(float(value))
         hist["grad_norm"].append(float(gnorm))
         hist["finite"].append(finite)
@@ -282,19 +284,9 @@ def tune(
             # the batch is fixed, so the same point would fail again: stop here, at the last
             # point with a finite cost and gradient (e.g. a tuned observer gain that made
             # A - LC unstable, where mu_bar does not exist)
-            stopped_at, z = i, z_good
-            why = (
-                "the cost or its gradient is not finite at the current values"
-                if finite_values
-                else "the optimiser's last update made the values not finite (a NaN or "
-                "infinite step size?):"
-            )
-            warnings.warn(
-                f"tune stopped at step {i}: {why} {_values_text(values)}; the result is the "
-                "point before",
-                RuntimeWarning,
-                stacklevel=2,
-            )
+            stopped_at = i
+            _stop_warning(i, finite_cost, z, values)
+            z = z_good
             break
         if float(value) < best[0]:
             best = (float(value), i, z)
@@ -307,10 +299,9 @@ def tune(
         # the last update was not evaluated: if it left the set where the cost exists,
         # report the point before it
         last = float(prob.forward_loss(prob.n)(z, train))
-        at = prob.values_of(z)
-        if not np.isfinite(last) or not all(
-            np.all(np.isfinite(np.asarray(v))) for v in at.values()
-        ):
+        at = {k: np.asarray(v) for k, v in prob.values_of(z).items()}
+        if not np.isfinite(last) or not _all_finite(at.values()):
+            _stop_warning(steps, np.isfinite(last), z, at, evaluated=False)
             stopped_at, z, last_step = steps, z_good, steps - 1
         elif last < best[0]:
             best = (last, steps, z)
@@ -344,6 +335,28 @@ def tune(
     )  # fmt: skip
     initial = prob.ordered(prob.values_of(z_start))
     return TuneResult(tuned, final, initial, history, report, settings, prob.parameters(final))
+
+
+def _all_finite(arrays) -> bool:
+    return all(np.all(np.isfinite(np.asarray(a))) for a in arrays)
+
+
+def _stop_warning(step, finite_cost, z, values, evaluated=True):
+    """Why `tune` stops at `step` (the result is the point before it)."""
+    if not finite_cost:
+        why = "the cost or its gradient is not finite"
+    elif not _all_finite(jax.tree_util.tree_leaves(z)):
+        why = "the optimiser's update made the variables not finite (a NaN or infinite step?)"
+    else:  # (finite variables, values that are not: a design without a mu_bar, an overflow)
+        why = ("the values left the design space (e.g. the tuned observer gain has no mu_bar: "
+               "A - LC not Hurwitz)")  # fmt: skip
+    where = f"step {step}" if evaluated else f"the point after the last step ({step})"
+    warnings.warn(
+        f"tune stopped at {where}: {why}, at {_values_text(values)}; the result is the point "
+        "before",
+        RuntimeWarning,
+        stacklevel=3,
+    )
 
 
 def _name(k) -> str:
@@ -382,7 +395,7 @@ class _Problem:
         start inside a constraint is needed, and tuning's warnings do not apply.)"""
         if not isinstance(system, ClosedLoop):
             raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
-        if not isinstance(params, (str, Design, tuple, list)):
+        if not isinstance(params, (str, Design)) and not np.iterable(params):
             raise ValueError(
                 f"params must be a name, a jm.tuning.Design, or a tuple of them, got {params!r}"
             )
@@ -408,6 +421,11 @@ class _Problem:
         self.t_final = _validate.number("t_final", t_final, what="the horizon (s)")
         self.n = _validate.integer("n", n, 1)
         self.seed = _validate.integer("seed", seed, 0)
+        if self.seed >= 2**63 - VALIDATION_SEED_OFFSET:
+            raise ValueError(
+                f"seed must be below 2**63 - {VALIDATION_SEED_OFFSET} (the held-out set is drawn "
+                f"with seed + {VALIDATION_SEED_OFFSET}), got {seed}"
+            )
         self.samples = dict(samples or {})
         clash = [k for k in self.samples if k in self.names]
         if clash:
@@ -445,7 +463,7 @@ class _Problem:
         for k, b in {_name(k): b for k, b in dict(bounds or {}).items()}.items():
             if k in constraints:
                 raise ValueError(f"{k} has both a constraint and bounds: give one")
-            if not isinstance(b, (tuple, list)) or len(b) != 2:
+            if isinstance(b, (str, bytes)) or np.shape(b) != (2,):
                 raise ValueError(f"the bounds of {k} must be a pair (lo, hi), got {b!r}")
             constraints[k] = C.Interval(
                 _validate.number(f"the lower bound of {k}", b[0], "real"),
@@ -492,9 +510,9 @@ class _Problem:
                 if not isinstance(self.constraints[k], C.Interval):
                     raise
                 raise ValueError(
-                    f"{k}: {err}. The search starts from the system's own value (and reports "
-                    f"it as 'initial'): give bounds that contain it, or start elsewhere with "
-                    f"system.replace({k}=...)"
+                    f"{k}: {err}. The system's own value (where tune starts, and what tune "
+                    "and random_search report as 'initial') must lie inside the bounds: give "
+                    f"bounds that contain it, or start elsewhere with system.replace({k}=...)"
                 ) from None
         for k, v in self.z0.items():
             if not evaluation and not np.all(np.isfinite(np.asarray(v))):
@@ -504,7 +522,9 @@ class _Problem:
         n_scalars = sum(int(np.size(v)) for v in self.z0.values())
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        if mode == "auto":
+        if evaluation:
+            mode = "forward"  # (no gradient: the layout is compile_batch's "auto")
+        elif mode == "auto":
             mode = "forward" if n_scalars <= FORWARD_MAX_SCALARS else "reverse"
         self.mode = mode
         if layout == "auto" and mode == "reverse" and system.x0.size > GRAD_TRAILING_MAX_STATES:
@@ -805,11 +825,13 @@ def plot_history(history: dict, path=None, kept: int | None = None):
                          xytext=(2, -10), textcoords="offset points")  # fmt: skip
     axes[-1].set_xlabel("optimiser step")
     if path is not None:
+        import os
         from pathlib import Path
 
-        if not isinstance(path, (str, Path)):
-            raise ValueError(f"path must be a file name (str or Path), got {path!r}")
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(path, (str, os.PathLike)):
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+        elif not callable(getattr(path, "write", None)):
+            raise ValueError(f"path must be a file name or a file object, got {path!r}")
         fig.savefig(path, dpi=150)
     return fig
 
