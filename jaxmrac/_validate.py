@@ -83,6 +83,24 @@ def number(name: str, x, range_: str = "positive", *, finite: bool = True, what:
     return v
 
 
+def finite_array(name: str, x) -> np.ndarray:
+    """`x` as a finite float64 array (a number or an array of numbers), or an error naming
+    `name`: strings and bools are refused, though NumPy would read them as numbers."""
+    a = None
+    if not isinstance(x, (str, bytes, bool, np.bool_)):
+        try:
+            a = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError):
+            pass
+    if a is None:
+        raise ValueError(f"{name} must be a number or an array of numbers, got {x!r}")
+    if np.asarray(x).dtype == bool:
+        raise ValueError(f"{name} must hold numbers, not booleans, got {x!r}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {x!r}")
+    return a
+
+
 def integer(name: str, value, minimum: int = 1) -> int:
     """`value` as a Python int >= `minimum` (NumPy integers accepted), or a clear error."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:

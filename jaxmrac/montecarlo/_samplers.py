@@ -50,20 +50,7 @@ def _numbers(sampler) -> None:
     """Every field of `sampler` a finite number or array of numbers (not a string or a bool,
     which NumPy would read as one), or an error naming it."""
     for f in dataclasses.fields(sampler):
-        x = getattr(sampler, f.name)
-        what = f"{type(sampler).__name__} {f.name}"
-        a = None
-        if not isinstance(x, (str, bytes, bool, np.bool_)):
-            try:
-                a = np.asarray(x, dtype=float)
-            except (TypeError, ValueError):
-                pass
-        if a is None or (a.dtype == object):
-            raise ValueError(f"{what} must be a number or an array of numbers, got {x!r}")
-        if np.asarray(x).dtype == bool:
-            raise ValueError(f"{what} must hold numbers, not booleans, got {x!r}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{what} must be finite, got {x!r}")
+        _validate.finite_array(f"{type(sampler).__name__} {f.name}", getattr(sampler, f.name))
 
 
 def _b(x, shape, name):

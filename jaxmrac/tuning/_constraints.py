@@ -158,28 +158,15 @@ def resolve(c: Constraint, x0: np.ndarray) -> Constraint:
     name = type(c).__name__
     if isinstance(c, (Log, Softplus)):
         c = type(c)(scale=x0) if c.scale is None else c
-        scale = _array(f"{name} scale", c.scale)
+        scale = _validate.finite_array(f"{name} scale", c.scale)
         if not np.all(scale > 0):
             raise ValueError(f"{name} needs a positive scale (the start), got {c.scale}")
         return c
     if isinstance(c, Affine):
         off = x0 if c.offset is None else c.offset
         sc = _scale(x0) if c.scale is None else c.scale
-        _array("Affine offset", off)
-        if not np.all(_array("Affine scale", sc) != 0):
+        _validate.finite_array("Affine offset", off)
+        if not np.all(_validate.finite_array("Affine scale", sc) != 0):
             raise ValueError(f"Affine needs a nonzero scale (x = offset + scale z), got {sc}")
         return Affine(offset=off, scale=sc)
     return c
-
-
-def _array(name: str, x) -> np.ndarray:
-    """`x` as a finite float array, or an error naming `name`."""
-    if isinstance(x, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{name} must be a number or an array of numbers, got {x!r}")
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number or an array of numbers, got {x!r}") from None
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {x!r}")
-    return a
