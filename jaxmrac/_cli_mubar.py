@@ -25,13 +25,13 @@ def run(args) -> int:
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from . import scenarios, tuning
-    from .cli import pairs
+    from . import tuning
+    from .cli import pairs, scenario
 
     try:
         kwargs = pairs(args.set)
         kwargs.setdefault("allow_mu_above_mu_bar", True)  # report, do not refuse
-        system = getattr(scenarios, args.scenario)(**kwargs)
+        system = scenario(args.scenario, kwargs)
         Q0 = kwargs.get("Q0")
         mb = tuning.mu_bar_of(system, None if Q0 is None else np.asarray(Q0, dtype=float))
     except (ValueError, TypeError) as err:

@@ -62,7 +62,7 @@ def run(args, check_out) -> int:
     import optax
 
     from . import configure_cpu, scenarios, tuning
-    from .cli import pairs, samples_of
+    from .cli import pairs, samples_of, scenario
 
     try:
         configure_cpu()  # one XLA device per core (a fresh `jaxmrac` process)
@@ -77,7 +77,7 @@ def run(args, check_out) -> int:
         if not (math.isfinite(args.lr) and args.lr > 0):
             raise ValueError(f"--lr must be a finite number > 0, got {args.lr}")
         names = tuple(k.strip() for k in args.params.split(",") if k.strip())
-        system = getattr(scenarios, args.scenario)(**kwargs)
+        system = scenario(args.scenario, kwargs)
         if args.scenario == "wing_rock" and "kappa" in names:  # the design's observer speed
             kappa = scenarios.wing_rock_observer_speed(kwargs.get("kappa", 8.0))
             names = tuple(kappa if k == "kappa" else k for k in names)

@@ -150,7 +150,30 @@ def _sampler(spec: str):
     if dist not in SAMPLERS:
         raise ValueError(f"--sample {spec!r}: unknown sampler {dist!r}; one of {SAMPLERS}")
     values = _literal(f"({args},)", f"--sample {name}")
-    return name, getattr(mc, dist)(*values)
+    try:
+        return name, getattr(mc, dist)(*values)
+    except TypeError as err:  # (the sampler's arguments: how many)
+        import inspect
+
+        need = ", ".join(inspect.signature(getattr(mc, dist)).parameters)
+        raise ValueError(f"--sample {name}: {dist} takes ({need}); {err}") from None
+
+
+def scenario(name: str, kwargs: dict):
+    """The scenario `name` built with `kwargs` (``--set``); an unknown keyword names the
+    ones it takes."""
+    import inspect
+
+    from . import scenarios
+
+    build = getattr(scenarios, name)
+    known = inspect.signature(build).parameters
+    unknown = [k for k in kwargs if k not in known]
+    if unknown and not any(p.kind == p.VAR_KEYWORD for p in known.values()):
+        raise ValueError(
+            f"--set: {name} has no keyword {unknown[0]!r}; it takes {', '.join(known)}"
+        )
+    return build(**kwargs)
 
 
 def samples_of(specs) -> dict:
@@ -172,7 +195,7 @@ def _montecarlo(args) -> int:
         from ._xla import enable_compilation_cache
 
         enable_compilation_cache()
-    from . import montecarlo, scenarios
+    from . import montecarlo
 
     try:
         kwargs = pairs(args.set)
@@ -181,7 +204,7 @@ def _montecarlo(args) -> int:
         samples = samples_of(args.sample)
         if args.store is not None and Path(args.store).is_file():
             raise ValueError(f"--store {args.store} is a file; give a folder")
-        system = getattr(scenarios, args.scenario)(**kwargs)
+        system = scenario(args.scenario, kwargs)
         study = montecarlo.run(system, samples, args.t_final, n=args.n, seed=args.seed,
                                chunk_size=args.chunk_size, store=args.store,
                                progress=not args.no_progress)  # fmt: skip

@@ -43,6 +43,8 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
         (["--cost", "rate=0.01.2"], "not a Python literal"),
         (["--set", "adaptive=false"], "'false' is ambiguous"),  # not the string 'false
         (["--lr", "nan"], "--lr must be a finite number > 0"),
+        (["--set", "foo=1"], "wing_rock has no keyword 'foo'; it takes uncertainty"),
+        (["--sample", "d0=uniform(0.8)"], "uniform takes (low, high)"),
         (["--sample", "d0=uniform(0.8, 1.2)", "--sample", "d0=uniform(1, 2)"], "given twice"),
     ):
         assert main(base + extra) == 2

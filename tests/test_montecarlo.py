@@ -234,7 +234,7 @@ def test_bad_input_is_a_clear_error_before_anything_runs(wr):
         mc.run(wr, SAMPLES, T, progress=False)
     with pytest.raises(ValueError, match="n must be"):
         mc.run(wr, SAMPLES, T, n=0, progress=False)
-    with pytest.raises(ValueError, match=r"must have shape \(n, \*\(3,\)\)"):
+    with pytest.raises(ValueError, match=r"must have shape \(n, 3\)"):
         mc.run(sc, {"Lambda": np.ones(5)}, T, progress=False)
     with pytest.raises(ValueError, match="low must not exceed high"):
         mc.uniform(2.0, 1.0)
@@ -344,7 +344,9 @@ def test_paired_comparison_needs_the_same_samples(wr):
     assert c.paired["mu 60"]["median_difference"] == pytest.approx(np.median(d))
     assert c.paired["mu 60"]["both_bounded"] == int(both.sum())
     other = mc.run(wr, SAMPLES, T, n=16, seed=2, progress=False)
-    with pytest.raises(ValueError, match="not run on the same samples, seed"):
+    with pytest.raises(
+        ValueError, match=r"not run on the same samples, seed.*\(it differs in its seed\)"
+    ):
         mc.compare({"a": a, "b": other})
 
 

@@ -613,6 +613,7 @@ def test_random_search_keeps_the_best_candidate_of_its_budget():
     np.testing.assert_allclose(np.ravel(rs.system.observer.L), [2.09762 * k, 2 * k * k], rtol=1e-5)
     assert float(rs.initial["kappa"]) == pytest.approx(8.0)
     assert set(rs.report) == {"initial", "tuned"}
+    assert str(rs).startswith("searched gamma, mu, kappa over 3 candidates")
 
 
 def test_forward_mode_tuning_on_two_devices(tmp_path):

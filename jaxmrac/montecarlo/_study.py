@@ -257,7 +257,8 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
             )
         if a.shape[1:] != shapes[k] or a.ndim != len(shapes[k]) + 1:
             raise ValueError(
-                f"samples[{k!r}] must have shape (n, *{shapes[k]}) (one value per run), got "
+                f"samples[{k!r}] must have shape ({', '.join(['n', *map(str, shapes[k])])}) (one "
+                "value per run), got "
                 f"{a.shape}"
             )
         if n is not None and a.shape[0] != n:
@@ -710,18 +711,22 @@ def compare(arms: dict, metric: str = "ise") -> Comparison:
             )
     for k in names[1:]:
         s = arms[k]
-        same = (
-            s.n == ref.n
-            and s.settings.get("seed") == ref.settings.get("seed")
-            and s.settings.get("keys") == ref.settings.get("keys")
-            and s.settings.get("t_final") == ref.settings.get("t_final")
-            and set(s.samples) == set(ref.samples)
-            and all(np.array_equal(s.samples[v], ref.samples[v]) for v in ref.samples)
-        )
-        if not same:
+        differ = [what for what, same in (
+            ("n", s.n == ref.n),
+            ("seed", s.settings.get("seed") == ref.settings.get("seed")),
+            ("keys", s.settings.get("keys") == ref.settings.get("keys")),
+            ("t_final", s.settings.get("t_final") == ref.settings.get("t_final")),
+            ("sampled names", set(s.samples) == set(ref.samples)),
+        ) if not same]  # fmt: skip
+        if not differ and not all(
+            np.array_equal(s.samples[v], ref.samples[v]) for v in ref.samples
+        ):
+            differ = ["sampled values"]
+        if differ:
             raise ValueError(
                 f"arm {k!r} was not run on the same samples, seed (or keys) and horizon as "
-                f"{names[0]!r}: a paired comparison needs them"
+                f"{names[0]!r} (it differs in its {', '.join(differ)}): a paired comparison "
+                "needs them"
             )
         if metric not in s.metrics:
             raise ValueError(f"metric {metric!r} is not in arm {k!r}: {sorted(s.metrics)}")

@@ -206,9 +206,12 @@ def _one_name_per_leaf(system: ClosedLoop, params, samples: dict) -> None:
     for (name, where), leaf in zip(named, system._leaf_index([k for k, _ in named])):
         if leaf in seen:
             first, was = seen[leaf]
+            why = " (a value the systems differ in cannot be sampled too)" if (
+                "samples" in (was, where)
+            ) else ""  # fmt: skip
             raise ValueError(
                 f"{first} ({was}) and {name} ({where}) name the same value of the loop: give "
-                "it once (a value the systems differ in cannot be sampled too)"
+                f"it once{why}"
             )
         seen[leaf] = (name, where)
 

@@ -97,10 +97,14 @@ class TuneResult:
     parameters: dict = dataclasses.field(default_factory=dict)
 
     def __str__(self):
-        how = self.settings.get("mode", "random search")
-        lines = [f"tuned {', '.join(self.values)} in {self.settings['steps']} steps "
-                 f"({self.settings['seconds']:.1f} s, {how}, layout {self.settings['layout']}):"]  # fmt: skip
         st = self.settings
+        if "budget" in st:  # (random_search: candidates, not steps)
+            head = (f"searched {', '.join(self.values)} over {st['steps']} candidates "
+                    f"({st['seconds']:.1f} s, random search, layout {st['layout']}):")  # fmt: skip
+        else:
+            head = (f"tuned {', '.join(self.values)} in {st['steps']} steps "
+                    f"({st['seconds']:.1f} s, {st['mode']}, layout {st['layout']}):")  # fmt: skip
+        lines = [head]
         if st.get("keep") == "best" and st["kept_step"] != st["last_step"]:
             lines.append(f"  (the point of lowest training cost, step {st['kept_step']}; the "
                          f"last iterate is step {st['last_step']})")  # fmt: skip
