@@ -445,6 +445,8 @@ def test_tune_errors_before_tracing():
         jm.tuning.random_search(s, {"mu": (86.0, 200.0)}, t_final=2.0, budget=2, n=2)
     with pytest.raises(ValueError, match="mu_bar must be a finite number > 0"):
         jm.tuning.tune(s, ("mu",), mu_bar=-1.0, **kw)
+    with pytest.warns(RuntimeWarning, match=r"above the mu_bar of the system's design .*87\.5"):
+        _problem(s, ("mu",), 2.0, None, 2, mu_bar=1e9)  # (87.57 with Q0 = I)
     with pytest.raises(ValueError, match="optimizer must be an optax transformation"):
         jm.tuning.tune(s, ("gamma",), optimizer=optax.adam, **kw)
     with pytest.raises(ValueError, match="callback must be a function"):

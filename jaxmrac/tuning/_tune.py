@@ -341,6 +341,24 @@ def tune(
     return TuneResult(tuned, final, initial, history, report, settings, prob.parameters(final))
 
 
+def _check_given_mu_bar(system, Q0, given: float) -> None:
+    """Warn where a given μ̄ is above the μ̄ of the system's design with `Q0` (the identity
+    when None): μ could then leave Lemma 2.2.1's interval."""
+    try:
+        own = float(mu_bar_of(system, Q0))
+    except ValueError:  # (no output map M, or shapes mu_bar cannot use: nothing to compare)
+        return
+    if np.isfinite(own) and given > own * (1 + 1e-9):
+        q0 = "the identity" if Q0 is None else "the Q0 given"
+        warnings.warn(
+            f"mu_bar={given:g} is above the mu_bar of the system's design with Q0 = {q0} "
+            f"({own:.5g}): mu may leave (0, mu_bar) of Lemma 2.2.1; give the Q0 your mu_bar "
+            "is computed with (Q0=...) to check it",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+
+
 def _all_finite(arrays) -> bool:
     return all(np.all(np.isfinite(np.asarray(a))) for a in arrays)
 
@@ -500,6 +518,8 @@ class _Problem:
                     _validate.number("mu_bar", mu_bar, what="the limit of (2.24)")
                     if mu_bar is not None else mu_bar_of(system, Q0)
                 )  # fmt: skip
+                if mu_bar is not None:
+                    _check_given_mu_bar(system, Q0, self.mu_bar)
         if self.observer_tuned and "mu" in specs and "mu" not in self.names and not evaluation:
             warnings.warn("the observer gain L is tuned (or set by a design) but mu is not: "
                           "nothing keeps mu below the mu_bar of the tuned observer (Theorem "
