@@ -408,6 +408,13 @@ def test_user_metrics_and_error_signals_never_mix_the_runs_of_a_chunk(stable):
     assert runner.layout == "vmap"
     with pytest.raises(ValueError, match=r"metric 'u2' \(_SumU2Declared\) declares batch_trailing"):
         jm.simulate_batch(make, 1.0, params=gammas, metrics={"u2": _SumU2Declared()})
+
+    class BrokenMetric(_SumU2Declared):  # its own error, in one run as in two: shown as it is
+        def init(self, signals, dt):
+            raise ValueError("the metric's own complaint")
+
+    with pytest.raises(ValueError, match="the metric's own complaint"):
+        jm.simulate_batch(make, 1.0, params=gammas, metrics={"u2": BrokenMetric()})
     err = MatmulError(stable.adaptive.error.M)
     with_err = eqx.tree_at(lambda s: s.adaptive.error, stable, err)
     make_e = lambda g: with_err.replace(gamma=g)  # noqa: E731
@@ -438,6 +445,14 @@ def test_user_metrics_and_error_signals_never_mix_the_runs_of_a_chunk(stable):
     right = eqx.tree_at(lambda s: s.adaptive.error, stable, MatvecError(err.M))
     got = jm.simulate_batch(lambda g: right.replace(gamma=g), 1.0, params=gammas)
     np.testing.assert_allclose(got.metrics.ise, want, rtol=1e-12)
+
+    class Broken(MatvecError):  # its own bug, in one run as in two: shown as it is
+        def step(self, d, state, inputs):
+            raise ValueError("a bug of the signal's own")
+
+    broken = eqx.tree_at(lambda s: s.adaptive.error, stable, Broken(err.M))
+    with pytest.raises(ValueError, match="a bug of the signal's own"):
+        jm.simulate_batch(lambda g: broken.replace(gamma=g), 1.0, params=gammas)
 
 
 def test_the_error_signal_check_with_three_channels_a_state_and_under_jit():

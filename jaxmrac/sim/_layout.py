@@ -188,11 +188,11 @@ def check_trailing_metrics(system, user: dict):
     pair = lambda a, b: jnp.stack([a, b], axis=-1)  # noqa: E731
     for name, m in todo.items():
         with jax.ensure_compile_time_eval():
+            one = []  # (one run at a time: an error here is the metric's own, shown as it is)
+            for sg in sigs:
+                st = m.update(m.update(m.init(tmpl, dt), sg, 0, dt), sg, 1, dt)
+                one.append(m.finalize(st, dt))
             try:
-                one = []
-                for sg in sigs:
-                    st = m.update(m.update(m.init(tmpl, dt), sg, 0, dt), sg, 1, dt)
-                    one.append(m.finalize(st, dt))
                 st = jax.tree_util.tree_map(lambda x: pair(x, x), m.init(tmpl, dt))
                 wide = jax.tree_util.tree_map(pair, *sigs)
                 both = m.finalize(m.update(m.update(st, wide, 0, dt), wide, 1, dt), dt)
@@ -266,8 +266,9 @@ def check_trailing_error(system):
         return outs
 
     with jax.ensure_compile_time_eval():
+        # (one run at a time: an error here is the signal's own, shown as it is)
+        one = [two_steps(err, [run(i, 0), run(i, 1)]) for i in (0, 1)]
         try:
-            one = [two_steps(err, [run(i, 0), run(i, 1)]) for i in (0, 1)]
             wide_err = jax.tree_util.tree_map(lambda x: x[..., None] if eqx.is_array(x) else x, err)
             wide = [jax.tree_util.tree_map(pair, run(0, k), run(1, k)) for k in (0, 1)]
             both = two_steps(wide_err, wide, wide=True)
