@@ -504,7 +504,7 @@ def test_evaluation_errors_before_tracing():
         jm.tuning.Evaluator(s, t_final=2.0, n=2, samples={"delta_gain": np.array([0.9, 1.1])})
     with pytest.raises(ValueError, match=r"gamma \(params\) and gamma_W1 \(params\) name the"):
         jm.tuning.Evaluator(s, ("gamma", "gamma_W1"), **kw)
-    with pytest.raises(ValueError, match=r"differ in \['Lambda'\], which samples= draws"):
+    with pytest.raises(ValueError, match=r"Lambda \(params\) and d0 \(samples\) name the same"):
         jm.tuning.evaluate({"a": s, "b": s.replace(Lambda=1.1 * s.plant.d0)},
                            **dict(kw, samples={"d0": jm.montecarlo.uniform(0.8, 1.2)}))  # fmt: skip
     with pytest.raises(ValueError, match="seed must be a non-negative int"):

@@ -11,14 +11,11 @@ Optuna's at the same budget (`benchmarks/bench_tuning.py`).
 
 from __future__ import annotations
 
-import warnings
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import _validate
-from ..montecarlo._samplers import Sampler, grid
 from ..montecarlo._study import METRICS, Study, _hash_arrays, _metrics_of, _typed
 from ..sim.system import ClosedLoop
 from . import _constraints as C
@@ -98,13 +95,6 @@ class Evaluator:
         seed = _validate.integer("seed", seed, 0)
         samples = dict(samples or {})
         _one_name_per_leaf(system, params, samples)
-        fixed = [k for k, v in samples.items() if not isinstance(v, Sampler) or isinstance(v, grid)]
-        if held_out and fixed:
-            raise ValueError(
-                f"samples {fixed} are given values or grids, which a held-out set would repeat: "
-                "give them as random samplers (jm.montecarlo.uniform, ...), or held_out=False "
-                "(the training runs of seed)"
-            )
         cost = Cost() if cost is None else cost
         if (
             isinstance(cost, Cost) and cost.barrier > 0 and cost.barrier_level is None
@@ -123,10 +113,8 @@ class Evaluator:
         self.system, self.names, self.n = system, prob.names, prob.n
         self.held_out = bool(held_out)
         self.seed = seed + VALIDATION_SEED_OFFSET if self.held_out else seed
-        if self.held_out and not samples and system.noise is None:
-            warnings.warn("no samples and no noise: the held-out runs are the training runs",
-                          RuntimeWarning, stacklevel=_stacklevel)  # fmt: skip
-        self._batch = prob.batch(self.seed, prob.n)
+        self._batch = prob.batch(self.seed, prob.n, self.held_out, stacklevel=_stacklevel + 1,
+                                 instead="held_out=False (the training runs of seed)")  # fmt: skip
         self.draws = {k: np.asarray(v) for k, v in self._batch[0].items()}
         self.keys = self._batch[1]
         self._x0 = {k: np.asarray(v) for k, v in system.parameters().items() if k in self.names}
@@ -257,15 +245,6 @@ def evaluate(
     for s in systems.values():
         names |= set(_differing(base, s))
     order = [k for k in base.parameters() if k in names]
-    specs = base.parameter_specs()
-    sampled = [k for k in dict(samples or {}) if k in specs]
-    leaf = dict(zip(order + sampled, base._leaf_index(order + sampled)))
-    clash = [k for k in order if leaf[k] in {leaf[j] for j in sampled}]
-    if clash:
-        raise ValueError(
-            f"the arms differ in {clash}, which samples= draws for every run: a value the arms "
-            "differ in cannot be sampled too"
-        )
     ev = Evaluator(base, order, t_final=t_final, samples=samples, n=n, seed=seed, cost=cost,
                    held_out=held_out, layout=layout, devices=devices, _stacklevel=3)  # fmt: skip
     for s in systems.values():  # every arm's errors before any runs

@@ -564,17 +564,18 @@ class _Problem:
         self.replicated = NamedSharding(self.runner._mesh, PartitionSpec())
         self.values_of = jax.jit(self.values)
 
-    def batch(self, seed: int, n: int, held_out: bool = False):
-        """(sampled values, keys) of `n` runs drawn with `seed`."""
+    def batch(self, seed: int, n: int, held_out: bool = False, *, instead="validation=0",
+              stacklevel=3):  # fmt: skip
+        """(sampled values, keys) of `n` runs drawn with `seed`; for a held-out set, an error
+        where given samples would repeat (`instead`: the argument that turns it off)."""
         if held_out and self.fixed:
             raise ValueError(
                 f"samples {self.fixed} are given values or grids, which a held-out set would "
-                "repeat: give them as random samplers (jm.montecarlo.uniform, ...), or "
-                "validation=0"
+                f"repeat: give them as random samplers (jm.montecarlo.uniform, ...), or {instead}"
             )
         if held_out and not self.samples and not self.noise:
             warnings.warn("no samples and no noise: the held-out runs are the training runs",
-                          RuntimeWarning, stacklevel=3)  # fmt: skip
+                          RuntimeWarning, stacklevel=stacklevel)  # fmt: skip
         vals = {}
         if self.samples:
             vals, n2 = draw(self.system, self.samples, n, seed)
