@@ -21,12 +21,21 @@ class Parameter(NamedTuple):
             (checked by `replace` where the value is concrete).
         doc: what it is, with the thesis' equation.
         finite: whether it must be finite (``mu = inf`` switches the μ-term off).
+        unit: its unit, for axis labels and tables (``"kg m²"``, ``"rad/s"``, ``"–"`` for a
+            pure number); ``""`` where none is given (entries of mixed units, or a gain whose
+            unit depends on the basis), and the label is then the name alone.
     """
 
     get: Callable[[Any], Any]
     range: str
     doc: str
     finite: bool = True
+    unit: str = ""
+
+
+def label(name: str, unit: str) -> str:
+    """An axis label: ``"J (kg m²)"``, or the name alone where the unit is not given."""
+    return f"{name} ({unit})" if unit else name
 
 
 def within(params: dict[str, Parameter], get: Callable[[Any], Any]) -> dict[str, Parameter]:

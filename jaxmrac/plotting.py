@@ -11,12 +11,15 @@ bounded fraction), a histogram leaves them out and says how many in its legend, 
 them in a strip above the axes. Runs that have not run yet (status −1, a study read from its
 store before it finished) are left out everywhere.
 
-**Axis labels carry units.** A metric of `METRIC_LABELS` is labelled with its definition and
-its unit in terms of the units of the regulated output $y_r$ and the input $u$ (the study does
-not know them: "y_r unit" is rad for the wing rock, ft for the UAV); any other metric or
-sampled name is labelled by its name. Every function takes ``xlabel=`` / ``ylabel=`` (and the
-maps ``label=`` for the colour bar) to give the physical unit:
-``cdf(arms, "ise", xlabel="ISE (rad² s)")``.
+**Axis labels carry units.** A study knows the units of its columns where its system gives
+them (`jaxmrac.montecarlo.Study.units`, from `jaxmrac.sim.ClosedLoop.units`: the plant's
+units of $y_r$ and $u$, each parameter's `jaxmrac.Parameter.unit`): a metric of
+`METRIC_LABELS` is labelled with its definition and that unit (``ISE ∫|y_r − y_m|² dt
+(rad² s)`` for the wing rock), a sampled name with its unit (``J[0] (kg m²)``). Where no unit
+is known (a make function's own names, a user's metric, a plant that gives none, entries of
+mixed units), a name or a user's metric is shown alone and a built-in metric keeps the generic
+"y_r unit" / "u unit" of `METRIC_LABELS`. Every function takes ``xlabel=`` / ``ylabel=`` (and the maps ``label=`` for the
+colour bar) to say otherwise.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _validate
+from ._params import label as _label
 
 #: the default axis label of each built-in metric of `jaxmrac.sim.Metrics`, with its unit
 METRIC_LABELS = {
@@ -38,9 +42,24 @@ METRIC_LABELS = {
 }
 
 
-def metric_label(name: str) -> str:
-    """The default axis label of a metric: `METRIC_LABELS`, else its name."""
-    return METRIC_LABELS.get(name, name)
+def metric_label(name: str, unit: str = "") -> str:
+    """The default axis label of a metric: its definition in `METRIC_LABELS` (else its name)
+    with `unit` where given (a study's ``units[name]``), else with `METRIC_LABELS`' generic
+    unit."""
+    if name not in METRIC_LABELS:
+        return _label(name, unit)
+    return _label(METRIC_LABELS[name].rsplit(" (", 1)[0], unit) if unit else METRIC_LABELS[name]
+
+
+def _unit(arms, name) -> str:
+    """The unit of column `name` that every arm (a `Study` or ``{name: Study}``) agrees on,
+    else ``""``."""
+    units = {getattr(s, "units", {}).get(name, "") for s in _studies(arms)}
+    return units.pop() if len(units) == 1 else ""
+
+
+def _studies(arms):
+    return list(arms.values()) if isinstance(arms, dict) else [arms]
 
 
 #: one colour per `Status` code (ok, error_bound, non_finite, state_bound, non_finite_input)
@@ -164,8 +183,8 @@ def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_i
     default to the names (`metric_label` for the colour bar)."""
     xv, yv = _entry(study, x, x_index), _entry(study, y, y_index)
     st = study.metrics["status"]
-    xl = _name_label(x, x_index) if xlabel is None else xlabel
-    yl = _name_label(y, y_index) if ylabel is None else ylabel
+    xl = _name_label(study, x, x_index) if xlabel is None else xlabel
+    yl = _name_label(study, y, y_index) if ylabel is None else ylabel
     if color == "status":
         r = study.ran
         return robustness_map(xv[r], yv[r], None, status=st[r], ax=ax, xlabel=xl, ylabel=yl,
@@ -174,7 +193,7 @@ def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_i
         raise ValueError(
             f"color must be 'status' or a metric of the study: {sorted(study.metrics)}"
         )
-    label = metric_label(color) if label is None else label
+    label = metric_label(color, _unit(study, color)) if label is None else label
     ran = study.ran
     xv, yv, st = xv[ran], yv[ran], st[ran]
     v = np.asarray(study.metrics[color], float)[ran]
@@ -189,8 +208,9 @@ def study_map(study, x: str, y: str, color: str = "status", *, x_index=None, y_i
     return robustness_map(xv, yv, v, status=st, ax=ax, xlabel=xl, ylabel=yl, label=label, **kw)
 
 
-def _name_label(name, index):
-    return name if index is None else f"{name}[{index}]"
+def _name_label(study, name, index):
+    """``name`` or ``name[index]``, with the study's unit of it where known."""
+    return _label(name if index is None else f"{name}[{index}]", _unit(study, name))
 
 
 def _entry(study, name, index):
@@ -253,7 +273,7 @@ def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False, *, xlabel=None)
         k = n - v.size
         ax.step(v, np.arange(1, v.size + 1) / n, where="post",
                 label=f"{name} ({k} of {n} stopped)")  # fmt: skip
-    ax.set_xlabel(metric_label(metric) if xlabel is None else xlabel)
+    ax.set_xlabel(metric_label(metric, _unit(arms, metric)) if xlabel is None else xlabel)
     ax.set_ylabel("fraction of runs (–)")
     ax.set_ylim(0, 1.02)
     if log_x:
@@ -272,7 +292,7 @@ def histogram(arms, metric: str = "ise", bins=40, ax=None, *, xlabel=None):
         v = np.asarray(s.metrics[metric], float)[s.bounded]
         k = int(np.sum(s.ran)) - v.size
         ax.hist(v, bins=bins, alpha=0.6, label=f"{name} ({k} stopped, not shown)")
-    ax.set_xlabel(metric_label(metric) if xlabel is None else xlabel)
+    ax.set_xlabel(metric_label(metric, _unit(arms, metric)) if xlabel is None else xlabel)
     ax.set_ylabel("runs (count)")
     ax.legend(fontsize=8)
     return ax
@@ -297,7 +317,7 @@ def scatter(study, x: str, metric: str = "ise", *, x_index=None, ax=None, xlabel
                        transform=ax.get_xaxis_transform(), clip_on=False,
                        label=f"stopped: {names[code]}")  # fmt: skip
         ax.legend(fontsize=8, loc="best")
-    ax.set_xlabel(_name_label(x, x_index) if xlabel is None else xlabel)
-    ax.set_ylabel(metric_label(metric) if ylabel is None else ylabel)
+    ax.set_xlabel(_name_label(study, x, x_index) if xlabel is None else xlabel)
+    ax.set_ylabel(metric_label(metric, _unit(study, metric)) if ylabel is None else ylabel)
     ax.grid(True, alpha=0.3)
     return ax

@@ -147,6 +147,13 @@ def test_store_resumes_refuses_another_study_and_reads_back(wr, tmp_path):
         np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
     c = mc.open_study(path)
     np.testing.assert_array_equal(c.samples["d0"], a.samples["d0"])
+    # the units come back from the store (CF's `units` attribute), as the system gives them
+    assert c.units == a.units == b.units
+    assert (a.units["d0"], a.units["ise"], a.units["control_rate_rms"]) == ("1/s²", "rad² s",
+                                                                            "rad/s")  # fmt: skip
+    assert "gamma" not in a.units and "status" not in a.units  # none given: none invented
+    ds = c.to_xarray()
+    assert ds["d0"].attrs["units"] == "1/s²" and "units" not in ds["gamma"].attrs
     with pytest.raises(ValueError, match=r"holds a different study \(it differs in .*n"):
         mc.run(wr, SAMPLES, T, n=48, chunk_size=16, store=path, progress=False)
     (tmp_path / "file").write_text("x")
@@ -294,12 +301,13 @@ def test_plots_mark_the_stopped_runs_and_save_every_format(wr, tmp_path):
     assert y[-1] == pytest.approx((study.n - k) / study.n)  # ends at the bounded fraction
     ax = plotting.histogram(study, "ise")
     assert f"{k} stopped, not shown" in ax.get_legend().get_texts()[0].get_text()
-    assert ax.get_xlabel() == "ISE ∫|y_r − y_m|² dt (y_r unit² s)"  # the unit, in the loop's
-    ax = plotting.scatter(study, "d0", "ise", xlabel="d0 (1/s²)", ylabel="ISE (rad² s)")
-    assert (ax.get_xlabel(), ax.get_ylabel()) == ("d0 (1/s²)", "ISE (rad² s)")
-    ax = plotting.study_map(study, "d0", "gamma", "max_abs_error", xlabel="d0 (1/s²)")
+    assert ax.get_xlabel() == "ISE ∫|y_r − y_m|² dt (rad² s)"  # the wing rock's units
+    ax = plotting.scatter(study, "d0", "ise", xlabel="d0 (-)", ylabel="ISE (rad² s)")
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("d0 (-)", "ISE (rad² s)")  # as given
+    ax = plotting.study_map(study, "d0", "gamma", "max_abs_error")
+    # (γ's unit depends on the basis: the thesis gives none, so the name alone)
     assert ax.get_xlabel() == "d0 (1/s²)" and ax.get_ylabel() == "gamma"
-    assert ax.figure.axes[1].get_ylabel() == "max |y_r − y_m| (y_r unit)"  # the colour bar's
+    assert ax.figure.axes[1].get_ylabel() == "max |y_r − y_m| (rad)"  # the colour bar's
     plotting.study_map(study, "d0", "gamma")  # by status
     for suffix in ("png", "pdf", "svg"):
         p = plotting.save(ax, tmp_path / f"h.{suffix}")
@@ -437,6 +445,8 @@ def test_the_specification_tells_make_functions_apart(wr, tmp_path):
         mc.run(lam, vals, T, store=tmp_path / "b", progress=False)
     s = mc.run(lam, vals, T, store=tmp_path / "b", study_id="d0 line", progress=False)
     assert s.settings["study_id"] == "d0 line"
+    # a make function's names are its own (no unit); the metrics' units are its system's
+    assert "d0" not in s.units and s.units["max_abs_error"] == "rad"
 
 
 def test_a_module_level_make_is_told_apart_by_what_it_builds(wr, tmp_path, monkeypatch):
@@ -490,9 +500,17 @@ def test_stores_written_before_the_hash_version(wr, tmp_path):
         if path.name == "make":
             spec["system"] = "0123456789abcdef"  # the pickle-only hash of an earlier version
         spec_file.write_text(json.dumps(spec))
+    import zarr  # (and before units were kept: no `units` attributes)
+
+    group = zarr.open_group(str(tmp_path / "loop" / "results.zarr"), mode="r+")
+    for name in ("d0", "ise", "max_abs_error"):
+        del group[name].attrs["units"]
+    assert mc.open_study(tmp_path / "loop").units.get("ise") is None  # none in the store
     ran = []
-    mc.run(wr, vals, T, store=tmp_path / "loop", progress=False, on_chunk=lambda *c: ran.append(c))
+    old = mc.run(wr, vals, T, store=tmp_path / "loop", progress=False,
+                 on_chunk=lambda *c: ran.append(c))  # fmt: skip
     assert ran == []
+    assert old.units["d0"] == "1/s²" and old.units["ise"] == "rad² s"  # the system's, on resume
     with pytest.raises(ValueError, match="written by an earlier jaxmrac"):
         mc.run(_Scale(wr, 1.0), vals, T, store=tmp_path / "make", progress=False)
 

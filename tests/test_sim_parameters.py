@@ -121,3 +121,25 @@ def test_two_names_of_one_leaf_with_the_same_value(wr):
     for bad in ("3", True):  # not silently 3.0 or 1.0
         with pytest.raises(ValueError, match="gamma must be a number or an array"):
             wr.replace(gamma=bad)
+
+
+def test_units_of_the_names_and_the_metrics(wr):
+    # by hand from the thesis' equations: d0 u is a roll acceleration of an aileron angle
+    # (2.65), J in kg m² (2.77), δᵀδ has J's unit (2.75)-(2.76), the pseudo control
+    # u1 = Q̄ J⁻¹ τ of Ch. 4 is in 1/s², q is a pure number, h in ft (inferred, App. A)
+    u = wr.units()
+    assert (u["d0"], u["Lambda"], u["r"], u["error_bound"]) == ("1/s²", "1/s²", "rad", "rad")
+    assert (u["ise"], u["sum_du2"], u["control_rate_rms"]) == ("rad² s", "rad²/s²", "rad/s")
+    assert u["gamma"] == u["mu"] == u["b"] == ""  # a gain's unit depends on the basis
+    assert jm.scenarios.wing_rock(noise_psd=1e-6).units()["noise_psd"] == "rad²/Hz"
+    sc2, sc3, sc4 = (jm.scenarios.spacecraft(c) for c in (2, 3, 4))
+    assert (sc2.units()["J"], sc2.units()["delta"]) == ("kg m²", "kg^½ m")
+    assert sc2.units()["ise"] == "s" and sc2.units()["control_rate_rms"] == "N m/s"
+    assert sc3.units()["tau"] == "s" and sc3.units()["noise_psd"] == "1/Hz"
+    assert sc4.units()["max_abs_u"] == "1/s²"
+    assert sc4.units()["control_rate_rms"] == "(1/s²)/s"
+    assert sc4.units()["sum_du2"] == "(1/s²)²/s²"
+    uav = jm.scenarios.flexible_uav().units()
+    assert (uav["r"], uav["ise"], uav["max_abs_u"]) == ("ft", "ft² s", "")  # inputs mix units
+    builtin = {m for m in jm.montecarlo.METRICS if m != "status"}
+    assert set(u) == set(wr.parameters()) | builtin | {"sum_du2"}

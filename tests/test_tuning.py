@@ -313,6 +313,8 @@ def test_tune_compiles_once_and_lowers_the_cost():
     assert res.values["mu"] < jm.tuning.mu_bar_of(res.system)
     assert res.report["tuned"]["values"]["gamma"] == pytest.approx(float(res.values["gamma"]))
     assert "held-out" in str(res)
+    fig = res.plot()  # the values' axes carry the units the system gives (μ's: none)
+    assert [a.get_ylabel() for a in fig.axes] == ["cost (–)", "gamma", "mu"]
     # the public held-out evaluation finds the names the arms differ in and gives tune's
     # report on the same runs (to rounding: tune's mu is a sigmoid of its variable)
     rep = jm.tuning.evaluate({"initial": s, "tuned": res}, t_final=4.0, samples=samples, n=4)
@@ -482,6 +484,8 @@ def test_evaluator_study_is_a_montecarlo_study_of_its_draws():
     assert "gamma 3000" in str(c) and b.settings["values"] == {"gamma": 3000.0}
     with pytest.raises(ValueError, match="not run on the same samples"):
         jm.montecarlo.compare({"thesis": a, "montecarlo": ref})  # (its own seed's keys)
+    assert a.units == ref.units  # as montecarlo.run's: the system's units
+    assert a.units["delta_gain"] == "–" and "cost" not in a.units
 
 
 def test_evaluation_errors_before_tracing():

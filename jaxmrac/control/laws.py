@@ -231,7 +231,9 @@ class AdaptiveElement(eqx.Module):
         out["sigma"] = out[f"sigma_{s0}"]._replace(doc=f"σ (block {self.channels[0].name})")
         err, get = self.error, (lambda a: a.error)
         if isinstance(err, FilteredError):
-            out["tau"] = Parameter(lambda a: a.error.tau, "positive", "filter time constant (3.2)")
+            out["tau"] = Parameter(
+                lambda a: a.error.tau, "positive", "filter time constant (3.2)", unit="s"
+            )
             err, get = err.error, (lambda a: a.error.error)
         if isinstance(err, OutputError):
             out.update(within({"M": Parameter(lambda e: e.M, "real", "output map M (2.17)")}, get))

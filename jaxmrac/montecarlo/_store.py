@@ -109,7 +109,7 @@ def _spec_of(path: Path) -> dict:
     return spec
 
 
-def open_store(store, spec: dict, values: dict, names) -> Store:
+def open_store(store, spec: dict, values: dict, names, units=None) -> Store:
     """Create the store for study `spec`, or open it to resume; refuse another study's."""
     path = _path(store)
     if path.exists() and not path.is_dir():
@@ -138,7 +138,7 @@ def open_store(store, spec: dict, values: dict, names) -> Store:
             )
         shutil.rmtree(path)  # an interrupted creation (our marker, no specification): afresh
     try:
-        _create(path, spec, values, names)
+        _create(path, spec, values, names, units or {})
     except OSError as e:  # (an unwritable or impossible folder: before anything runs)
         raise ValueError(
             f"store={str(path)!r} cannot be created ({e.strerror or e}); give a folder you can "
@@ -147,19 +147,20 @@ def open_store(store, spec: dict, values: dict, names) -> Store:
     return Store(path, spec)
 
 
-def _create(path: Path, spec, values, names):
+def _create(path: Path, spec, values, names, units):
     import xarray as xr
 
     n, chunk = spec["n"], spec["chunk_size"]
     data, enc = {}, {}
+    attrs = {k: {"units": u} for k, u in units.items() if u}  # (display strings: "rad² s")
     for k, v in values.items():
         dims = ("run",) + tuple(f"{k}_{i}" for i in range(v.ndim - 1))
-        data[k] = (dims, np.asarray(v, dtype=float))
+        data[k] = (dims, np.asarray(v, dtype=float), attrs.get(k, {}))
     for k in names:
         if k == "status":
             data[k] = (("run",), np.full(n, -1, np.int32))
         else:
-            data[k] = (("run",), np.full(n, np.nan))
+            data[k] = (("run",), np.full(n, np.nan), attrs.get(k, {}))
         enc[k] = {"chunks": (chunk,)}
     ds = xr.Dataset(data, coords={"run": np.arange(n)})
     path.mkdir(parents=True, exist_ok=True)
@@ -185,10 +186,12 @@ def open_study(store):
         with xr.open_zarr(path / ZARR, consolidated=False) as ds:
             samples = {k: np.asarray(ds[k].values) for k in spec["names"]}
             metrics = {k: np.asarray(ds[k].values) for k in spec["metrics"]}
+            units = {k: str(ds[k].attrs["units"]) for k in (*samples, *metrics)
+                     if "units" in ds[k].attrs}  # fmt: skip
     except (OSError, KeyError, ValueError) as e:
         raise ValueError(
             f"store={str(path)!r} is damaged: its arrays cannot be read ({type(e).__name__}: "
             f"{e}); give a new folder"
         ) from None
     metrics["status"] = metrics["status"].astype(np.int32)
-    return Study(samples, metrics, spec)
+    return Study(samples, metrics, spec, units)

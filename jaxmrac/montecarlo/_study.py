@@ -66,11 +66,16 @@ class Study:
         metrics: the metrics by name, arrays of shape `(n,)` (`METRICS` and the user's);
             ``status`` holds `jaxmrac.sim.Status` codes.
         settings: the study's specification (JSON): horizon, seed, samplers, system hash.
+        units: the unit of each sample and metric name where one is known
+            (`jaxmrac.sim.ClosedLoop.units`; a make function's own names have none), for
+            axis labels; kept in a store as each variable's ``units`` attribute (a display
+            string such as ``"rad² s"``, as xarray's plots show it; not a UDUNITS string).
     """
 
     samples: dict
     metrics: dict
     settings: dict
+    units: dict = dataclasses.field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -93,15 +98,17 @@ class Study:
 
     def to_xarray(self):
         """An `xarray.Dataset` over the dimension ``run``: the samples (a parameter with
-        entries gets dimensions ``{name}_0``, …), every metric, the settings as attributes."""
+        entries gets dimensions ``{name}_0``, …), every metric, the settings as attributes, and
+        each variable's unit (where known) as its ``units`` attribute (a display string,
+        which xarray's own plots put in their labels)."""
         import xarray as xr
 
         data = {}
         for name, v in self.samples.items():
             dims = ("run",) + tuple(f"{name}_{i}" for i in range(v.ndim - 1))
-            data[name] = (dims, v)
+            data[name] = (dims, v, _unit_attrs(self.units, name))
         for name, v in self.metrics.items():
-            data[name] = (("run",), v)
+            data[name] = (("run",), v, _unit_attrs(self.units, name))
         ds = xr.Dataset(data, coords={"run": np.arange(self.n)})
         ds.attrs["jaxmrac_study"] = json.dumps(self.settings, sort_keys=True)
         return ds
@@ -156,7 +163,8 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 @dataclasses.dataclass
 class Summary:
     """What `Study.summary` returns: `n`, `stopped` (cause -> (count, fraction, (lo, hi))),
-    `quantiles` (metric -> {q: value}, bounded runs), `worst` (rows: run, metric, samples)."""
+    `quantiles` (metric -> {q: value}, bounded runs), `worst` (rows: run, metric, samples),
+    `units` (the study's, printed beside the quantiles)."""
 
     n: int
     stopped: dict
@@ -164,6 +172,7 @@ class Summary:
     worst: list
     by: str
     not_run: int = 0
+    units: dict = dataclasses.field(default_factory=dict)
 
     @classmethod
     def of(cls, study: Study, qs, n_worst, by):
@@ -193,7 +202,7 @@ class Summary:
         worst = [(int(i), float(study.metrics[by][i]),
                   {k: np.asarray(v[i]).tolist() for k, v in study.samples.items()})
                  for i in order]  # fmt: skip
-        return cls(n, stopped, quant, worst, by, not_run)
+        return cls(n, stopped, quant, worst, by, not_run, dict(study.units))
 
     def __str__(self):
         lines = [f"{self.n} runs"]
@@ -206,14 +215,16 @@ class Summary:
         if self.quantiles:
             qs = list(next(iter(self.quantiles.values())))
             head = "  ".join(f"q{100 * q:g}".rjust(11) for q in qs)
-            lines.append(f"  bounded runs: {'metric':20s} {head}")
+            lines.append(f"  bounded runs: {'metric':20s} {head}  unit")
             for name, row in self.quantiles.items():
                 vals = "  ".join(f"{row[q]:11.4g}" for q in qs)
-                lines.append(f"                {name:20s} {vals}")
+                lines.append(f"                {name:20s} {vals}  {self.units.get(name, '')}"
+                             .rstrip())  # fmt: skip
         if self.worst:
+            unit = self.units.get(self.by, "")
             lines.append(f"  worst bounded runs by {self.by}:")
             for i, v, s in self.worst:
-                lines.append(f"    run {i}: {self.by} = {v:.4g}  {s}")
+                lines.append(f"    run {i}: {self.by} = {v:.4g}{' ' + unit if unit else ''}  {s}")
         return "\n".join(lines)
 
 
@@ -560,6 +571,7 @@ def run(
     first = {k: jnp.asarray(values[k][:1]) for k in samples}
     runner._prepare(shared, first)
     all_metrics = {k: user.get(k, k) for k in names}
+    units = _units(system_or_make, runner.probe, samples, names)
     probe = None  # (what make builds for run 0: part of the study's identity in a store)
     if store is not None and not isinstance(system_or_make, ClosedLoop):
         probe = make(shared, _layout.first(first))
@@ -575,7 +587,7 @@ def run(
             )
         from ._store import open_store
 
-        st = open_store(store, spec, values, names)
+        st = open_store(store, spec, values, names, units)
     if keys is None:
         keys = run_keys(seed, n)
     n_chunks = math.ceil(n / chunk_size)
@@ -589,7 +601,7 @@ def run(
         todo = [c for c in range(n_chunks) if c not in done]
         prog = _Progress(progress, n, n - _runs_in(todo, n, chunk_size), on_chunk)
         _run_on(executor, job, values, keys, todo, n, chunk_size, prog)
-        return st.read()
+        return _with_units(st.read(), units)
     out = {k: np.full(n, np.nan) for k in names}
     prog = _Progress(progress, n, n - _runs_in(set(range(n_chunks)) - done, n, chunk_size),
                      on_chunk)  # fmt: skip
@@ -607,9 +619,33 @@ def run(
         prog.tick(c, lo, hi, int(np.sum(chunk["status"] != int(Status.ok))))
     prog.close()
     if st is not None:
-        return st.read()
+        return _with_units(st.read(), units)
     out["status"] = out["status"].astype(np.int32)
-    return Study(values, out, spec)
+    return Study(values, out, spec, units)
+
+
+def _with_units(study: Study, units: dict) -> Study:
+    """`study` read from its store, with the units this run computed where the store has
+    none (a store written before units were kept)."""
+    study.units = {**units, **study.units}
+    return study
+
+
+def _unit_attrs(units: dict, name: str) -> dict:
+    """A variable's attributes: its unit (CF's ``units``) where one is known."""
+    return {"units": units[name]} if units.get(name) else {}
+
+
+def _units(system_or_make, probe, samples, names) -> dict:
+    """The units of a study's columns (`ClosedLoop.units`): of the samples and the metrics for
+    a `ClosedLoop`; of the built-in metrics only for a make function (its names are its own),
+    from `probe`, the shapes of what it builds for run 0. A user's metric has none."""
+    builtin = [k for k in names if k in METRICS]
+    if isinstance(system_or_make, ClosedLoop):
+        known, cols = system_or_make.units(), (*samples, *builtin)
+    else:
+        known, cols = probe.units(), builtin
+    return {k: known[k] for k in cols if known.get(k)}
 
 
 MAX_CHUNK = 16384

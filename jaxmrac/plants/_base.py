@@ -37,10 +37,20 @@ class AbstractPlant(eqx.Module):
     time (a clear error if they differ).
 
     `parameters()` names the leaves a study may sample or tune (`ClosedLoop.parameters`).
+
+    `command_unit`, `input_unit`, `output_unit` give the units of the command $r$ (and of
+    $y_r$ and the tracking error), of $u$ and of the measurement $y$, for axis labels and
+    tables (`Study.units`); ``""`` where none is given or the entries mix units.
     """
 
     #: The methods work on batch-trailing arrays (see above); False: batches use `vmap`.
     batch_trailing: ClassVar[bool] = False
+    #: the unit of the command r, the regulated output y_r and the tracking error
+    command_unit: ClassVar[str] = ""
+    #: the unit of the control input u
+    input_unit: ClassVar[str] = ""
+    #: the unit of the measured output y (before noise)
+    output_unit: ClassVar[str] = ""
 
     # Static sizes: subclasses define them as `ClassVar[int]` or as `eqx.field(static=True)`.
     n_state: eqx.AbstractVar[int]

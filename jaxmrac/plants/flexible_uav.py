@@ -278,6 +278,9 @@ class FlexibleUAV(AbstractPlant):
     n_y: ClassVar[int] = 3
     n_u: ClassVar[int] = 3
     batch_trailing: ClassVar[bool] = True
+    #: units (`AbstractPlant`): the altitude command and h in ft (inferred, module docstring);
+    #: the inputs (δe, δT, δf) and the measurement [ū, q, h] mix units
+    command_unit: ClassVar[str] = "ft"
 
     def __init__(
         self,
@@ -403,13 +406,21 @@ class FlexibleUAV(AbstractPlant):
     def parameters(self) -> dict[str, Parameter]:
         """``Lambda``, ``coupling``, ``mode_gains`` (and the matrices ``A``, ``B``)."""
         return {
-            "Lambda": Parameter(lambda p: p.Lambda, "positive", "control effectiveness (4.1)"),
+            "Lambda": Parameter(
+                lambda p: p.Lambda, "positive", "control effectiveness (4.1)", unit="–"
+            ),  # fmt: skip
             "coupling": Parameter(
-                lambda p: p.coupling, "nonnegative", "unmodeled-mode coupling gain k (surrogate)"
+                lambda p: p.coupling,
+                "nonnegative",
+                "unmodeled-mode coupling gain k (surrogate)",
+                unit="–",
             ),
             "mode_gains": Parameter(
-                lambda p: p.mode_gains, "nonnegative", "per-mode gains kappa_j (surrogate)"
-            ),
+                lambda p: p.mode_gains,
+                "nonnegative",
+                "per-mode gains kappa_j (surrogate)",
+                unit="–",
+            ),  # fmt: skip
             "A": Parameter(lambda p: p.A, "real", "rigid model A (App. A)"),
             "B": Parameter(lambda p: p.B, "real", "rigid model B (App. A)"),
         }

@@ -122,6 +122,10 @@ class Spacecraft(AbstractPlant):
     n_y: int = eqx.field(static=True)
     n_u: int = eqx.field(static=True)
     batch_trailing: ClassVar[bool] = True
+    #: units (`AbstractPlant`): the command, measurement and y_r are the quaternion's vector
+    #: part q (a pure number)
+    command_unit: ClassVar[str] = "–"
+    output_unit: ClassVar[str] = "–"
 
     def __init__(
         self,
@@ -185,16 +189,29 @@ class Spacecraft(AbstractPlant):
         _validate.check("mode_frequencies", freqs, what="rad/s")
         _validate.check("mode_damping", damp, "nonnegative")
 
+    @property
+    def input_unit(self) -> str:
+        r"""The torque τ (N m, Chapter 2), or the pseudo control $u_1 = \bar Q J^{-1}\tau$ of
+        Chapter 4 (1/s²)."""
+        return "N m" if self.control == "torque" else "1/s²"
+
     def parameters(self) -> dict[str, Parameter]:
         """``J``, ``delta``, ``mode_frequencies``, ``mode_damping``, ``Lambda``."""
         return {
-            "J": Parameter(lambda p: p.J, "real", "moment of inertia (2.77)"),
-            "delta": Parameter(lambda p: p.delta, "real", "rigid-flexible coupling (2.78)/(4.56)"),
+            "J": Parameter(lambda p: p.J, "real", "moment of inertia (2.77)", unit="kg m²"),
+            # (δᵀδ has the unit of J by (2.75)–(2.76); the thesis prints none)
+            "delta": Parameter(
+                lambda p: p.delta, "real", "rigid-flexible coupling (2.78)/(4.56)", unit="kg^½ m"
+            ),  # fmt: skip
             "mode_frequencies": Parameter(
-                lambda p: p.mode_frequencies, "positive", "modal frequencies (rad/s)"
+                lambda p: p.mode_frequencies, "positive", "modal frequencies", unit="rad/s"
             ),
-            "mode_damping": Parameter(lambda p: p.mode_damping, "nonnegative", "modal damping"),
-            "Lambda": Parameter(lambda p: p.Lambda, "positive", "input uncertainty (4.55)"),
+            "mode_damping": Parameter(
+                lambda p: p.mode_damping, "nonnegative", "modal damping", unit="–"
+            ),  # fmt: skip
+            "Lambda": Parameter(
+                lambda p: p.Lambda, "positive", "input uncertainty (4.55)", unit="–"
+            ),  # fmt: skip
         }
 
     # ----------------------------------------------------------------------------------------

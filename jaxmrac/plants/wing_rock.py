@@ -55,6 +55,11 @@ class WingRock(AbstractPlant):
     n_y: ClassVar[int] = 1
     n_u: ClassVar[int] = 1
     batch_trailing: ClassVar[bool] = True
+    #: units (`AbstractPlant`): the roll angle φ is the command, the measurement and y_r; the
+    #: aileron deflection u is in radians (2.65)
+    command_unit: ClassVar[str] = "rad"
+    input_unit: ClassVar[str] = "rad"
+    output_unit: ClassVar[str] = "rad"
 
     def __init__(self, b=B_COEFFS, d0=1.0, F=F_MATRIX, G=G_MATRIX, delta_gain=1.0, xd_gain=1.0):
         self.b = jnp.asarray(b, dtype=float)
@@ -71,15 +76,18 @@ class WingRock(AbstractPlant):
     def parameters(self) -> dict[str, Parameter]:
         """``b``, ``d0`` (also ``Lambda``, the control effectiveness), ``F``, ``G``,
         ``delta_gain``, ``xd_gain``."""
-        d0 = Parameter(lambda p: p.d0, "positive", "control effectiveness d0 (2.67)")
+        d0 = Parameter(lambda p: p.d0, "positive", "control effectiveness d0 (2.67)",
+                       unit="1/s²")  # fmt: skip
         return {
             "b": Parameter(lambda p: p.b, "real", "Δ-coefficients b0..b5 (2.68)"),
             "d0": d0,
             "Lambda": d0,
             "F": Parameter(lambda p: p.F, "real", "unmodeled dynamics F (2.70)"),
             "G": Parameter(lambda p: p.G, "real", "unmodeled coupling G (2.70)"),
-            "delta_gain": Parameter(lambda p: p.delta_gain, "real", "scale of Δ(x)"),
-            "xd_gain": Parameter(lambda p: p.xd_gain, "real", "scale of the x_d coupling"),
+            "delta_gain": Parameter(lambda p: p.delta_gain, "real", "scale of Δ(x)", unit="–"),
+            "xd_gain": Parameter(
+                lambda p: p.xd_gain, "real", "scale of the x_d coupling", unit="–"
+            ),  # fmt: skip
         }
 
     def delta(self, x):

@@ -112,6 +112,7 @@ class BatchRunner:
             if isinstance(probe, jax.ShapeDtypeStruct):  # (an array or a number, traced)
                 got = f"an array or a number ({probe.dtype}{list(probe.shape)})"
             raise ValueError(f"system(params) must return a ClosedLoop, got {got}")
+        self.probe = probe  # (its shapes: `jaxmrac.montecarlo` reads the units off it)
         self.n_steps = _n_steps(self.t_final, probe.dt, self._every)
         check_windows(self._user, float(self.t_final))
         self._noise = probe.noise is not None

@@ -176,20 +176,34 @@ class ClosedLoop(eqx.Module):
         add("observer", {"L": P(lambda s: s.observer.L, "real", "observer gain L (2.12)")})
         if self.adaptive is not None:
             add("adaptive element", self.adaptive.parameters(), lambda s: s.adaptive)
+        y_unit, r_unit = self.plant.output_unit, self.plant.command_unit
         if self.noise is not None:
             add("noise", {"noise_psd": P(lambda s: s.noise.psd, "nonnegative",
-                                          "sensor noise PSD")})  # fmt: skip
+                                          "sensor noise PSD", unit=psd_unit(y_unit))})  # fmt: skip
         if hasattr(self.reference, "parameters"):
-            add("reference", self.reference.parameters(), lambda s: s.reference)
+            ref = self.reference.parameters()
+            # (a command is in the plant's unit of y_r where the reference gives none)
+            add("reference", {k: p if p.unit or k != "r" else p._replace(unit=r_unit)
+                              for k, p in ref.items()}, lambda s: s.reference)  # fmt: skip
         add("closed loop", {
             "x0": P(lambda s: s.x0, "real", "initial plant state"),
             "xhat0": P(lambda s: s.xhat0, "real", "initial observer state"),
             "divergence_bound": P(lambda s: s.divergence_bound, "positive",
                                   "state bound of the divergence flag", finite=False),
             "error_bound": P(lambda s: s.error_bound, "positive",
-                             "tracking-error bound of the divergence flag", finite=False),
+                             "tracking-error bound of the divergence flag", finite=False,
+                             unit=r_unit),
         })  # fmt: skip
         return specs
+
+    def units(self) -> dict[str, str]:
+        """The unit of each name of `parameters()` and of each built-in metric of
+        `jaxmrac.sim.Metrics` (``""`` where none is given): for axis labels and tables, from
+        the components' `jaxmrac.Parameter.unit` and the plant's `command_unit` and
+        `input_unit`."""
+        out = {k: p.unit for k, p in self.parameter_specs().items()}
+        out.update(metric_units(self.plant.command_unit, self.plant.input_unit))
+        return out
 
     def _leaf_index(self, names) -> list[int]:
         """The position among `jax.tree_util.tree_leaves(self)` of the leaf of each name."""
@@ -276,6 +290,38 @@ class ClosedLoop(eqx.Module):
             _validate.check(name, v, spec.range, finite=spec.finite, what=spec.doc)
             new.append(v)
         return eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
+
+
+def psd_unit(unit: str) -> str:
+    """The unit of a PSD of a signal in `unit` (``"rad"`` → ``"rad²/Hz"``)."""
+    return "" if not unit else "1/Hz" if unit == "–" else f"{_sq(unit)}/Hz"
+
+
+def metric_units(r_unit: str, u_unit: str) -> dict[str, str]:
+    """The units of the built-in metrics of `jaxmrac.sim.Metrics`, given those of y_r (and of
+    the tracking error) and of u (``""``: not given, and so is the metric's)."""
+
+    def per(unit, den):  # unit / den, "–" being a pure number
+        if not unit or unit == "–":
+            return unit and f"1/{den}"
+        bare = "/" in unit and not (unit.startswith("(") and unit.endswith(")²"))
+        return f"({unit})/{den}" if bare else f"{unit}/{den}"
+
+    return {
+        "ise": "" if not r_unit else "s" if r_unit == "–" else f"{_sq(r_unit)} s",
+        "max_abs_error": r_unit,
+        "max_abs_u": u_unit,
+        "sum_du2": per(_sq(u_unit) if u_unit != "–" else u_unit, "s²"),
+        "control_rate_rms": per(u_unit, "s"),
+        "t_diverged": "s",
+    }
+
+
+def _sq(unit: str) -> str:
+    """`unit` squared: ``rad²``, ``(N m)²``, ``(1/s²)²``."""
+    if not unit or unit == "–":
+        return unit
+    return f"{unit}²" if unit.isalpha() else f"({unit})²"
 
 
 def _same_value(a, b) -> bool:

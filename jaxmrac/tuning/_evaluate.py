@@ -175,7 +175,10 @@ class Evaluator:
             "names": list(self.draws), "held_out": self.held_out,
             "values": {k: np.asarray(v).tolist() for k, v in values.items()},
         }  # fmt: skip
-        return Study(dict(self.draws), metrics, settings)
+        known = self.system.units()
+        cols = (*self.draws, *(k for k in metrics if k in METRICS))  # (not a user's metric)
+        units = {k: known[k] for k in cols if known.get(k)}
+        return Study(dict(self.draws), metrics, settings, units)
 
     def cost(self, arm) -> float:
         """The batch cost of `arm` on the evaluator's runs (the report's ``cost``). The first

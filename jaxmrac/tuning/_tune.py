@@ -24,6 +24,7 @@ from jax.sharding import NamedSharding, PartitionSpec
 
 from .. import _validate
 from .. import design as _design
+from .._params import label
 from ..montecarlo._samplers import Sampler, grid
 from ..montecarlo._study import draw, run_keys, wilson
 from ..sim._batch import compile_batch
@@ -124,7 +125,7 @@ class TuneResult:
         kept = self.settings.get("kept_step")
         if kept is not None and kept == self.settings.get("last_step"):
             kept = None
-        return plot_history(self.history, path, kept)
+        return plot_history(self.history, path, kept, units=self.system.units())
 
 
 def _fmt(v):
@@ -819,9 +820,10 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_history(history: dict, path=None, kept: int | None = None):
+def plot_history(history: dict, path=None, kept: int | None = None, units=None):
     """The training cost per step, the held-out cost, and each tuned value (log scale where
-    positive); `kept`: the step of the returned point, marked where it is not the last. A
+    positive); `kept`: the step of the returned point, marked where it is not the last;
+    `units`: ``{name: unit}`` for the values' axes (`jaxmrac.sim.ClosedLoop.units`). A
     `matplotlib.figure.Figure` (no `pyplot`: no backend is chosen and no figure is kept open);
     `path`: saved there too."""
     from matplotlib.figure import Figure
@@ -842,7 +844,7 @@ def plot_history(history: dict, path=None, kept: int | None = None):
         ax.plot(steps, v)
         if np.all(v > 0):
             ax.set_yscale("log")
-        ax.set_ylabel(k)
+        ax.set_ylabel(label(k, (units or {}).get(k, "")))
     if kept is not None:
         for a in axes:
             a.axvline(kept, color="0.5", ls=":", lw=1)
