@@ -71,6 +71,10 @@ def run(args, check_out) -> int:
     try:
         if args.steps < 1:
             raise ValueError(f"--steps must be at least 1, got {args.steps}")
+        if args.n_train < 1:
+            raise ValueError(f"--n-train must be at least 1, got {args.n_train}")
+        if args.n_validation is not None and args.n_validation < 0:
+            raise ValueError(f"--n-validation must be at least 0, got {args.n_validation}")
         kwargs = pairs(args.set)
         cost = tuning.Cost(**pairs(args.cost, "--cost"))
         samples = samples_of(args.sample)

@@ -109,6 +109,14 @@ def integer(name: str, value, minimum: int = 1) -> int:
     return int(value)
 
 
+def flag(name: str, value) -> bool:
+    """`value` as a Python bool (NumPy's accepted), or a clear error: a string such as
+    ``"no"`` would otherwise count as true."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
 def positive_int(name: str, value) -> int:
     """`value` as a Python int >= 1 (NumPy integers accepted), or a clear error."""
     return integer(name, value, 1)

@@ -40,6 +40,8 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
         (["--cost", "aggregate='median'"], "aggregate"),
         (["--set", "mu"], "KEY=VALUE"),
         (["--steps", "0"], "--steps must be at least 1"),
+        (["--n-train", "0"], "--n-train must be at least 1"),
+        (["--n-validation", "-1"], "--n-validation must be at least 0"),
         (["--cost", "rate=0.01.2"], "not a Python literal"),
         (["--set", "adaptive=false"], "'false' is ambiguous"),  # not the string 'false
         (["--lr", "nan"], "--lr must be a finite number > 0"),

@@ -578,3 +578,11 @@ def test_more_bad_input(wr):
         mc.run(sc, {"Lambda": mc.grid(np.ones((2, 2)))}, T, progress=False)
     with pytest.raises(ValueError, match="keys must hold one key per run"):
         mc.run(wr, SAMPLES, T, n=4, keys=mc.run_keys(0, 3), progress=False)
+    with pytest.raises(ValueError, match="progress must be True or False"):
+        mc.run(wr, SAMPLES, T, n=4, progress="no")  # (a non-empty string is truthy)
+    # more runs than this machine's memory holds: said before anything is drawn
+    with pytest.raises(ValueError, match=r"n=1000000000000000 runs need .* GiB of host memory"):
+        mc.run(wr, SAMPLES, T, n=10**15, progress=False)
+    big = {"d0": mc.grid(np.linspace(0.5, 1.5, 10**6)), "gamma": mc.grid(np.ones(10**6))}
+    with pytest.raises(ValueError, match=r"n=1000000000000 runs need"):
+        mc.run(wr, big, T, progress=False)

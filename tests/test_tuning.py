@@ -415,6 +415,11 @@ def test_tune_errors_before_tracing():
     kw = dict(t_final=2.0, n=2, steps=1, progress=False)
     with pytest.raises(ValueError, match="unknown parameter"):
         jm.tuning.tune(s, ("gama",), **kw)
+    with pytest.raises(ValueError, match="progress must be True or False"):
+        jm.tuning.tune(s, ("gamma",), **{**kw, "progress": "no"})
+    with pytest.raises(ValueError, match="progress must be True or False"):
+        jm.tuning.random_search(s, {"gamma": (1.0, 2.0)}, t_final=2.0, budget=2, n=2,
+                                progress="no")  # fmt: skip
     with pytest.raises(ValueError, match="both sampled and tuned"):
         jm.tuning.tune(s, ("gamma",), samples={"gamma": jm.montecarlo.uniform(1, 2)}, **kw)
     with pytest.raises(ValueError, match="t0"):

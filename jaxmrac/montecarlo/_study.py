@@ -18,6 +18,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import re
 from collections.abc import Callable
 
@@ -248,6 +249,7 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
                 "leave n=None"
             )
         n = size
+        _check_memory(n, shapes)
         idx = np.indices([p.shape[0] for p in pts]).reshape(len(pts), -1)
         for (k, _), p, i in zip(grids.items(), pts, idx):
             out[k] = np.array(p[i], dtype=float)
@@ -279,6 +281,7 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
     if n is None:
         raise ValueError("n is needed when every name has a sampler (how many runs to draw)")
     n = _validate.integer("n", n, 1)
+    _check_memory(n, shapes)
     from ._samplers import QMC, joint_design
 
     for kind in QMC:  # one design over all the names of each kind
@@ -290,6 +293,23 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
             out[k] = np.asarray(s.draw(n, shapes[k], name_rng(seed, k)), dtype=float)
     _check_ranges(system, out)
     return {k: out[k] for k in samples}, n
+
+
+def _check_memory(n: int, shapes: dict) -> None:
+    """A study holds its samples, metrics and keys on the host (float64, all runs): refuse one
+    larger than this machine's memory before drawing anything (else a NumPy MemoryError)."""
+    per_run = 8 * (sum(math.prod(s) for s in shapes.values()) + len(METRICS) + 2)
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # (no sysconf: not checked)
+        return
+    if n * per_run > have:
+        raise ValueError(
+            f"n={n} runs need {n * per_run / 2**30:.3g} GiB of host memory for their samples, "
+            f"metrics and keys ({per_run} bytes per run), more than this machine's "
+            f"{have / 2**30:.3g} GiB; split the study into several of fewer runs (a seed or a "
+            "store each)"
+        )
 
 
 def _shapes(system, samples) -> dict:
@@ -503,6 +523,7 @@ def run(
     Returns:
         The `Study` (read back from the store if there is one).
     """
+    progress = _validate.flag("progress", progress)
     values, n = draw(system_or_make, samples, n, seed)
     t_final = _validate.number("t_final", t_final, what="the horizon (s)")
     if chunk_size is None:

@@ -90,8 +90,7 @@ class Evaluator:
                 f"params must be parameter names of the system, got {bad} (a jm.tuning.Design "
                 "sets parameters: evaluate the system it gives, TuneResult.system)"
             )
-        if not isinstance(held_out, (bool, np.bool_)):
-            raise ValueError(f"held_out must be True or False, got {held_out!r}")
+        held_out = _validate.flag("held_out", held_out)
         seed = _validate.integer("seed", seed, 0)
         samples = dict(samples or {})
         _one_name_per_leaf(system, params, samples)

@@ -213,6 +213,7 @@ def tune(
     """
     if keep not in KEEP:
         raise ValueError(f"keep must be one of {KEEP}, got {keep!r}")
+    progress = _validate.flag("progress", progress)
     if isinstance(params, (tuple, list)) and not params:
         raise ValueError("params must name at least one parameter to tune")
     if optimizer is not None and not (
@@ -884,6 +885,7 @@ def random_search(
     same held-out set as `tune`'s. Its `history` holds every candidate's cost and values."""
     if not isinstance(ranges, dict) or not ranges:
         raise ValueError("ranges must be a non-empty dict {name: (lo, hi)}")
+    progress = _validate.flag("progress", progress)
     prob = _Problem(system, tuple(ranges), t_final, samples, n, seed, cost, None, ranges,
                     None, None, None, "auto", devices)  # fmt: skip
     budget = _validate.integer("budget", budget, n)
