@@ -284,14 +284,18 @@ def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False, *, xlabel=None)
 
 
 def histogram(arms, metric: str = "ise", bins=40, ax=None, *, xlabel=None):
-    """Histograms of `metric` over each arm's bounded runs (the stopped ones are counted in the
-    legend, not drawn). `xlabel` defaults to `metric_label`."""
+    """Histograms of `metric` over each arm's bounded runs (the stopped ones, and bounded runs
+    whose value is not finite, are counted in the legend, not drawn). `xlabel` defaults to
+    `metric_label`."""
     arms = _arms(arms, metric)
     ax = _axes(ax)
     for name, s in arms.items():
         v = np.asarray(s.metrics[metric], float)[s.bounded]
         k = int(np.sum(s.ran)) - v.size
-        ax.hist(v, bins=bins, alpha=0.6, label=f"{name} ({k} stopped, not shown)")
+        inf = int(np.sum(~np.isfinite(v)))  # (a settling time that never came: inf)
+        v = v[np.isfinite(v)]
+        more = f", {inf} not finite" if inf else ""
+        ax.hist(v, bins=bins, alpha=0.6, label=f"{name} ({k} stopped{more}, not shown)")
     ax.set_xlabel(metric_label(metric, _unit(arms, metric)) if xlabel is None else xlabel)
     ax.set_ylabel("runs (count)")
     ax.legend(fontsize=8)

@@ -147,7 +147,7 @@ def test_store_resumes_refuses_another_study_and_reads_back(wr, tmp_path):
         np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
     c = mc.open_study(path)
     np.testing.assert_array_equal(c.samples["d0"], a.samples["d0"])
-    # the units come back from the store (CF's `units` attribute), as the system gives them
+    # the units come back from the store (each variable's `units`), as the system gives them
     assert c.units == a.units == b.units
     assert (a.units["d0"], a.units["ise"], a.units["control_rate_rms"]) == ("1/s²", "rad² s",
                                                                             "rad/s")  # fmt: skip
@@ -324,6 +324,30 @@ def test_plots_mark_the_stopped_runs_and_save_every_format(wr, tmp_path):
         plotting.save(None, tmp_path / "h.png")
     with pytest.raises(ValueError, match="is a scalar per run"):
         plotting.scatter(study, "d0", "ise", x_index=5)
+
+
+def test_infinite_metric_values_are_quantiles_and_left_out_of_histograms(tmp_path):
+    # a settling time that never came is +inf: NumPy's linear quantile gives NaN between two
+    # infinities and at an exact rank next to one; by hand, over the sorted values
+    v = np.array([3.0, 1.0, np.inf, 2.0, np.inf, np.inf, 4.0, 5.0])  # sorted: 1..5, inf x 3
+    s = np.sort(v)
+    for q in (0.0, 0.25, 0.5, 4 / 7, 0.6, 0.95, 1.0):
+        h = 7 * q  # the rank; between two values, the line from one to the next (inf: inf)
+        lo, hi = int(np.floor(h)), int(np.ceil(h))
+        if lo == hi or s[lo] == np.inf:
+            want = s[lo]
+        else:
+            want = np.inf if s[hi] == np.inf else s[lo] + (s[hi] - s[lo]) * (h - lo)
+        assert mc.quantile(v, q) == pytest.approx(want, rel=1e-15), q
+    assert (mc.quantile(v, 0.5), mc.quantile(v, 4 / 7), mc.quantile(v, 0.95)) == (4.5, 5.0,
+                                                                                np.inf)  # fmt: skip
+    np.testing.assert_equal(mc.quantile(v[v < 9], 0.3), np.quantile(v[v < 9], 0.3))
+    from jaxmrac import plotting
+
+    study = mc.Study({"x": np.arange(8.0)}, {"settle": v, "status": np.zeros(8, np.int32)}, {})
+    ax = plotting.histogram(study, "settle")
+    assert "0 stopped, 3 not finite, not shown" in ax.get_legend().get_texts()[0].get_text()
+    assert "inf" in str(study.summary(by="settle"))  # (not nan)
 
 
 def test_robustness_map_leaves_runs_not_run_out_and_checks_its_shapes():
@@ -511,6 +535,7 @@ def test_stores_written_before_the_hash_version(wr, tmp_path):
                  on_chunk=lambda *c: ran.append(c))  # fmt: skip
     assert ran == []
     assert old.units["d0"] == "1/s²" and old.units["ise"] == "rad² s"  # the system's, on resume
+    assert mc.open_study(tmp_path / "loop").units == old.units  # (and written back)
     with pytest.raises(ValueError, match="written by an earlier jaxmrac"):
         mc.run(_Scale(wr, 1.0), vals, T, store=tmp_path / "make", progress=False)
 

@@ -258,6 +258,19 @@ def test_a_plant_that_indexes_its_last_axis_cannot_claim_batch_trailing(stable):
     want = jax.vmap(lambda x: jm.simulate(make(x), T, save=False))(g)
     np.testing.assert_allclose(got.ise, want.ise, rtol=1e-12)
 
+    class SumsItsCoefficients(jm.plants.WingRock):
+        batch_trailing: ClassVar[bool] = True
+
+        def vector_field(self, t, state, u):  # a full reduction over a (sampled) leaf: right
+            return super().vector_field(t, state, u) * jnp.sum(self.b) / 0.4769  # for one run,
+            # wrong for a chunk whose runs have their own b (shape (6, N): it sums them all)
+
+    s = eqx.tree_at(lambda s: s.plant, stable, SumsItsCoefficients())
+    make = lambda b: s.replace(b=b)  # noqa: E731
+    b = jnp.stack([s.plant.b, 1.1 * s.plant.b])
+    with pytest.raises(ValueError, match="SumsItsCoefficients.vector_field does not treat"):
+        jm.sim.simulate_batch(make, T, params=b)
+
 
 # --- compile_batch: a runner of one chunk at a time, compiled once
 

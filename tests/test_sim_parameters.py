@@ -143,3 +143,53 @@ def test_units_of_the_names_and_the_metrics(wr):
     assert (uav["r"], uav["ise"], uav["max_abs_u"]) == ("ft", "ft² s", "")  # inputs mix units
     builtin = {m for m in jm.montecarlo.METRICS if m != "status"}
     assert set(u) == set(wr.parameters()) | builtin | {"sum_du2"}
+
+
+def _with_parameters(wr, params=None, **units):
+    """`wr` rebuilt around a wing rock whose parameters() is `params` (and plant units)."""
+
+    class Plant(jm.plants.WingRock):
+        def parameters(self):
+            return params if params is not None else super().parameters()
+
+    for k, v in units.items():
+        setattr(Plant, k, v)
+    return jm.ClosedLoop(Plant(), wr.nominal, wr.observer, wr.reference, wr.Cr, wr.x0,
+                         wr.xhat0, wr.dt, adaptive=wr.adaptive)  # fmt: skip
+
+
+def test_a_mistaken_parameters_is_an_error_when_the_loop_is_built(wr):
+    P = jm.Parameter
+    for params, msg in (
+        ([("k", None)], r"parameters\(\) must return a dict"),
+        ({"k": (lambda p: p.d0, "positive", "d")}, "must map each name to a jaxmrac.Parameter"),
+        ({"k": P(lambda p: p.d0, "postive", "d")}, r"range must be one of \['nonnegative'"),
+        ({"k": P(lambda p: p.d0, "1/s²", "d")}, "range must be one of"),  # (arguments swapped)
+        ({"k": P(lambda p: 2 * p.d0, "positive", "d")}, "not a value computed from it"),
+        ({"k": P(lambda p: p.n_x, "positive", "d")}, "a static field or a constant"),
+        ({"k": P("d0", "positive", "d")}, "getter must return an array field"),
+        ({"k": P(lambda p: p.d0, "positive", "d", unit=5)}, "unit must be a string, got 5"),
+    ):
+        with pytest.raises(ValueError, match=msg):
+            _with_parameters(wr, params)
+    with pytest.raises(ValueError, match=r"the plant's output_unit must be a string .*, got 7"):
+        _with_parameters(wr, output_unit=7)
+
+
+def test_an_integer_leaf_cannot_be_a_parameter(wr):
+    # replace casts a value to its leaf's dtype: an integer leaf would silently round every
+    # sampled value (1.2, 1.5 and 1.9 all run as 1) and give a zero gradient
+    class IntGain(jm.plants.WingRock):
+        def parameters(self):
+            return {"k": jm.Parameter(lambda p: p.k, "positive", "an integer leaf")}
+
+    class WithK(IntGain):
+        k: jax.Array
+
+        def __init__(self):
+            super().__init__()
+            self.k = jnp.asarray(1)  # (an int: 1.0 would be right)
+
+    with pytest.raises(ValueError, match=r"parameter 'k' is a int\d+ array: make it a float"):
+        jm.ClosedLoop(WithK(), wr.nominal, wr.observer, wr.reference, wr.Cr, wr.x0, wr.xhat0,
+                      wr.dt, adaptive=wr.adaptive)  # fmt: skip

@@ -22,6 +22,7 @@ from ._study import Comparison as Comparison
 from ._study import Study as Study
 from ._study import Summary as Summary
 from ._study import compare as compare
+from ._study import quantile as quantile
 from ._study import run as run
 from ._study import run_keys as run_keys
 from ._study import wilson as wilson

@@ -129,6 +129,7 @@ def open_store(store, spec: dict, values: dict, names, units=None) -> Store:
                 + "; give a new folder, or delete that one (its results stay readable with "
                 "jaxmrac.montecarlo.open_study)"
             )
+        _update_units(path, units or {})
         return Store(path, spec)
     if path.exists() and any(path.iterdir()):
         if not (path / CREATING).exists():
@@ -169,6 +170,24 @@ def _create(path: Path, spec, values, names, units):
     (path / DONE).mkdir()
     _atomic_json(path / SPEC, spec)  # its presence means the store is complete
     (path / CREATING).unlink()
+
+
+def _update_units(path: Path, units: dict) -> None:
+    """Set the stored variables' ``units`` attributes to `units` where they differ (a store
+    resumed after a component's unit was corrected, or written before units were kept): the
+    units label the results and are not part of the study's identity."""
+    import xarray as xr
+    import zarr
+
+    with xr.open_zarr(path / ZARR, consolidated=False) as ds:
+        stale = {k for k in ds.data_vars if ds[k].attrs.get("units") != units.get(k)}
+    if stale:
+        group = zarr.open_group(str(path / ZARR), mode="r+")
+        for k in stale:
+            if units.get(k):
+                group[k].attrs["units"] = units[k]
+            else:
+                group[k].attrs.pop("units", None)
 
 
 def open_study(store):

@@ -194,8 +194,7 @@ class Summary:
             if name in ("status", "t_diverged"):
                 continue
             vals = np.asarray(v, dtype=float)[ok]
-            quant[name] = {q: float(np.quantile(vals, q)) if vals.size else float("nan")
-                           for q in qs}  # fmt: skip
+            quant[name] = {q: quantile(vals, q) for q in qs}
         if by not in study.metrics:
             raise ValueError(f"by={by!r} is not a metric of this study: {sorted(study.metrics)}")
         idx = np.nonzero(ok)[0]
@@ -227,6 +226,22 @@ class Summary:
             for i, v, s in self.worst:
                 lines.append(f"    run {i}: {self.by} = {v:.4g}{' ' + unit if unit else ''}  {s}")
         return "\n".join(lines)
+
+
+def quantile(values: np.ndarray, q: float) -> float:
+    """NumPy's (linear) quantile, and right where values are infinite (a settling time that
+    never came: NumPy's interpolation gives NaN for inf − inf and for 0 · inf); NaN if there
+    are no values."""
+    if values.size == 0:
+        return float("nan")
+    with np.errstate(invalid="ignore"):
+        r = float(np.quantile(values, q))
+    if np.isnan(r) and not np.isnan(values).any():  # an infinity among the neighbours
+        s = np.sort(values)
+        h = (s.size - 1) * q
+        lo, hi = math.floor(h), math.ceil(h)
+        r = float(s[lo] if h == lo or np.isinf(s[lo]) else s[hi])
+    return r
 
 
 def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
@@ -622,7 +637,7 @@ def run(
         todo = [c for c in range(n_chunks) if c not in done]
         prog = _Progress(progress, n, n - _runs_in(todo, n, chunk_size), on_chunk)
         _run_on(executor, job, values, keys, todo, n, chunk_size, prog)
-        return _with_units(st.read(), units)
+        return st.read()
     out = {k: np.full(n, np.nan) for k in names}
     prog = _Progress(progress, n, n - _runs_in(set(range(n_chunks)) - done, n, chunk_size),
                      on_chunk)  # fmt: skip
@@ -640,16 +655,9 @@ def run(
         prog.tick(c, lo, hi, int(np.sum(chunk["status"] != int(Status.ok))))
     prog.close()
     if st is not None:
-        return _with_units(st.read(), units)
+        return st.read()
     out["status"] = out["status"].astype(np.int32)
     return Study(values, out, spec, units)
-
-
-def _with_units(study: Study, units: dict) -> Study:
-    """`study` read from its store, with the units this run computed where the store has
-    none (a store written before units were kept)."""
-    study.units = {**units, **study.units}
-    return study
 
 
 def _unit_attrs(units: dict, name: str) -> dict:
@@ -795,7 +803,7 @@ def compare(arms: dict, metric: str = "ise") -> Comparison:
         out[k] = dict(
             stopped=n_stop / s.n, stopped_ci=wilson(n_stop, s.n),
             median=float(np.median(v)) if v.size else float("nan"),
-            q95=float(np.quantile(v, 0.95)) if v.size else float("nan"),
+            q95=quantile(v, 0.95),
         )  # fmt: skip
     for k in names[1:]:
         s = arms[k]

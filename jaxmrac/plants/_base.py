@@ -33,8 +33,9 @@ class AbstractPlant(eqx.Module):
     never `state[..., 0]`, `@` or a full reduction, also runs on batch-trailing arrays (shape
     `(n_state, N)`, leaves `(*shape, N)` or `(*shape, 1)`) and may set `batch_trailing = True`:
     `jaxmrac.sim.simulate_batch` then runs its batches in that layout, the fast one on CPU
-    (docs/performance.md), after checking the methods on two states at once against one at a
-    time (a clear error if they differ).
+    (docs/performance.md), after checking the methods on two runs at once against one at a
+    time, the runs differing in their states, inputs and floating leaves (a clear error if
+    they differ).
 
     `parameters()` names the leaves a study may sample or tune (`ClosedLoop.parameters`).
 

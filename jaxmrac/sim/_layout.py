@@ -63,16 +63,17 @@ _CHECKED: set = set()
 
 def check_trailing_plant(plant, x0):
     """A plant class that declares `batch_trailing` must treat trailing axes as a batch: check
-    its methods on two states at once against one at a time (one small compiled program, once
-    per plant structure per process; skipped under a transform)."""
+    its methods on two runs at once against one at a time (one small compiled program, once
+    per plant structure per process; skipped under a transform). The two runs differ in their
+    states, inputs and every floating leaf (a sampled parameter is a per-run leaf), and the
+    vector field is checked at two times (t = 0 and t = 1.3 s)."""
     try:
         key = _structure(plant)
         if key in _CHECKED:
             return
         x0 = np.asarray(x0, dtype=float)
-        wide = jax.tree_util.tree_map(
-            lambda x: np.asarray(x)[..., None] if eqx.is_array(x) else x, plant
-        )
+        plant1 = jax.tree_util.tree_map(_another_value, plant)  # run 1's leaves
+        wide = jax.tree_util.tree_map(_two_runs, plant, plant1)
     except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
         return
     m = plant.n_u
@@ -80,14 +81,14 @@ def check_trailing_plant(plant, x0):
     u2 = np.stack([np.full(m, 0.1), np.full(m, -0.2)], axis=-1)
     name = type(plant).__name__
     methods = {
-        "vector_field": (lambda p, s, u: p.vector_field(0.0, s, u)),
+        "vector_field": (lambda p, s, u: (p.vector_field(0.0, s, u), p.vector_field(1.3, s, u))),
         "output": (lambda p, s, u: p.output(s)),
         "regulated_output": (lambda p, s, u: p.regulated_output(s)),
         "modeled_state": (lambda p, s, u: p.modeled_state(s)),
     }
 
     def compare(method, f):
-        one = [f(plant, s2[:, i], u2[:, i]) for i in (0, 1)]
+        one = [f(p, s2[:, i], u2[:, i]) for i, p in enumerate((plant, plant1))]
         return one, f(wide, s2, u2)
 
     def same(one, both):
@@ -113,11 +114,30 @@ def check_trailing_plant(plant, x0):
     if bad:
         raise ValueError(
             f"the plant {name} declares batch_trailing = True, but {name}.{bad[0]} does "
-            f"not treat trailing axes as a batch (two states at once differ from one at a "
+            f"not treat trailing axes as a batch (two runs at once differ from one at a "
             f"time): index and reduce the leading axes only (see AbstractPlant), or pass "
             f"layout='vmap' (or set batch_trailing = False)"
         )
     _CHECKED.add(key)
+
+
+def _another_value(x):
+    """A second run's value of a floating leaf (the same shape, other numbers); other leaves
+    (integers, booleans, non-arrays) as they are."""
+    if eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.inexact):
+        x = np.asarray(x)
+        return x * 1.07 + 0.013 * (1.0 + np.arange(x.size).reshape(x.shape) % 3)
+    return x
+
+
+def _two_runs(x0, x1):
+    """A leaf of two runs in the trailing layout: `(*shape, 2)`, or `(*shape, 1)` where the
+    runs share it."""
+    if not eqx.is_array(x0):
+        return x0
+    if x1 is x0:
+        return np.asarray(x0)[..., None]
+    return np.stack([np.asarray(x0), np.asarray(x1)], axis=-1)
 
 
 def _structure(tree):

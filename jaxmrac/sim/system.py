@@ -101,7 +101,8 @@ class ClosedLoop(eqx.Module):
         _check_integrator(integrator)
         self.integrator = integrator
         self._check_shapes()
-        self.parameter_specs()  # (two components' parameters of one name: an error now)
+        _check_specs(self, self.parameter_specs())  # (and two components' parameters of one
+        # name: an error now, not at the first replace)
 
     def _check_shapes(self):
         p, ob, nom = self.plant, self.observer, self.nominal
@@ -153,6 +154,17 @@ class ClosedLoop(eqx.Module):
         specs, owner = {}, {}
 
         def add(who, params, get=None):
+            if not isinstance(params, dict):
+                raise ValueError(
+                    f"the {who}'s parameters() must return a dict {{name: jaxmrac.Parameter}}, "
+                    f"got {type(params).__name__}"
+                )
+            bad = [k for k, p in params.items() if not isinstance(p, Parameter)]
+            if bad:
+                raise ValueError(
+                    f"the {who}'s parameters() must map each name to a jaxmrac.Parameter(get, "
+                    f"range, doc, unit=...), got {type(params[bad[0]]).__name__} for {bad[0]!r}"
+                )
             params = params if get is None else within(params, get)
             taken = sorted(set(specs) & set(params))
             if taken:  # a component's own name would hide another's
@@ -208,9 +220,8 @@ class ClosedLoop(eqx.Module):
     def _leaf_index(self, names) -> list[int]:
         """The position among `jax.tree_util.tree_leaves(self)` of the leaf of each name."""
         specs = self.parameter_specs()
-        leaves, treedef = jax.tree_util.tree_flatten(self)
-        where = jax.tree_util.tree_unflatten(treedef, list(range(len(leaves))))
-        return [specs[n].get(where) for n in names]
+        where = _positions(self)
+        return [specs[n].get(where).index for n in names]
 
     def infinite_leaves(self) -> set[int]:
         """The leaves (positions in `jax.tree_util.tree_leaves`) that may hold an infinity:
@@ -322,6 +333,61 @@ def _sq(unit: str) -> str:
     if not unit or unit == "–":
         return unit
     return f"{unit}²" if unit.isalpha() else f"({unit})²"
+
+
+class _Position:
+    """A leaf's position in the system's leaves, in place of the leaf (`_positions`): a
+    getter that computes with its leaf (``2 * p.k``) fails on it instead of giving a number."""
+
+    __slots__ = ("index",)
+
+    def __init__(self, index: int):
+        self.index = index
+
+
+def _positions(system):
+    """`system` with each leaf replaced by its `_Position`."""
+    leaves, treedef = jax.tree_util.tree_flatten(system)
+    return jax.tree_util.tree_unflatten(treedef, [_Position(i) for i in range(len(leaves))])
+
+
+def _check_specs(system, specs) -> None:
+    """Each named parameter well formed (at construction, where a mistake in a component's
+    `parameters()` would otherwise surface at the first `replace` or study): a known range, a
+    string unit, a getter that reaches one floating array leaf."""
+    for attr in ("command_unit", "input_unit", "output_unit"):
+        unit = getattr(system.plant, attr, "")
+        if not isinstance(unit, str):
+            raise ValueError(
+                f'the plant\'s {attr} must be a string ("" where none is given), got {unit!r}'
+            )
+    leaves, where = jax.tree_util.tree_leaves(system), _positions(system)
+    for name, p in specs.items():
+        if p.range not in _validate.RANGES:
+            raise ValueError(
+                f"parameter {name!r}: range must be one of {sorted(_validate.RANGES)}, got "
+                f"{p.range!r} (Parameter(get, range, doc, unit=...))"
+            )
+        if not isinstance(p.unit, str):
+            raise ValueError(f"parameter {name!r}: unit must be a string, got {p.unit!r}")
+        try:
+            pos = p.get(where)
+        except Exception:  # noqa: BLE001 (a getter that computes, or is not callable)
+            pos = None
+        if not isinstance(pos, _Position):
+            raise ValueError(
+                f"parameter {name!r}: its getter must return an array field of the component as "
+                "it is (lambda p: p.k), not a value computed from it, a static field or a "
+                "constant"
+            )
+        leaf = leaves[pos.index]
+        if not (eqx.is_array(leaf) and jnp.issubdtype(leaf.dtype, jnp.inexact)):
+            got = f"a {leaf.dtype} array" if eqx.is_array(leaf) else type(leaf).__name__
+            raise ValueError(
+                f"parameter {name!r} is {got}: make it a float array (jnp.asarray(1.0), not 1) "
+                "so that values can be set, sampled and differentiated (an integer leaf would "
+                "round every value given to it)"
+            )
 
 
 def _same_value(a, b) -> bool:
