@@ -109,6 +109,12 @@ def integer(name: str, value, minimum: int = 1) -> int:
     return int(value)
 
 
+#: the finest resolution of a saved figure: a 6.5 × 4.5 in figure at 2400 dpi is
+#: 15600 × 10800 pixels (0.7 GB of RGBA); beyond it matplotlib runs out of memory or past its
+#: 2**16-pixel limit, after the figure's work is done
+MAX_DPI = 2400
+
+
 def flag(name: str, value) -> bool:
     """`value` as a Python bool (NumPy's accepted), or a clear error: a string such as
     ``"no"`` would otherwise count as true."""

@@ -254,8 +254,10 @@ def main(argv=None) -> int:
 
         return _cli_bench.run(args)
     if not args.list:
-        bad_dpi = f"--dpi {args.dpi}: give a positive resolution, e.g. --dpi 300"
-        problem = bad_dpi if args.dpi <= 0 else _check_out(args.out)
+        from ._validate import MAX_DPI
+
+        bad_dpi = f"--dpi {args.dpi}: give a resolution in [1, {MAX_DPI}], e.g. --dpi 300"
+        problem = bad_dpi if not 0 < args.dpi <= MAX_DPI else _check_out(args.out)
         if problem:
             print(f"jaxmrac: {problem}", file=sys.stderr)
             return 2

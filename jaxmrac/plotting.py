@@ -94,6 +94,10 @@ def save(ax_or_fig, path, dpi: int = 150) -> Path:
         )
     if dpi != "figure":  # (matplotlib's: the figure's own)
         dpi = _validate.number("dpi", dpi, what="dots per inch")
+        if dpi > _validate.MAX_DPI:
+            raise ValueError(
+                f"dpi must be at most {_validate.MAX_DPI} (dots per inch), got {dpi!r}"
+            )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path

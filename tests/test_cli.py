@@ -62,6 +62,8 @@ def test_cli_writes_the_claims_report_and_the_chosen_format(tmp_path, capsys):
     assert "1 of 2 thesis claims reproduce as printed" in capsys.readouterr().out
     assert main([*args, "--dpi", "0"]) == 2
     assert "--dpi 0" in capsys.readouterr().err
+    assert main([*args, "--dpi", "100000"]) == 2
+    assert "give a resolution in [1, 2400]" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit:  # argparse's usage error, before any work
         main([*args[:-1], "png,jpg"])
     assert exit.value.code == 2 and "format must be one of" in capsys.readouterr().err

@@ -147,6 +147,20 @@ def test_place_repeated_poles_single_input():
     np.testing.assert_allclose(K, [[9.0, 6.0]], rtol=1e-12)  # s^2 + 6 s + 9
 
 
+@pytest.mark.parametrize("n", [8, 12])
+def test_place_never_returns_a_gain_that_misses_its_poles(n):
+    # a single-output observer 100 times faster than an n-state chain: SciPy's place_poles
+    # returned a gain placing a pole at +27.7 (n = 8) or refused (n = 12); the unique gain by
+    # Ackermann's formula (python-control's acker) places them
+    A, B, C = np.diag(np.ones(n - 1), 1), np.eye(n)[:, [-1]], np.eye(n)[[0]]
+    Kx = place(A, B, -np.arange(1.0, n + 1))
+    L = observer_gain_kappa(A, B, C, Kx, 100.0)
+    want = -100.0 * np.arange(1.0, n + 1)
+    got = np.sort(np.linalg.eigvals(A - L @ C).real)
+    np.testing.assert_allclose(got, np.sort(want), rtol=1e-6)
+    assert _rel(L, np.reshape(control.acker(A.T, C.T, want), (n, 1))) < 1e-6
+
+
 @pytest.mark.parametrize("seed", SEEDS[:2])
 def test_observer_gain_duality(seed):
     A, _, C, _, _ = _random_system(seed)

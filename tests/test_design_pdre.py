@@ -235,7 +235,7 @@ def test_mu_bar_finite_below_ceiling_warns_not():
 def test_mu_bar_respects_small_ceiling():
     Ae, B, Ce, Q0 = _random_stable(0)
     mb = mu_bar(Ae, B, Ce, Q0)
-    with pytest.warns(RuntimeWarning, match=r"mu_max="):
+    with pytest.warns(RuntimeWarning, match=r"mu_max=.*, so mu_bar >= mu_max"):
         assert mu_bar(Ae, B, Ce, Q0, mu_max=0.5 * mb) == float("inf")
 
 
@@ -322,6 +322,7 @@ I2 = np.eye(2)
         (lambda: mu_bar(AE, BB, CE, -I2), r"Q0 must be symmetric positive definite"),
         (lambda: mu_bar(AE, BB, np.ones((1, 3)), I2), r"Ce must have shape"),
         (lambda: mu_bar(AE, BB, CE, I2, rtol=-1.0), r"rtol must be a finite number > 0"),
+        (lambda: mu_bar(AE, BB, CE, I2, rtol=5.0), r"rtol must be below 1"),
         (lambda: mu_bar(AE, BB, CE, I2, mu_max=np.inf), r"mu_max must be a finite number > 0"),
         (lambda: optimal_output_map(np.ones((1, 3)), BB, AE, I2), r"C must have 2 columns"),
         (lambda: optimal_output_map(CE, np.ones((3, 1)), AE, I2), r"B must have 2 rows"),

@@ -461,6 +461,11 @@ def test_non_hurwitz_Ae_is_flagged_under_jit_and_rejected_eagerly():
         ({"mu": 0.0}, "mu must be a finite number > 0"),
         ({"mu": np.ones(2)}, "mu must be a scalar"),
         ({"B": [0.0, 1.0]}, "B must be a 2-D array"),
+        ({"mu": "5"}, "mu must be a real number or array of numbers, got '5'"),
+        ({"mu": True}, "mu must be a real number or array of numbers, got True"),
+        ({"mu": 1 + 2j}, "mu must be real"),
+        ({"return_info": "no"}, "return_info must be True or False"),
+        ({"max_iter": 0}, "max_iter must be a positive int"),
     ],
 )
 def test_bad_input_raises_before_computing(kwargs, match):
@@ -468,3 +473,28 @@ def test_bad_input_raises_before_computing(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         solve_pdre_jax(**args)
+
+
+def test_plain_lists_and_traced_out_of_range_values():
+    # nested lists are arrays (they failed in JAX's dtype inference); a mu <= 0 that is only
+    # known inside jit is flagged, not solved (P was returned with ok=True for mu = -1)
+    Ae = np.asarray(wing_rock_Ae(8.0))
+    lists = [x.tolist() for x in (Ae, B_WR, C_WR, np.eye(2))]
+    P = solve_pdre_jax(*lists, 30.0)
+    np.testing.assert_allclose(P, solve_pdre_jax(Ae, B_WR, C_WR, np.eye(2), 30.0), rtol=1e-12)
+    assert float(mu_bar_jax(*lists)) == pytest.approx(87.5679, rel=1e-5)
+    solve = jax.jit(lambda mu: solve_pdre_jax(Ae, B_WR, C_WR, np.eye(2), mu, return_info=True))
+    for mu in (-1.0, 0.0, np.nan):
+        P, ok = solve(mu)
+        assert not bool(ok) and np.all(np.isnan(np.asarray(P))), mu
+    with pytest.raises(ValueError, match="n_grid must be an int >= 2"):
+        mu_bar_jax(Ae, B_WR, C_WR, np.eye(2), n_grid=0)
+    with pytest.raises(ValueError, match="pole_seeds must be True or False"):
+        mu_bar_jax(Ae, B_WR, C_WR, np.eye(2), pole_seeds="no")
+    A, Kx = [[0.0, 1.0], [0.0, 0.0]], [[2.0, 2.0976]]
+    L = observer_gain_kappa_jax(A, B_WR.tolist(), C_WR.tolist(), Kx, 8.0)
+    np.testing.assert_allclose(np.ravel(L), [2.0976 * 8, 2 * 64], rtol=1e-12)  # (§2.4)
+    with pytest.raises(ValueError, match="A - B Kx .* must be Hurwitz"):
+        observer_gain_kappa_jax(A, B_WR, C_WR, [[-2.0, -2.0]], 8.0)
+    with pytest.raises(ValueError, match="A has NaN or inf entries"):
+        observer_gain_kappa_jax([[np.nan, 1.0], [0.0, 0.0]], B_WR, C_WR, Kx, 8.0)

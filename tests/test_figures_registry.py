@@ -185,8 +185,9 @@ def test_save_writes_each_format_at_the_chosen_resolution(tmp_path):
         figures.save_options("png,jpg").__enter__()
     with pytest.raises(ValueError, match="format must be one of"):
         figures.save_options(None).__enter__()
-    with pytest.raises(ValueError, match="dpi must be a positive integer"):
-        _plot.save(fig, tmp_path, "x", dpi=0)
+    for dpi in (0, 100_000):  # (the latter: out of memory after the figure's work, before)
+        with pytest.raises(ValueError, match=r"dpi must be an integer in \[1, 2400\]"):
+            _plot.save(fig, tmp_path, "x", dpi=dpi)
 
 
 def test_readme_reproduction_table_is_the_generated_one(tmp_path):

@@ -239,6 +239,9 @@ def test_overflowing_step_does_not_poison_the_gradient():
 def test_t_final_not_whole_samples(stable):
     with pytest.raises(ValueError, match="is not a whole number of samples"):
         jm.simulate(stable, 1.0023)
+    # (a horizon below the tolerance of that check: zero steps, every metric 0, before)
+    with pytest.raises(ValueError, match="shorter than one controller period"):
+        jm.simulate(stable, 1e-9)
 
 
 def test_noise_needs_key():

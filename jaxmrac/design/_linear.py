@@ -323,6 +323,12 @@ def place(A, B, poles):
     Ackermann's formula goes through the controllability matrix and loses accuracy for large n
     or poorly controllable pairs; an ill-conditioned controllability matrix raises.
 
+    **The gain is checked**: the characteristic polynomial of $A - BK$ must be that of
+    `poles` (coefficients scaled to poles of modulus at most 1, to 10⁻⁶). `place_poles` can
+    fail quietly on a badly scaled problem (a single-output observer 100 times faster than
+    its plant, an 8-state chain); a single-input system then falls back to Ackermann's
+    formula, and a gain that still misses raises.
+
     Arguments:
         A: state matrix, (n, n).
         B: input matrix, (n, m).
@@ -341,13 +347,47 @@ def place(A, B, poles):
     repeated = len(np.unique(np.round(p, 10))) < n
     if B.shape[1] == 1 and repeated:
         return _acker(A, B, p)
-    try:
-        import scipy.signal  # (lazily: half a second of import time for this one function)
+    import scipy.signal  # (lazily: half a second of import time for this one function)
 
-        res = scipy.signal.place_poles(A, B, p, method="YT")
+    try:
+        K = np.asarray(scipy.signal.place_poles(A, B, p, method="YT").gain_matrix, np.float64)
+        miss = _placement_error(A, B, K, p)
     except ValueError as err:
-        raise ValueError(f"place: cannot place poles {p}: {err}") from None
-    return np.asarray(res.gain_matrix, dtype=np.float64)
+        if B.shape[1] > 1:
+            raise ValueError(f"place: cannot place poles {p}: {err}") from None
+        K, miss = None, float("inf")
+    if miss > PLACE_RTOL and B.shape[1] == 1:  # (place_poles missed: the unique gain, directly)
+        K_ack = _acker(A, B, p)  # (raises if (A, B) is not controllable)
+        miss_ack = _placement_error(A, B, K_ack, p)
+        if miss_ack < miss:
+            K, miss = K_ack, miss_ack
+    if miss > PLACE_RTOL:
+        got = np.sort_complex(np.linalg.eigvals(A - B @ K))
+        raise ValueError(
+            f"place: the poles {p} could not be placed accurately (the gain found places "
+            f"{np.round(got, 4)}; scaled characteristic polynomial off by {miss:.2g}): the "
+            "problem is too badly conditioned, e.g. poles far faster than the plant's (a "
+            "smaller kappa) or a barely controllable pair"
+        )
+    return K
+
+
+#: how far the characteristic polynomial of A - BK may be from that of the requested poles,
+#: its coefficients scaled to poles of modulus at most 1 (`_placement_error`)
+PLACE_RTOL = 1e-6
+
+
+def _placement_error(A, B, K, poles) -> float:
+    """The largest difference between the coefficients of the characteristic polynomials of
+    $A - BK$ and of `poles`, with $s$ scaled by the largest pole's modulus (well posed also for
+    repeated poles, whose eigenvalues a rounding error moves by its square root)."""
+    R = max(1.0, float(np.max(np.abs(poles))))
+    k = np.arange(len(poles) + 1)
+    want = np.real(np.poly(poles)) / R**k
+    with np.errstate(all="ignore"):
+        got = np.real(np.poly(A - B @ K)) / R**k
+    err = np.max(np.abs(got - want))
+    return float(err) if np.isfinite(err) else float("inf")
 
 
 def observer_gain(A, C, poles):

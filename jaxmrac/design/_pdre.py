@@ -280,6 +280,8 @@ def mu_bar(Ae, B, Ce, Q0, *, rtol=1e-6, mu_max=1e12):
     """
     Ae, B, Ce, Q0 = _check_inputs(Ae, B, Ce, Q0)
     rtol = _validate.number("rtol", rtol)
+    if rtol >= 1:
+        raise ValueError(f"rtol must be below 1 (the bracket's relative width), got {rtol!r}")
     mu_max = _validate.number("mu_max", mu_max)
 
     def feasible(mu):
@@ -300,8 +302,9 @@ def mu_bar(Ae, B, Ce, Q0, *, rtol=1e-6, mu_max=1e12):
         return float("inf")
     if feasible(mu_max):
         warnings.warn(
-            f"mu_bar: (2.24) has a solution up to mu_max={mu_max:.3g}; returning inf "
-            "(the output-error system may be strictly positive real, Remark 2.2.5)",
+            f"mu_bar: (2.24) has a solution at mu_max={mu_max:.3g}, so mu_bar >= mu_max; "
+            "returning inf (give a larger mu_max to find it; at the default 1e12 the "
+            "output-error system may be strictly positive real, Remark 2.2.5)",
             RuntimeWarning,
             stacklevel=2,
         )

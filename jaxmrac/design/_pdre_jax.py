@@ -87,6 +87,8 @@ import numpy as np
 from jax import lax
 from jaxtyping import Array, ArrayLike, Float
 
+from .. import _validate
+
 __all__ = ["solve_pdre_jax", "mu_bar_jax", "observer_gain_kappa_jax", "pdre_residual"]
 
 # Lyapunov equations up to this order are solved by LU of the n^2 x n^2 Kronecker matrix
@@ -125,6 +127,24 @@ def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def _arrays(**named):
+    """Each argument as an array: JAX arrays and tracers as they are, anything else (nested
+    lists, NumPy arrays, numbers) through NumPy; a string, a bool or another non-number is a
+    `ValueError` naming it."""
+    out = []
+    for name, x in named.items():
+        if not isinstance(x, (jax.Array, jax.core.Tracer)):
+            try:
+                a = np.asarray(x)
+            except (TypeError, ValueError):
+                a = np.asarray(None)
+            if not (np.issubdtype(a.dtype, np.number) and not isinstance(x, bool)):
+                raise ValueError(f"{name} must be a real number or array of numbers, got {x!r}")
+            x = a
+        out.append(x)
+    return out
+
+
 def _check_inputs(Ae, B, Ce, Q0, mu=None):
     """Shape checks (always, before tracing) and value checks (only for concrete inputs)."""
     arrs = {"Ae": Ae, "B": B, "Ce": Ce, "Q0": Q0}
@@ -148,6 +168,8 @@ def _check_inputs(Ae, B, Ce, Q0, mu=None):
         )
     if shapes["Q0"] != (n, n):
         raise ValueError(f"Q0 must be ({n}, {n}) (as Ae), got shape {shapes['Q0']}")
+    if mu is not None and np.iscomplexobj(mu):
+        raise ValueError(f"mu must be real, got {mu!r}")
     if mu is not None and np.ndim(mu) != 0:
         raise ValueError(
             f"mu must be a scalar, got shape {np.shape(mu)}; use jax.vmap for a batch of mu"
@@ -522,9 +544,14 @@ def solve_pdre_jax(
     roughly $\kappa(A_c)\epsilon$). Accuracy degrades as $\mu \to \bar\mu$, where the
     Hamiltonian's eigenvalues approach the imaginary axis.
     """
+    Ae, B, Ce, Q0, mu = _arrays(Ae=Ae, B=B, Ce=Ce, Q0=Q0, mu=mu)
     _check_inputs(Ae, B, Ce, Q0, mu)
+    return_info = _validate.flag("return_info", return_info)
+    max_iter = _validate.positive_int("max_iter", max_iter)
     (Ae, B, Ce, Q0, mu), _ = _promote(Ae, B, Ce, Q0, mu)
-    P, ok = _pdre(Ae, B, Ce, Q0, mu, int(max_iter))
+    P, ok = _pdre(Ae, B, Ce, Q0, mu, max_iter)
+    valid = jnp.isfinite(mu) & (mu > 0)  # (a traced mu: not checked above)
+    P, ok = jnp.where(valid, P, jnp.nan), ok & valid
     if return_info:
         return P, ok
     return eqx.error_if(
@@ -797,11 +824,16 @@ def mu_bar_jax(
     every element runs the whole search (and the certificate's sign iteration runs until
     the slowest element converges).
     """
+    Ae, B, Ce, Q0 = _arrays(Ae=Ae, B=B, Ce=Ce, Q0=Q0)
     _check_inputs(Ae, B, Ce, Q0)
+    return_info = _validate.flag("return_info", return_info)
+    n_grid = _validate.integer("n_grid", n_grid, 2)
+    max_iter = _validate.positive_int("max_iter", max_iter)
     (Ae, B, Ce, Q0), _ = _promote(Ae, B, Ce, Q0)
     if pole_seeds is None:
         pole_seeds = jax.default_backend() != "tpu"
-    mubar, ok = _mu_bar(Ae, B, Ce, Q0, int(n_grid), bool(pole_seeds), int(max_iter))
+    pole_seeds = _validate.flag("pole_seeds", pole_seeds)
+    mubar, ok = _mu_bar(Ae, B, Ce, Q0, n_grid, pole_seeds, max_iter)
     if return_info:
         return mubar, ok
     return eqx.error_if(
@@ -863,6 +895,7 @@ def observer_gain_kappa_jax(
     n ≈ 10 (use the NumPy `observer_gain_kappa` there); $(C, A)$ must be observable
     (otherwise $\mathcal O$ is singular and L is not finite).
     """
+    A, B, C, Kx, kappa = _arrays(A=A, B=B, C=C, Kx=Kx, kappa=kappa)
     for name, x in {"A": A, "B": B, "C": C, "Kx": Kx}.items():
         if np.ndim(x) != 2:
             raise ValueError(f"{name} must be a 2-D array, got shape {np.shape(x)}")
@@ -884,6 +917,18 @@ def observer_gain_kappa_jax(
         raise ValueError(f"kappa must be a scalar, got shape {np.shape(kappa)}; use jax.vmap")
     if _is_concrete(kappa) and not (np.isfinite(np.asarray(kappa)) and np.asarray(kappa) > 0):
         raise ValueError(f"kappa must be a finite number > 0, got {np.asarray(kappa)}")
+    named = {"A": A, "B": B, "C": C, "Kx": Kx}
+    for name, x in named.items():
+        if _is_concrete(x) and not np.all(np.isfinite(np.asarray(x))):
+            raise ValueError(f"{name} has NaN or inf entries")
+    if all(_is_concrete(x) for x in named.values()):  # (as the NumPy observer_gain_kappa)
+        Am = np.asarray(A, np.float64) - np.asarray(B, np.float64) @ np.asarray(Kx, np.float64)
+        worst = float(np.max(np.linalg.eigvals(Am).real))
+        if worst >= 0:
+            raise ValueError(
+                f"A - B Kx (the reference model A_m) must be Hurwitz, but it has an eigenvalue "
+                f"with real part {worst:.3g} >= 0: kappa times its poles would not be stable"
+            )
     (A, B, C, Kx, kappa), _ = _promote(A, B, C, Kx, kappa)
     return _ackermann_kappa(A, B, C, Kx, kappa)
 

@@ -22,6 +22,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.transforms import Bbox
 
+from .._validate import MAX_DPI
+
 #: the formats `save` writes
 FORMATS = ("png", "pdf", "svg")
 DEFAULT_FORMAT = "png"
@@ -42,8 +44,8 @@ def _check(format, dpi) -> tuple[tuple[str, ...], int]:
     if not fmts or any(f not in FORMATS for f in fmts):
         raise ValueError(f"format must be one of {FORMATS} (or several, e.g. 'png,pdf'), "
                          f"got {format!r}")  # fmt: skip
-    if isinstance(dpi, bool) or not isinstance(dpi, (int, np.integer)) or dpi <= 0:
-        raise ValueError(f"dpi must be a positive integer, got {dpi!r}")
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, np.integer)) or not 0 < dpi <= MAX_DPI:
+        raise ValueError(f"dpi must be an integer in [1, {MAX_DPI}], got {dpi!r}")
     return fmts, int(dpi)
 
 

@@ -180,6 +180,10 @@ def _whole_samples(t_final, dt):
     if not (t_final > 0 and math.isfinite(t_final)):
         raise ValueError(f"t_final must be > 0, got {t_final}")
     n = round(t_final / dt)
+    if n < 1:
+        raise ValueError(
+            f"t_final={t_final} is shorter than one controller period dt={dt}: give at least dt"
+        )
     if abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
         raise ValueError(
             f"t_final={t_final} is not a whole number of samples dt={dt}; use e.g. {n * dt:g}"
