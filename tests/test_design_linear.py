@@ -4,7 +4,15 @@ import control
 import numpy as np
 import pytest
 
-from jaxmrac.design import lqe, lqr, lyap, observer_gain, observer_gain_kappa, place
+from jaxmrac.design import (
+    lqe,
+    lqr,
+    lyap,
+    observer_gain,
+    observer_gain_kappa,
+    place,
+    theorem_431_c,
+)
 
 SEEDS = [0, 1, 2, 3]
 
@@ -236,6 +244,16 @@ C2 = np.array([[1.0, 0.0]])
         (lambda: lqr(A2, B2, np.eye(2), 1.0, N=np.ones((2, 2))), r"N must have shape \(2, 1\)"),
         (lambda: lqr(A2, [0.0, 1.0], np.eye(2), 1.0), r"B must be a 2-D array"),
         (lambda: lqr(A2 + 0j, B2, np.eye(2), 1.0), r"A must be real"),
+        (lambda: lqr("1", "1", "1", "1"), r"A must be a 2-D array of numbers, got '1'"),
+        (lambda: lqr([[True]], [[1.0]], 1.0, 1.0), r"A must be a 2-D array of numbers"),
+        (lambda: place(A2, B2, ["-1", "-2"]), r"poles must be a 1-D array of numbers"),
+        (lambda: place(A2, B2, "ab"), r"poles must be a 1-D array of numbers"),
+        (lambda: theorem_431_c(np.eye(2), np.eye(2), "1.5", 3.0), r"Lambda must be a real"),
+        (lambda: theorem_431_c(np.eye(2), np.eye(2), None, 3.0), r"Lambda must be a real"),
+        (
+            lambda: theorem_431_c(np.eye(2), np.eye(2), np.diag([1.0, np.nan]), 3.0),
+            r"Lambda must be finite",
+        ),  # fmt: skip
         (lambda: lqr(A2, np.zeros((2, 1)), np.eye(2), 1.0), r"lqr: no stabilising"),
         (lambda: lqe(A2, B2, np.ones((1, 3)), 1.0, 1.0), r"C must have 2 columns"),
         (lambda: lqe(A2, B2, C2, np.eye(2), 1.0), r"QN must have shape \(1, 1\)"),

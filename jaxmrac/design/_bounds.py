@@ -173,7 +173,17 @@ def theorem_431_c(Q0, N, Lambda, mu, *, tight=False) -> float:
     n, Q0, N = _system("Q0", Q0, rows=[("N", N)])
     Q0 = _check_psd(Q0, "Q0", strict=True)
     m = N.shape[1]
-    lam = np.asarray(Lambda, dtype=np.float64)
+    try:
+        lam = np.asarray(Lambda)
+        if lam.dtype == object or lam.dtype.kind in "USbc":
+            raise TypeError
+        lam = lam.astype(np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"Lambda must be a real number, its diagonal or a diagonal matrix, got {Lambda!r}"
+        ) from None
+    if not np.all(np.isfinite(lam)):
+        raise ValueError(f"Lambda must be finite, got {lam.tolist()}")
     if lam.ndim == 0:
         lam = np.full(m, float(lam))
     elif lam.ndim == 2:

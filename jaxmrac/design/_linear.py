@@ -34,8 +34,8 @@ def _as_matrix(x, name: str) -> np.ndarray:
         a = np.asarray(x)
     except Exception as err:  # ragged lists and the like
         raise ValueError(f"{name} must be a 2-D array of numbers: {err}") from None
-    if a.dtype == object:
-        raise ValueError(f"{name} must be a 2-D array of numbers, got dtype object")
+    if a.dtype == object or a.dtype.kind in "USb":  # (NumPy would read "1" or True as 1.0)
+        raise ValueError(f"{name} must be a 2-D array of numbers, got {x!r}")
     if np.iscomplexobj(a):
         raise ValueError(f"{name} must be real, got dtype {a.dtype}")
     try:
@@ -143,7 +143,13 @@ def _check_stabilising(E: np.ndarray, fn: str, loop: str, hint: str) -> None:
 
 
 def _as_poles(poles, n: int, name: str = "poles") -> np.ndarray:
-    p = np.atleast_1d(np.asarray(poles)).astype(complex)
+    try:
+        p = np.atleast_1d(np.asarray(poles))
+        if p.dtype == object or p.dtype.kind in "USb":
+            raise TypeError
+        p = p.astype(complex)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a 1-D array of numbers, got {poles!r}") from None
     if p.ndim != 1:
         raise ValueError(f"{name} must be a 1-D array, got shape {p.shape}")
     if p.size != n:
