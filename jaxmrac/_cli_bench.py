@@ -48,7 +48,15 @@ def run(args) -> int:
     for section in args.skip:
         cmd += ["--skip", section]
     if args.json:  # relative to where the user is, not to the checkout
-        cmd += ["--json", str(Path(args.json).resolve())]
+        from .cli import _check_out
+
+        path = Path(args.json).resolve()
+        problem = (f"--json {args.json} is a folder; give a file name" if path.is_dir()
+                   else _check_out(str(path.parent)))  # fmt: skip
+        if problem:  # (before the benchmarks' minutes, not after)
+            print(f"jaxmrac bench: {problem.replace('--out', '--json folder')}", file=sys.stderr)
+            return 2
+        cmd += ["--json", str(path)]
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(root), env.get("PYTHONPATH")]))
     return subprocess.run(cmd, cwd=root, env=env).returncode

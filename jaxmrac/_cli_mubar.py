@@ -32,6 +32,11 @@ def run(args) -> int:
         kwargs = pairs(args.set)
         kwargs.setdefault("allow_mu_above_mu_bar", True)  # report, do not refuse
         system = scenario(args.scenario, kwargs)
+        if system.adaptive is None:
+            raise ValueError(
+                "the scenario has no adaptive element (--set adaptive=False), so no mu to "
+                "bound: leave adaptive on"
+            )
         Q0 = kwargs.get("Q0")
         mb = tuning.mu_bar_of(system, None if Q0 is None else np.asarray(Q0, dtype=float))
     except (ValueError, TypeError) as err:

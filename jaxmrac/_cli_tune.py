@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -76,7 +77,13 @@ def run(args, check_out) -> int:
         if args.n_validation is not None and args.n_validation < 0:
             raise ValueError(f"--n-validation must be at least 0, got {args.n_validation}")
         kwargs = pairs(args.set)
-        cost = tuning.Cost(**pairs(args.cost, "--cost"))
+        fields = pairs(args.cost, "--cost")
+        known = [f.name for f in dataclasses.fields(tuning.Cost)]
+        unknown = [k for k in fields if k not in known]
+        if unknown:
+            raise ValueError(f"--cost {unknown[0]}: not a field of jaxmrac.tuning.Cost; it has "
+                             f"{', '.join(known)}")  # fmt: skip
+        cost = tuning.Cost(**fields)
         samples = samples_of(args.sample)
         if not (math.isfinite(args.lr) and args.lr > 0):
             raise ValueError(f"--lr must be a finite number > 0, got {args.lr}")

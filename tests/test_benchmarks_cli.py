@@ -69,6 +69,15 @@ def test_bench_without_the_benchmarks_folder_is_a_one_line_error(monkeypatch, tm
     assert "no benchmarks/ folder" in err and err.count("\n") == 1
 
 
+def test_bench_checks_its_json_path_before_running(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(_cli_bench.subprocess, "run", lambda *a, **k: pytest.fail("it ran"))
+    (tmp_path / "f").write_text("x")
+    for bad, message in ((tmp_path, "is a folder"), (tmp_path / "f" / "b.json", "is a file")):
+        assert main(["bench", "--json", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+
+
 def _results():
     """A small hand-made results file, in the layout `python -m benchmarks` writes."""
     rows = []

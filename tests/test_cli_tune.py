@@ -41,6 +41,7 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
         (["--set", "mu"], "KEY=VALUE"),
         (["--steps", "0"], "--steps must be at least 1"),
         (["--n-train", "0"], "--n-train must be at least 1"),
+        (["--cost", "foo=1"], "--cost foo: not a field of jaxmrac.tuning.Cost; it has tracking"),
         (["--n-validation", "-1"], "--n-validation must be at least 0"),
         (["--cost", "rate=0.01.2"], "not a Python literal"),
         (["--set", "adaptive=false"], "'false' is ambiguous"),  # not the string 'false
@@ -80,6 +81,11 @@ def test_cli_mubar_prints_the_designs_limit(capsys):
     assert "mu_bar = 87.568" in out and "mu = 70 is below it" in out
     assert main(["mubar", "wing_rock", "--set", "kappa"]) == 2
     assert "KEY=VALUE" in capsys.readouterr().err
+    for extra, message in ((["--set", "adaptive=False"], "no adaptive element"),
+                           (["--set", "M=1e999"], "M must be finite")):  # fmt: skip
+        assert main(["mubar", "wing_rock", *extra]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
     # the filtered law (3.2) filters the same output error M (y - C x_hat): the same mu_bar
     outs = []
     for extra in ([], ["--set", "filtered=True"]):

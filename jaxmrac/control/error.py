@@ -56,6 +56,7 @@ class OutputError(eqx.Module):
 
     def __init__(self, M):
         self.M = jnp.atleast_2d(jnp.asarray(M, dtype=float))
+        _validate.check("M", self.M, "real", what="the output map of (2.17)")
 
     @property
     def m(self) -> int:

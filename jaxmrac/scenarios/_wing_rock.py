@@ -161,6 +161,7 @@ def wing_rock(
     )
     Q0 = np.eye(2) if Q0 is None else np.asarray(Q0, dtype=float)
     Mm = np.atleast_2d(np.asarray(M, dtype=float))
+    _validate.check("M", Mm, "real", what="the output map of (2.17)")
 
     element = None
     if adaptive:
