@@ -245,6 +245,9 @@ C2 = np.array([[1.0, 0.0]])
         (lambda: lqr(A2, [0.0, 1.0], np.eye(2), 1.0), r"B must be a 2-D array"),
         (lambda: lqr(A2 + 0j, B2, np.eye(2), 1.0), r"A must be real"),
         (lambda: lqr("1", "1", "1", "1"), r"A must be a 2-D array of numbers, got '1'"),
+        # (the checks are relative to the matrix: a tiny weight is not silently symmetrised)
+        (lambda: lqr(A2, B2, 1e-12 * np.array([[1, 0.9], [0, 1]]), 1.0), r"Q must be symmetric"),
+        (lambda: lqr(A2, B2, -1e-11 * np.eye(2), 1.0), r"Q must be symmetric positive semi"),
         (lambda: lqr([[True]], [[1.0]], 1.0, 1.0), r"A must be a 2-D array of numbers"),
         (lambda: place(A2, B2, ["-1", "-2"]), r"poles must be a 1-D array of numbers"),
         (lambda: place(A2, B2, "ab"), r"poles must be a 1-D array of numbers"),

@@ -94,7 +94,8 @@ def _check_shape(a: np.ndarray, shape: tuple[int, int], name: str, hint: str = "
 
 
 def _check_symmetric(a: np.ndarray, name: str) -> np.ndarray:
-    scale = max(1.0, float(np.max(np.abs(a))))
+    # (relative to the matrix's own size: a weight of order 1e-12 is checked as one of order 1)
+    scale = float(np.max(np.abs(a)))
     asym = float(np.max(np.abs(a - a.T)))
     if asym > _SYM_RTOL * scale:
         raise ValueError(f"{name} must be symmetric, got max |{name} - {name}ᵀ| = {asym:.3g}")
@@ -105,7 +106,7 @@ def _check_psd(a: np.ndarray, name: str, *, strict: bool) -> np.ndarray:
     """Symmetric and positive (semi)definite; returns the symmetrised matrix."""
     a = _check_symmetric(a, name)
     lam = float(np.min(np.linalg.eigvalsh(a)))
-    scale = max(1.0, float(np.max(np.abs(a))))
+    scale = float(np.max(np.abs(a)))
     if strict and lam <= 0.0:
         raise ValueError(
             f"{name} must be symmetric positive definite, got min eigenvalue {lam:.3g}"
