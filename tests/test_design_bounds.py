@@ -87,6 +87,7 @@ def test_ultimate_bounds_grow_as_mu_shrinks():
         ({"W_bar": -1.0}, r"W_bar must be a finite number >= 0"),
         ({"c3": 0.0}, r"c3 must be a finite number > 0"),
         ({"b_d": np.inf}, r"b_d must be a finite number >= 0"),
+        ({"s": 2.5}, r"s must be a positive int"),
     ],
 )
 def test_ultimate_bounds_bad_scalars(override, match):

@@ -92,7 +92,7 @@ def ultimate_bounds(
         sigma: σ-modification gain of (2.23), > 0.
         gamma_w: adaptation gain $\gamma_w$ of (2.23), > 0.
         mu: the μ of (2.23)/(2.24), > 0.
-        s: number of basis functions (length of ζ), > 0.
+        s: number of basis functions (length of ζ), a positive int.
         zeta_bar: bound $\bar\zeta$ on $|\zeta_i|$ (Assumption 2.4), ≥ 0.
         W_bar: bound $\bar W$ on $\|W\|$ (Assumption 2.4), ≥ 0.
         eps_bar: bound $\bar\epsilon$ on the residual $|\epsilon|$ (Assumption 2.4), ≥ 0.
@@ -112,7 +112,7 @@ def ultimate_bounds(
     sigma = _validate.number("sigma", sigma)
     gamma_w = _validate.number("gamma_w", gamma_w)
     mu = _validate.number("mu", mu)
-    s = _validate.number("s", s)
+    s = _validate.positive_int("s", s)  # (a number of functions: 7, or np.int64(7))
     zeta_bar = _validate.number("zeta_bar", zeta_bar, "nonnegative")
     W_bar = _validate.number("W_bar", W_bar, "nonnegative")
     eps_bar = _validate.number("eps_bar", eps_bar, "nonnegative")
