@@ -433,6 +433,18 @@ def test_failed_elements_do_not_poison_a_masked_gradient():
     for g in (jax.grad(loss)(mus), jax.jacfwd(loss)(mus)):
         assert np.all(np.isfinite(np.asarray(g))) and float(g[1]) == 0.0 and float(g[0]) > 0
 
+    # and in the other inputs where the failing element's mu is inf, -1 or 0 (traced, so
+    # flagged, not refused): reverse mode's zero cotangent met mu = inf as NaN
+    def loss_ce(Ce, mu):
+        P, ok = solve_pdre_jax(Ae, B, Ce, Q0, mu, return_info=True)
+        return jnp.where(ok, jnp.trace(jnp.where(ok, P, 0.0)), 0.0)
+
+    grad = jax.jit(jax.grad(loss_ce, argnums=(0, 1)))
+    for mu in (jnp.inf, -1.0, 0.0):
+        g_ce, g_mu = grad(jnp.asarray(C_WR), mu)
+        assert np.all(np.asarray(g_ce) == 0.0) and float(g_mu) == 0.0, mu
+    assert np.all(np.asarray(grad(jnp.asarray(C_WR), 30.0)[0]) != 0.0)
+
 
 def test_non_hurwitz_Ae_is_flagged_under_jit_and_rejected_eagerly():
     bad = jnp.array([[0.5, 1.0], [0.0, -1.0]])

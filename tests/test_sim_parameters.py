@@ -193,3 +193,27 @@ def test_an_integer_leaf_cannot_be_a_parameter(wr):
     with pytest.raises(ValueError, match=r"parameter 'k' is a int\d+ array: make it a float"):
         jm.ClosedLoop(WithK(), wr.nominal, wr.observer, wr.reference, wr.Cr, wr.x0, wr.xhat0,
                       wr.dt, adaptive=wr.adaptive)  # fmt: skip
+
+
+def test_a_user_pytree_that_converts_its_leaves_still_builds(wr):
+    # the parameter check evaluates the getters on the system's structure with position
+    # markers for leaves; a registered dataclass whose __post_init__ converts its fields
+    # (float()) cannot hold them, and falls back to plain indices
+    import dataclasses
+    import functools
+
+    @functools.partial(jax.tree_util.register_dataclass, data_fields=["r0"], meta_fields=[])
+    @dataclasses.dataclass
+    class Ref:
+        r0: object
+
+        def __post_init__(self):
+            self.r0 = jnp.atleast_1d(jnp.asarray(self.r0, dtype=float))
+
+        def __call__(self, t):
+            return self.r0
+
+    loop = jm.ClosedLoop(wr.plant, wr.nominal, wr.observer, Ref(1.0), wr.Cr, wr.x0, wr.xhat0,
+                         wr.dt, adaptive=wr.adaptive)  # fmt: skip
+    assert float(loop.parameters()["gamma"]) == float(wr.parameters()["gamma"])
+    assert loop.infinite_leaves() == wr.infinite_leaves()  # (what every simulate reads)

@@ -386,14 +386,15 @@ PLACE_RTOL = 1e-6
 
 def _placement_error(A, B, K, poles) -> float:
     """The largest difference between the coefficients of the characteristic polynomials of
-    $A - BK$ and of `poles`, with $s$ scaled by the largest pole's modulus (well posed also for
-    repeated poles, whose eigenvalues a rounding error moves by its square root)."""
+    $A - BK$ and of `poles`, with $s$ scaled by the largest pole's modulus and relative to the
+    largest scaled coefficient (which grows like a binomial coefficient with n); well posed
+    also for repeated poles, whose eigenvalues a rounding error moves by its square root."""
     R = max(1.0, float(np.max(np.abs(poles))))
     k = np.arange(len(poles) + 1)
     want = np.real(np.poly(poles)) / R**k
     with np.errstate(all="ignore"):
         got = np.real(np.poly(A - B @ K)) / R**k
-    err = np.max(np.abs(got - want))
+    err = np.max(np.abs(got - want)) / max(1.0, float(np.max(np.abs(want))))
     return float(err) if np.isfinite(err) else float("inf")
 
 

@@ -481,7 +481,10 @@ def _pdre_tangent(P, ok, primals, tangents):
     # (jnp.where(ok, ...)) has a finite gradient in both modes.
     P_safe = jnp.where(ok, P, jnp.zeros_like(P))
     Ac = jnp.where(ok, _closed_loop(P_safe, Ae, B, Ce, mu), -jnp.eye(n, dtype=P.dtype))
-    _, E = jax.jvp(lambda *th: pdre_residual(P_safe, *th), primals, tangents)
+    # (the primals too: the linear map's coefficients, e.g. mu = inf, must be finite, or
+    # reverse mode's zero cotangent times them is NaN)
+    safe = [jnp.where(ok, x, jnp.zeros_like(x)) for x in primals]
+    _, E = jax.jvp(lambda *th: pdre_residual(P_safe, *th), tuple(safe), tangents)
     dP = _sym(_lyap_implicit(Ac, E))
     return jnp.where(ok, dP, jnp.zeros_like(dP))
 

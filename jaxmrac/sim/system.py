@@ -221,7 +221,7 @@ class ClosedLoop(eqx.Module):
         """The position among `jax.tree_util.tree_leaves(self)` of the leaf of each name."""
         specs = self.parameter_specs()
         where = _positions(self)
-        return [specs[n].get(where).index for n in names]
+        return [_index(specs[n].get(where)) for n in names]
 
     def infinite_leaves(self) -> set[int]:
         """The leaves (positions in `jax.tree_util.tree_leaves`) that may hold an infinity:
@@ -346,9 +346,25 @@ class _Position:
 
 
 def _positions(system):
-    """`system` with each leaf replaced by its `_Position`."""
+    """`system` with each leaf replaced by its `_Position`; by its plain index where a user's
+    pytree cannot hold such an object (one whose unflattening converts its leaves)."""
     leaves, treedef = jax.tree_util.tree_flatten(system)
-    return jax.tree_util.tree_unflatten(treedef, [_Position(i) for i in range(len(leaves))])
+    try:
+        return jax.tree_util.tree_unflatten(treedef, [_Position(i) for i in range(len(leaves))])
+    except Exception:  # noqa: BLE001 (e.g. a dataclass pytree whose __init__ calls float())
+        return jax.tree_util.tree_unflatten(treedef, [_IntPosition(i) for i in range(len(leaves))])
+
+
+class _IntPosition(int):
+    """A leaf's position as an int (`_positions`' fallback), told apart from a static int."""
+
+
+def _index(pos):
+    """The leaf index a getter returned from `_positions` (None if it returned anything else,
+    such as a static field's int)."""
+    if isinstance(pos, (_Position, _IntPosition)):
+        return int(pos.index if isinstance(pos, _Position) else pos)
+    return None
 
 
 def _check_specs(system, specs) -> None:
@@ -371,16 +387,16 @@ def _check_specs(system, specs) -> None:
         if not isinstance(p.unit, str):
             raise ValueError(f"parameter {name!r}: unit must be a string, got {p.unit!r}")
         try:
-            pos = p.get(where)
+            pos = _index(p.get(where))
         except Exception:  # noqa: BLE001 (a getter that computes, or is not callable)
             pos = None
-        if not isinstance(pos, _Position):
+        if pos is None:
             raise ValueError(
                 f"parameter {name!r}: its getter must return an array field of the component as "
                 "it is (lambda p: p.k), not a value computed from it, a static field or a "
                 "constant"
             )
-        leaf = leaves[pos.index]
+        leaf = leaves[pos]
         if not (eqx.is_array(leaf) and jnp.issubdtype(leaf.dtype, jnp.inexact)):
             got = f"a {leaf.dtype} array" if eqx.is_array(leaf) else type(leaf).__name__
             raise ValueError(
