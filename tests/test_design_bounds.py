@@ -88,6 +88,7 @@ def test_ultimate_bounds_grow_as_mu_shrinks():
         ({"c3": 0.0}, r"c3 must be a finite number > 0"),
         ({"b_d": np.inf}, r"b_d must be a finite number >= 0"),
         ({"s": 2.5}, r"s must be a positive int"),
+        ({"W_bar": 1e200}, r"the bounds overflow float64"),  # (an OverflowError before)
     ],
 )
 def test_ultimate_bounds_bad_scalars(override, match):
@@ -161,8 +162,12 @@ def test_c_lambda_forms_agree_and_worst_case_is_upper_bound():
         ((np.eye(2), np.ones((2, 1)), -1.0, 1.0), r"Lambda entries must be a finite number > 0"),
         ((np.eye(2), np.ones((2, 1)), 1.5, 0.0), r"mu must be a finite number > 0"),
         ((-np.eye(2), np.ones((2, 1)), 1.5, 1.0), r"Q0 must be symmetric positive definite"),
+        ((np.eye(2), 1e200 * np.eye(2), 1.5, 3.0), r"c is not finite"),  # (NaN before)
     ],
 )
 def test_c_bad_input(args, match):
     with pytest.raises(ValueError, match=match):
         theorem_431_c(*args)
+    if "finite" in match:
+        with pytest.raises(ValueError, match=match):
+            theorem_431_c(*args, tight=True)

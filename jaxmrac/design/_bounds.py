@@ -122,20 +122,29 @@ def ultimate_bounds(
     c4 = _validate.number("c4", c4, "nonnegative")
     b_d = _validate.number("b_d", b_d, "nonnegative")
 
-    lam_P = np.linalg.eigvalsh(P)
-    c = float(np.min(np.linalg.eigvalsh(Q0)))  # (2.40)
-    d1 = eps_bar * float(np.linalg.norm(P @ B, 2))  # (2.41)
-    d2 = s**2 * zeta_bar**2 * W_bar / mu  # (2.42)
-    d3 = c4 * b_d  # (2.43)
-    e = math.sqrt(sigma * W_bar**2 + d1**2 / c + d2**2 / (4.0 * sigma) + d3**2 / c3)  # (2.44)
-    Psi1 = d1 / c + e / math.sqrt(c)  # (2.47)
-    Psi2 = d2 / (2.0 * sigma) + e / math.sqrt(sigma)  # (2.48)
-    Psi3 = d3 / c3 + e / math.sqrt(c3)  # (2.49)
-    num = float(lam_P[-1]) * Psi1**2 + Psi2**2 / gamma_w + c2 * Psi3**2
-    vartheta = min(float(lam_P[0]), 1.0 / gamma_w, c1)
-    r_eta = math.sqrt(num / vartheta)  # (2.50)
-    r = math.sqrt(num / float(lam_P[0]))  # (2.51)
-    return UltimateBounds(c, d1, d2, d3, e, Psi1, Psi2, Psi3, vartheta, r_eta, r)
+    try:  # (float64 arithmetic: a bound of 1e200 squared overflows)
+        lam_P = np.linalg.eigvalsh(P)
+        c = float(np.min(np.linalg.eigvalsh(Q0)))  # (2.40)
+        d1 = eps_bar * float(np.linalg.norm(P @ B, 2))  # (2.41)
+        d2 = s**2 * zeta_bar**2 * W_bar / mu  # (2.42)
+        d3 = c4 * b_d  # (2.43)
+        e = math.sqrt(sigma * W_bar**2 + d1**2 / c + d2**2 / (4.0 * sigma) + d3**2 / c3)  # (2.44)
+        Psi1 = d1 / c + e / math.sqrt(c)  # (2.47)
+        Psi2 = d2 / (2.0 * sigma) + e / math.sqrt(sigma)  # (2.48)
+        Psi3 = d3 / c3 + e / math.sqrt(c3)  # (2.49)
+        num = float(lam_P[-1]) * Psi1**2 + Psi2**2 / gamma_w + c2 * Psi3**2
+        vartheta = min(float(lam_P[0]), 1.0 / gamma_w, c1)
+        r_eta = math.sqrt(num / vartheta)  # (2.50)
+        r = math.sqrt(num / float(lam_P[0]))  # (2.51)
+    except OverflowError:
+        raise ValueError(
+            "ultimate_bounds: the bounds overflow float64 (W_bar, zeta_bar, eps_bar, s or the "
+            "constants are too large): rescale the problem"
+        ) from None
+    out = UltimateBounds(c, d1, d2, d3, e, Psi1, Psi2, Psi3, vartheta, r_eta, r)
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f"ultimate_bounds: a bound is not finite ({out}): rescale the problem")
+    return out
 
 
 def theorem_431_c(Q0, N, Lambda, mu, *, tight=False) -> float:
@@ -196,8 +205,17 @@ def theorem_431_c(Q0, N, Lambda, mu, *, tight=False) -> float:
         raise ValueError(f"Lambda must be a scalar, shape ({m},) or {(m, m)}, got {lam.shape}")
     _validate.check("Lambda entries", lam, what="4.1: 0 < lambda_min < lambda_i")
     mu = _validate.number("mu", mu)
-    S = N @ np.diag(1.0 - lam) @ N.T
-    S = 0.5 * (S + S.T)
-    if tight:
-        return float(np.min(np.linalg.eigvalsh(Q0 + mu * S)))
-    return float(np.min(np.linalg.eigvalsh(Q0)) - mu * np.linalg.norm(S, 2))
+    with np.errstate(all="ignore"):  # (an overflow is the error below)
+        S = N @ np.diag(1.0 - lam) @ N.T
+        S = 0.5 * (S + S.T)
+        if tight:
+            Qc = Q0 + mu * S
+            c = float(np.min(np.linalg.eigvalsh(Qc))) if np.all(np.isfinite(Qc)) else np.nan
+        else:
+            c = float(np.min(np.linalg.eigvalsh(Q0)) - mu * np.linalg.norm(S, 2))
+    if not np.isfinite(c):
+        raise ValueError(
+            "theorem_431_c: c is not finite (mu N (I - Lambda) N^T overflows float64): rescale "
+            "N or mu"
+        )
+    return c
