@@ -142,6 +142,34 @@ def test_bad_metrics():
         jm.simulate(s, 1.0, metrics={"hp": M.HighPassRMS("u", 150.0)})
     with pytest.raises(KeyError, match="no metric 'nope'"):
         jm.simulate(s, 1.0, save=False).metrics["nope"]
+    # a window after the last sample (0.995 s of a 1 s run at dt = 0.005) read 0, a perfect run
+    with pytest.raises(ValueError, match=r"after the last sample .* \(the last sample is at 0.995"):
+        jm.simulate(s, 1.0, metrics={"late": M.ISE(t0=0.998)})
+    assert M.ISE(t0=jnp.asarray(2.0)).t0 == 2.0  # (a static array broke the loop's trace)
+    with pytest.raises(ValueError, match="t0 must be a real number"):
+        M.ISE(t0="2")
+
+
+def test_piecewise_constant_switches_on_its_samples_in_float32_too():
+    # k dt in float32 fell just below a grid-aligned switching time for some of them, and the
+    # command switched one sample late
+    times = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.3]
+    ref = jm.sim.PiecewiseConstant(times, np.arange(7.0)[:, None])
+    s = eqx.tree_at(lambda s: s.reference, jm.scenarios.wing_rock(mu=85.0), ref)
+    for dtype in (jnp.float64, jnp.float32):
+        r = jm.simulate(jm.sim.astype(s, dtype), 0.5, save=jm.sim.SaveAt(signals=("t", "r")))
+        t, cmd = np.asarray(r.t, float), np.asarray(r.r)[:, 0]
+        assert r.r.dtype == dtype
+        np.testing.assert_allclose(t[1:][np.diff(cmd) != 0], times[1:], atol=1e-6)
+    for bad, message in (
+        (([0.0, 0.6, 0.3], [[0.1], [0.2], [0.5]]), "strictly ascending"),
+        (([0.0, 0.3, 0.3], [[0.1], [0.2], [0.5]]), "strictly ascending"),
+        (([0.2, 0.5], [[0.1], [0.2]]), r"times\[0\] must be 0"),
+        ((0.0, 0.1), "non-empty 1-D array"),
+        ((["a"], [[1.0]]), "times must be numbers"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            jm.sim.PiecewiseConstant(*bad)
 
 
 def test_metrics_run_in_float32():

@@ -114,7 +114,7 @@ class BatchRunner:
             raise ValueError(f"system(params) must return a ClosedLoop, got {got}")
         self.probe = probe  # (its shapes: `jaxmrac.montecarlo` reads the units off it)
         self.n_steps = _n_steps(self.t_final, probe.dt, self._every)
-        check_windows(self._user, float(self.t_final))
+        check_windows(self._user, float(self.t_final), probe.dt)
         self._noise = probe.noise is not None
         trailing = _layout.use_trailing(probe, self._user, self._layout_asked)
         if trailing:

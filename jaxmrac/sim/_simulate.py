@@ -108,7 +108,7 @@ def simulate(
         raise ValueError("system has sensor noise: pass key=jax.random.key(seed)")
     key = check_key(key)
     user = check_user_metrics(metrics)
-    check_windows(user, float(t_final))
+    check_windows(user, float(t_final), system.dt)
     return _dispatch(system, user, key, (n_steps, every, saved, bool(checkpoint)))
 
 
