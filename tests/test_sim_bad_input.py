@@ -191,3 +191,11 @@ def test_numpy_integers_are_ints(stable):
         jm.simulate(stable, T, save_every=2.0)
     with pytest.raises(ValueError, match="chunk_size must be a positive int"):
         jm.compile_batch(_make(stable), T, chunk_size=np.float64(4))
+
+
+def test_a_component_swapped_after_construction_is_checked_by_simulate(stable):
+    # eqx.tree_at skips the constructor's shape check: a two-command Step on a one-output
+    # loop ran, the nominal controller reading the sum of both commands
+    bad = eqx.tree_at(lambda s: s.reference, stable, jm.sim.Step(jnp.array([1.0, 2.0])))
+    with pytest.raises(ValueError, match=r"reference must return shape \(1,\)"):
+        jm.simulate(bad, 0.1)

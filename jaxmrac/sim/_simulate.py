@@ -191,6 +191,10 @@ def _whole_samples(t_final, dt):
     return n
 
 
+#: the structures and leaf shapes whose sizes `ClosedLoop._check_shapes` found consistent
+_SHAPES_CHECKED: set = set()
+
+
 def _dispatch(system, user, key, opts):
     """`_simulate` through a plain `jax.jit` of the system's (and metrics') array leaves.
 
@@ -206,6 +210,10 @@ def _dispatch(system, user, key, opts):
     static = (treedef, tuple(None if eqx.is_array(x) else x for x in leaves))
     try:
         hash(static)
+        shapes = (static, tuple(np.shape(x) for x in arrays))
+        if shapes not in _SHAPES_CHECKED:  # (a component swapped by eqx.tree_at since the
+            system._check_shapes()  # constructor's check: a two-command Step on a
+            _SHAPES_CHECKED.add(shapes)  # one-output loop ran with the sum of both)
     except TypeError:  # an unhashable non-array leaf: let filter_jit deal with it
         key = jax.random.key(0) if key is None else key
         return _simulate(system, user, key, opts)
