@@ -115,6 +115,31 @@ def integer(name: str, value, minimum: int = 1) -> int:
 MAX_DPI = 2400
 
 
+def numeric(name: str, x, what: str = "numbers", complex_ok: bool = False) -> np.ndarray:
+    """`x` as a NumPy array of numbers, or a `ValueError` naming it: strings, bytes, bools,
+    None and other objects are refused (NumPy would read ``"1"`` or ``True`` as 1.0), and so
+    are complex numbers unless `complex_ok`."""
+    try:
+        a = np.asarray(x)
+    except (TypeError, ValueError):  # (ragged lists and the like)
+        a = None
+    if a is None or a.dtype.kind not in ("iufc" if complex_ok else "iuf"):
+        raise ValueError(f"{name} must be {what}, got {x!r}")
+    return a
+
+
+def as_float(x):
+    """A converter for static float fields: a concrete NumPy or JAX scalar becomes a Python
+    float (a static field holding an array breaks a trace); anything else is left for the
+    field's check to reject."""
+    if isinstance(x, (bool, str)) or np.ndim(x) != 0:
+        return x
+    try:
+        return float(x)
+    except (TypeError, ValueError):  # (a tracer, an object)
+        return x
+
+
 def flag(name: str, value) -> bool:
     """`value` as a Python bool (NumPy's accepted), or a clear error: a string such as
     ``"no"`` would otherwise count as true."""

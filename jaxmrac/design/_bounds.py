@@ -182,15 +182,8 @@ def theorem_431_c(Q0, N, Lambda, mu, *, tight=False) -> float:
     n, Q0, N = _system("Q0", Q0, rows=[("N", N)])
     Q0 = _check_psd(Q0, "Q0", strict=True)
     m = N.shape[1]
-    try:
-        lam = np.asarray(Lambda)
-        if lam.dtype == object or lam.dtype.kind in "USbc":
-            raise TypeError
-        lam = lam.astype(np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"Lambda must be a real number, its diagonal or a diagonal matrix, got {Lambda!r}"
-        ) from None
+    what = "a real number, its diagonal or a diagonal matrix"
+    lam = _validate.numeric("Lambda", Lambda, what).astype(np.float64)
     if not np.all(np.isfinite(lam)):
         raise ValueError(f"Lambda must be finite, got {lam.tolist()}")
     if lam.ndim == 0:

@@ -30,12 +30,7 @@ _SYM_RTOL = 1e-10
 
 def _as_matrix(x, name: str) -> np.ndarray:
     """`x` as a finite float64 2-D array; a scalar becomes a 1 x 1 matrix."""
-    try:
-        a = np.asarray(x)
-    except Exception as err:  # ragged lists and the like
-        raise ValueError(f"{name} must be a 2-D array of numbers: {err}") from None
-    if a.dtype == object or a.dtype.kind in "USb":  # (NumPy would read "1" or True as 1.0)
-        raise ValueError(f"{name} must be a 2-D array of numbers, got {x!r}")
+    a = _validate.numeric(name, x, "a 2-D array of numbers", complex_ok=True)
     if np.iscomplexobj(a):
         raise ValueError(f"{name} must be real, got dtype {a.dtype}")
     try:
@@ -144,13 +139,8 @@ def _check_stabilising(E: np.ndarray, fn: str, loop: str, hint: str) -> None:
 
 
 def _as_poles(poles, n: int, name: str = "poles") -> np.ndarray:
-    try:
-        p = np.atleast_1d(np.asarray(poles))
-        if p.dtype == object or p.dtype.kind in "USb":
-            raise TypeError
-        p = p.astype(complex)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a 1-D array of numbers, got {poles!r}") from None
+    p = _validate.numeric(name, poles, "a 1-D array of numbers", complex_ok=True)
+    p = np.atleast_1d(p).astype(complex)
     if p.ndim != 1:
         raise ValueError(f"{name} must be a 1-D array, got shape {p.shape}")
     if p.size != n:

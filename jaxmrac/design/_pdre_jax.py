@@ -134,13 +134,8 @@ def _arrays(**named):
     out = []
     for name, x in named.items():
         if not isinstance(x, (jax.Array, jax.core.Tracer)):
-            try:
-                a = np.asarray(x)
-            except (TypeError, ValueError):
-                a = np.asarray(None)
-            if not (np.issubdtype(a.dtype, np.number) and not isinstance(x, bool)):
-                raise ValueError(f"{name} must be a real number or array of numbers, got {x!r}")
-            x = a
+            # (complex: refused by name in `_check_inputs`)
+            x = _validate.numeric(name, x, "a real number or array of numbers", complex_ok=True)
         out.append(x)
     return out
 

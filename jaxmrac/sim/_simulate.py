@@ -210,13 +210,14 @@ def _dispatch(system, user, key, opts):
     static = (treedef, tuple(None if eqx.is_array(x) else x for x in leaves))
     try:
         hash(static)
-        shapes = (static, tuple(np.shape(x) for x in arrays))
-        if shapes not in _SHAPES_CHECKED:  # (a component swapped by eqx.tree_at since the
-            system._check_shapes()  # constructor's check: a two-command Step on a
-            _SHAPES_CHECKED.add(shapes)  # one-output loop ran with the sum of both)
     except TypeError:  # an unhashable non-array leaf: let filter_jit deal with it
+        system._check_shapes()
         key = jax.random.key(0) if key is None else key
         return _simulate(system, user, key, opts)
+    shapes = (static, tuple(np.shape(x) for x in arrays))
+    if shapes not in _SHAPES_CHECKED:  # (a component swapped by eqx.tree_at since the
+        system._check_shapes()  # constructor's check: a two-command Step on a one-output
+        _SHAPES_CHECKED.add(shapes)  # loop ran with the sum of both commands)
     args = (arrays, key, static, opts)
     if not any(isinstance(x, jax.core.Tracer) for x in [*arrays, key]):
         try:  # a top-level call: its own executable, with the single-run compiler options

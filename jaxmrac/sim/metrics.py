@@ -99,17 +99,6 @@ def _tracking_error(s: Signals):
     return s.y_r - s.y_m
 
 
-def _as_float(x):
-    """A static time as a Python float (a concrete NumPy or JAX scalar too: a static field
-    holding an array broke the loop's trace); anything else as it is, for its check."""
-    if isinstance(x, (bool, str)) or not np.ndim(x) == 0:
-        return x
-    try:
-        return float(x)
-    except (TypeError, ValueError):  # (a tracer, an object)
-        return x
-
-
 def _check_t0(t0):
     return _validate.number("t0", t0, "nonnegative", what="the start of the window (s)")
 
@@ -120,7 +109,7 @@ class ISE(AbstractMetric):
 
     batch_trailing: ClassVar[bool] = True
 
-    t0: float = eqx.field(static=True, default=0.0, converter=_as_float)
+    t0: float = eqx.field(static=True, default=0.0, converter=_validate.as_float)
 
     def __check_init__(self):
         _check_t0(self.t0)
@@ -141,7 +130,7 @@ class MaxAbsError(AbstractMetric):
 
     batch_trailing: ClassVar[bool] = True
 
-    t0: float = eqx.field(static=True, default=0.0, converter=_as_float)
+    t0: float = eqx.field(static=True, default=0.0, converter=_validate.as_float)
 
     def __check_init__(self):
         _check_t0(self.t0)
@@ -160,7 +149,7 @@ class MaxAbs(AbstractMetric):
     batch_trailing: ClassVar[bool] = True
 
     signal: str = eqx.field(static=True, default="u")
-    t0: float = eqx.field(static=True, default=0.0, converter=_as_float)
+    t0: float = eqx.field(static=True, default=0.0, converter=_validate.as_float)
 
     def __check_init__(self):
         _check_signal(self.signal)
@@ -181,7 +170,7 @@ class IntegralSquare(AbstractMetric):
     batch_trailing: ClassVar[bool] = True
 
     signal: str = eqx.field(static=True, default="u")
-    t0: float = eqx.field(static=True, default=0.0, converter=_as_float)
+    t0: float = eqx.field(static=True, default=0.0, converter=_validate.as_float)
 
     def __check_init__(self):
         _check_signal(self.signal)
@@ -206,7 +195,7 @@ class ExcessSquare(AbstractMetric):
     batch_trailing: ClassVar[bool] = True
 
     level: float = eqx.field(static=True)
-    t0: float = eqx.field(static=True, default=0.0, converter=_as_float)
+    t0: float = eqx.field(static=True, default=0.0, converter=_validate.as_float)
 
     def __check_init__(self):
         _validate.number("level", self.level, "nonnegative", what="the barrier level")
@@ -323,7 +312,7 @@ class HighPassRMS(AbstractMetric):
     signal: str = eqx.field(static=True)
     cutoff_hz: float = eqx.field(static=True)
     order: int = eqx.field(static=True, default=4, converter=_validate.as_int)
-    t0: float = eqx.field(static=True, default=0.0, converter=_as_float)
+    t0: float = eqx.field(static=True, default=0.0, converter=_validate.as_float)
 
     def __check_init__(self):
         _check_signal(self.signal, allow_weights=True)
@@ -446,7 +435,7 @@ _DEFAULT_NAMES = tuple(f for f in Metrics.__dataclass_fields__ if f != "extra") 
 )
 
 
-def check_windows(metrics: dict, t_final: float, dt: float | None = None) -> None:
+def check_windows(metrics: dict, t_final: float, dt: float) -> None:
     """A metric whose window holds no sample would read 0 (a perfect run): an error instead.
     The samples are at $t_k = k\\,\\Delta t$, $k < T/\\Delta t$: a window from `t0` is empty
     when `t0` is after the last one ($T - \\Delta t$), not only at or after $T$."""
@@ -454,15 +443,11 @@ def check_windows(metrics: dict, t_final: float, dt: float | None = None) -> Non
         t0 = getattr(m, "t0", None)
         if not isinstance(t0, (int, float)):
             continue
-        empty = t0 >= t_final
-        if dt is not None and not empty:
-            empty = _start(t0, dt) >= round(t_final / dt)
-        if empty:
-            last = f" (the last sample is at {t_final - dt:g} s)" if dt is not None else ""
+        if t0 >= t_final or _start(t0, dt) >= round(t_final / dt):
             raise ValueError(
                 f"metrics[{name!r}] starts its window at t0={t0:g} s, after the last sample of "
-                f"the horizon t_final={t_final:g} s{last}: its window is empty; give an earlier "
-                "t0"
+                f"the horizon t_final={t_final:g} s (the last sample is at {t_final - dt:g} s): "
+                "its window is empty; give an earlier t0"
             )
 
 

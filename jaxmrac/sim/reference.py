@@ -50,8 +50,7 @@ class PiecewiseConstant(eqx.Module):
 
     def __init__(self, times, values):
         for name, x in (("times", times), ("values", values)):
-            if isinstance(x, (str, bytes)) or np.asarray(x).dtype.kind not in "iuf":
-                raise ValueError(f"{name} must be numbers, got {x!r}")
+            _validate.numeric(name, x)
         self.times = jnp.asarray(times, dtype=float)
         self.values = jnp.atleast_2d(jnp.asarray(values, dtype=float))
         if self.times.ndim != 1 or self.times.shape[0] == 0:

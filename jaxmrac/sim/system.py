@@ -335,36 +335,22 @@ def _sq(unit: str) -> str:
     return f"{unit}²" if unit.isalpha() else f"({unit})²"
 
 
-class _Position:
-    """A leaf's position in the system's leaves, in place of the leaf (`_positions`): a
-    getter that computes with its leaf (``2 * p.k``) fails on it instead of giving a number."""
-
-    __slots__ = ("index",)
-
-    def __init__(self, index: int):
-        self.index = index
+class _Position(int):
+    """A leaf's position in the system's leaves, in place of the leaf (`_positions`): an int,
+    so that a user's pytree that converts its leaves on unflattening (float()) still builds,
+    but told apart from a static int field, and from what a getter that computes with its
+    leaf returns (``2 * p.k`` is a plain int)."""
 
 
 def _positions(system):
-    """`system` with each leaf replaced by its `_Position`; by its plain index where a user's
-    pytree cannot hold such an object (one whose unflattening converts its leaves)."""
+    """`system` with each leaf replaced by its `_Position`."""
     leaves, treedef = jax.tree_util.tree_flatten(system)
-    try:
-        return jax.tree_util.tree_unflatten(treedef, [_Position(i) for i in range(len(leaves))])
-    except Exception:  # noqa: BLE001 (e.g. a dataclass pytree whose __init__ calls float())
-        return jax.tree_util.tree_unflatten(treedef, [_IntPosition(i) for i in range(len(leaves))])
-
-
-class _IntPosition(int):
-    """A leaf's position as an int (`_positions`' fallback), told apart from a static int."""
+    return jax.tree_util.tree_unflatten(treedef, [_Position(i) for i in range(len(leaves))])
 
 
 def _index(pos):
-    """The leaf index a getter returned from `_positions` (None if it returned anything else,
-    such as a static field's int)."""
-    if isinstance(pos, (_Position, _IntPosition)):
-        return int(pos.index if isinstance(pos, _Position) else pos)
-    return None
+    """The leaf index a getter returned from `_positions` (None if it returned anything else)."""
+    return int(pos) if isinstance(pos, _Position) else None
 
 
 def _check_specs(system, specs) -> None:
