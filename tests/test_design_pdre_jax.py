@@ -510,3 +510,16 @@ def test_plain_lists_and_traced_out_of_range_values():
         observer_gain_kappa_jax(A, B_WR, C_WR, [[-2.0, -2.0]], 8.0)
     with pytest.raises(ValueError, match="A has NaN or inf entries"):
         observer_gain_kappa_jax([[np.nan, 1.0], [0.0, 0.0]], B_WR, C_WR, Kx, 8.0)
+
+
+def test_mu_bar_infinite_without_input():
+    # B = 0: mu does not enter (2.24), Phi = 0 at every frequency; NumPy's mu_bar says inf,
+    # and so must the JAX one (it flagged NaN: its certificate was made at mu = 1/0)
+    from jaxmrac.design import mu_bar
+
+    Ae, B, Ce, Q0 = random_system(3, 4, 1)
+    B = np.zeros_like(B)
+    mb, ok = mu_bar_jax(Ae, B, Ce, Q0, return_info=True)
+    with pytest.warns(RuntimeWarning, match="returning inf"):
+        assert bool(ok) and float(mb) == np.inf == mu_bar(Ae, B, Ce, Q0)
+    assert float(jax.grad(lambda a: mu_bar_jax(a, B, Ce, Q0))(jnp.asarray(Ae)).sum()) == 0.0

@@ -199,3 +199,95 @@ def test_a_component_swapped_after_construction_is_checked_by_simulate(stable):
     bad = eqx.tree_at(lambda s: s.reference, stable, jm.sim.Step(jnp.array([1.0, 2.0])))
     with pytest.raises(ValueError, match=r"reference must return shape \(1,\)"):
         jm.simulate(bad, 0.1)
+
+
+def test_out_of_range_values_of_a_batch_are_errors_naming_the_run(stable):
+    """`make` runs under vmap, where `replace` cannot see the values: the runner checks each
+    concrete run's named parameters against their ranges (NaN is left to the screen)."""
+    make = lambda g: stable.replace(gamma=g)
+    with pytest.raises(ValueError, match=r"run 1 of the batch \(and 1 more: 3\): gamma must be"):
+        jm.simulate_batch(make, T, params=jnp.array([1.0, -1.0, 2.0, -3.0]))
+    runner = jm.compile_batch(lambda lam: stable.replace(Lambda=lam), T, chunk_size=2)
+    with pytest.raises(ValueError, match=r"run 1 of the batch: Lambda must be a finite number > 0"):
+        runner(jnp.array([1.0, 0.0]))
+    batched = jax.vmap(make)(jnp.array([1.0, -2.0]))  # (the batched ClosedLoop form)
+    with pytest.raises(ValueError, match=r"run 1 of the batch: gamma_W1 must be"):
+        jm.simulate_batch(batched, T)
+    with pytest.warns(RuntimeWarning, match="1 of 2 runs have non-finite inputs"):
+        res = jm.simulate_batch(make, T, params=jnp.array([1.0, jnp.nan]))
+    assert res.status.tolist() == [Status.ok, Status.non_finite_input]
+    # under grad the values are traced: no check, and the gradient is that of the runs
+    g = jax.grad(lambda x: jm.simulate_batch(make, T, params=x).metrics.ise.sum())(
+        jnp.array([800.0, 1000.0])
+    )
+    assert np.all(np.isfinite(g))
+
+
+def test_simulate_checks_the_range_of_a_leaf_set_by_tree_at(stable):
+    bad = eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, stable, jnp.asarray(-1.0))
+    with pytest.raises(ValueError, match=r"gamma_W1 must be a finite number >= 0.*got -1.0"):
+        jm.simulate(bad, T, save=False)
+    off = eqx.tree_at(lambda s: s.adaptive.mu, stable, jnp.asarray(jnp.inf))  # (inf allowed)
+    assert jm.simulate(off, T, save=False).status == Status.ok
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (
+            {"t_final": "1.0"},
+            r"t_final must be a real number \(the horizon in seconds\), got '1.0'",
+        ),
+        ({"t_final": True}, "t_final must be a real number"),
+        ({"checkpoint": "no"}, "checkpoint must be True or False, got 'no'"),
+    ],
+)
+def test_loose_types_are_errors(stable, kwargs, match):
+    args = {"t_final": T, "save": False, **kwargs}
+    t_final = args.pop("t_final")
+    with pytest.raises(ValueError, match=match):
+        jm.simulate(stable, t_final, **args)
+    with pytest.raises(ValueError, match=match):  # (compile_batch: when it is made)
+        jm.compile_batch(lambda g: stable.replace(gamma=g), t_final, chunk_size=2, **args)
+
+
+def test_loose_types_elsewhere_are_errors(stable):
+    with pytest.raises(ValueError, match=r"t_final must be a finite number > 0.*got -1.0"):
+        jm.compile_batch(lambda g: stable.replace(gamma=g), -1.0, chunk_size=2)
+    with pytest.raises(ValueError, match="SaveAt signals must be a name or a sequence"):
+        jm.sim.SaveAt(signals=None)
+    with pytest.raises(ValueError, match="gamma must be a number or an array of numbers"):
+        stable.replace(gamma=np.bool_(True))
+    with pytest.raises(ValueError, match="gamma must be a number or an array of numbers"):
+        stable.replace(gamma=None)
+
+
+@pytest.mark.parametrize(
+    "solver,match",
+    [
+        ("ImplicitEuler", "tolerances for the implicit solver have not been specified"),
+        ("EulerHeun", r"its terms are not one ODE's \(it solves SDEs"),
+        ("SemiImplicitEuler", "its terms are not one ODE's"),
+    ],
+)
+def test_diffrax_solvers_that_cannot_step_an_ode_are_refused_when_built(solver, match):
+    import diffrax
+
+    with pytest.raises(
+        ValueError, match=rf"integrator={solver}\(\) cannot take fixed steps.*{match}"
+    ):
+        jm.scenarios.wing_rock(integrator=getattr(diffrax, solver)())
+
+
+def test_an_implicit_diffrax_solver_with_tolerances_runs():
+    import diffrax
+
+    exact = jm.scenarios.wing_rock(mu=85.0, n_substeps=2)
+    finder = diffrax.VeryChord(rtol=1e-10, atol=1e-10)
+    implicit = jm.scenarios.wing_rock(
+        mu=85.0, n_substeps=2, integrator=diffrax.Kvaerno3(root_finder=finder)
+    )
+    a, b = jm.simulate(exact, 0.5), jm.simulate(implicit, 0.5)
+    assert b.status == Status.ok
+    # 3rd order against RK4 over 100 samples of 2.5 ms: agree to the integrators' error
+    np.testing.assert_allclose(np.asarray(b.y), np.asarray(a.y), atol=1e-6)

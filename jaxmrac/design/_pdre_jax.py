@@ -710,10 +710,11 @@ def _mu_bar_forward(Ae, B, Ce, Q0, n_grid: int, pole_seeds: bool, max_iter: int)
 
     # Certificate: the sampled peak can only under-estimate sup Phi, so 1/phi_star is an upper
     # bound on the true mu_bar; a PDRE solve at (1 - c) of it proves mu_bar >= (1 - c) mu_bar.
-    # For mu_bar = inf the check is at 1/(sqrt(eps) * scale).
+    # For mu_bar = inf the check is at 1/(sqrt(eps) * scale); where Phi is zero at every
+    # frequency (B = 0: mu does not enter (2.24)), at mu = 1, which proves Ae Hurwitz.
     c = 100.0 * eps**0.5
     phi_c = jnp.maximum(phi_star, eps**0.5 * scale)
-    mu_c = (1.0 - c) / phi_c
+    mu_c = jnp.where(phi_c > 0, (1.0 - c) / jnp.where(phi_c > 0, phi_c, 1.0), 1.0)
     _, ok_c = _pdre_forward(Ae, B, Ce, Q0, mu_c, max_iter)
     ok = ok_c & jnp.isfinite(phi_star) & jnp.all(jnp.isfinite(Ae))
     mubar = jnp.where(ok, mubar, jnp.nan)

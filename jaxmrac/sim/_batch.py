@@ -35,9 +35,10 @@ import numpy as np
 from jax._src.interpreters import ad, batching  # (JVPTracer, BatchTracer: no public names)
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .._validate import positive_int
+from .. import _validate
+from .._validate import flag, positive_int
 from . import _layout
-from ._simulate import SimulationResult, _n_steps, _saving, _simulate, check_key
+from ._simulate import SimulationResult, _n_steps, _saving, _simulate, check_key, check_t_final
 from .metrics import check_user_metrics, check_windows
 from .status import Status
 from .system import ClosedLoop
@@ -78,13 +79,14 @@ class BatchRunner:
     def __init__(self, make, t_final, chunk_size, device_chunk, save, save_every, checkpoint,
                  metrics, devices, layout):  # fmt: skip
         self._make = make
+        check_t_final(t_final)  # (its samples are counted once the system is known)
         self.t_final = t_final
         self.chunk_size = positive_int("chunk_size", chunk_size)
         self._device_chunk = (
             None if device_chunk is None else positive_int("device_chunk", device_chunk)
         )
         self._saved, self._every = _saving(save, save_every)
-        self._checkpoint = bool(checkpoint)
+        self._checkpoint = flag("checkpoint", checkpoint)
         self._user = check_user_metrics(metrics)
         if isinstance(devices, (str, jax.Device)) or not (devices is None or np.iterable(devices)):
             raise ValueError(
@@ -103,6 +105,7 @@ class BatchRunner:
         _layout.check_layout(layout)
         self._mesh = Mesh(np.asarray(self.devices), (_AXIS,))
         self._ready = False
+        self._ranged = None
 
     def _prepare(self, shared, params):
         """Probe the system (once): its horizon, noise, layout and the padded size."""
@@ -133,6 +136,35 @@ class BatchRunner:
         self.padded_size = n_dev * self._n_chunks * self._chunk
         self._ready = True
 
+    def _check_ranges(self, shared, params):
+        """A `ValueError` naming the run and the parameter if a concrete run's parameter is
+        outside its range (a negative γ, a Λ ≤ 0): `replace` checks concrete values, but
+        `make` runs under `vmap`, where they are traced. NaN and infinities are left to the
+        screen (`Status.non_finite_input`)."""
+        if self._ranged is None:
+            specs = self.probe.parameter_specs()
+            names, leaves = [], set()
+            for name, leaf in zip(specs, self.probe._leaf_index(specs)):
+                if specs[name].range != "real" and leaf not in leaves:  # (one name a leaf)
+                    names.append(name)
+                    leaves.add(leaf)
+            self._ranged = tuple(names)
+        if not self._ranged:
+            return
+        out = _out_of_range(self._make, self._ranged, shared, params)
+        for name, bad in zip(self._ranged, out):
+            if np.any(bad):
+                runs = np.flatnonzero(np.asarray(bad))
+                one = jax.tree_util.tree_map(lambda x: x[runs[0]], params)
+                spec = self.probe.parameter_specs()[name]
+                try:  # (make's own `replace` names the value, where it calls one)
+                    value = spec.get(self._make(shared, one))
+                    _validate.check(name, value, spec.range, finite=False, what=spec.doc)
+                except ValueError as err:
+                    more = ", ".join(map(str, runs[1:6])) + (", ..." if len(runs) > 6 else "")
+                    more = f" (and {len(runs) - 1} more: {more})" if len(runs) > 1 else ""
+                    raise ValueError(f"run {runs[0]} of the batch{more}: {err}") from None
+
     def __call__(self, params, keys=None) -> SimulationResult:
         return self._call(None, params, keys)
 
@@ -150,6 +182,9 @@ class BatchRunner:
         if self._noise and keys is None:
             raise ValueError("system has sensor noise: pass keys=jax.random.split(key, N)")
         keys = check_key(keys, n)
+        concrete = jax.tree_util.tree_leaves((_shared, params))
+        if params is not None and not any(isinstance(x, jax.core.Tracer) for x in concrete):
+            self._check_ranges(_shared, params)  # (a shared system was checked when built)
         # padded, and placed on the mesh explicitly: the transpose of that placement brings a
         # gradient back to where the caller's values were (one leaf at a time: the transpose of
         # a multi-leaf device_put mixes up its cotangents)
@@ -267,6 +302,25 @@ def simulate_batch(
     runner = BatchRunner(make, t_final, n, chunk_size, save, save_every, checkpoint, metrics,
                          devices, layout)  # fmt: skip
     return runner._call(shared, batched, keys)
+
+
+@eqx.filter_jit
+def _out_of_range(make, names, shared, params):
+    """For each name, whether each run's value is outside the name's range (ignoring NaN, and
+    infinities where the name must be finite: the screen's)."""
+
+    def one(b):
+        system = make(shared, b)
+        specs, values = system.parameter_specs(), system.parameters()
+        out = []
+        for name in names:
+            v, spec = values[name], specs[name]
+            inside = v > 0 if spec.range == "positive" else v >= 0
+            skip = ~jnp.isfinite(v) if spec.finite else jnp.isnan(v)
+            out.append(jnp.any(~inside & ~skip))
+        return out
+
+    return jax.vmap(one)(params)
 
 
 @eqx.filter_jit

@@ -18,7 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from .._validate import positive_int
+from .. import _validate
+from .._validate import flag, number, positive_int
 from . import _kernel
 from .metrics import Metrics, check_user_metrics, check_windows
 from .signals import DEFAULT_SIGNALS, SaveAt, Signals
@@ -109,7 +110,8 @@ def simulate(
     key = check_key(key)
     user = check_user_metrics(metrics)
     check_windows(user, float(t_final), system.dt)
-    return _dispatch(system, user, key, (n_steps, every, saved, bool(checkpoint)))
+    checkpoint = flag("checkpoint", checkpoint)
+    return _dispatch(system, user, key, (n_steps, every, saved, checkpoint))
 
 
 def check_key(key, n: int | None = None):
@@ -172,13 +174,14 @@ def _n_steps(t_final, dt, save_every=1):
     return n
 
 
+def check_t_final(t_final) -> float:
+    """`t_final` as a Python float > 0 and finite (a string or a bool is refused, though
+    `float()` would take it)."""
+    return number("t_final", t_final, what="the horizon in seconds")
+
+
 def _whole_samples(t_final, dt):
-    try:
-        t_final = float(t_final)
-    except TypeError:
-        raise ValueError(f"t_final must be a Python float, got {type(t_final).__name__}") from None
-    if not (t_final > 0 and math.isfinite(t_final)):
-        raise ValueError(f"t_final must be > 0, got {t_final}")
+    t_final = check_t_final(t_final)
     n = round(t_final / dt)
     if n < 1:
         raise ValueError(
@@ -264,6 +267,37 @@ def _check_finite(system, leaves, treedef):
             "inside jit/vmap/grad such a run is not raised but stopped at t = 0 with "
             "Status.non_finite_input"
         )
+    _check_ranges(system, leaves, treedef)
+
+
+#: for each structure of the system: (leaf position, name, Parameter) of each named leaf with
+#: a range (one name per leaf)
+_RANGED: dict = {}
+
+#: (id, range) of the arrays already found inside their range (weak, as `_FINITE`)
+_IN_RANGE = weakref.WeakValueDictionary()
+
+
+def _check_ranges(system, leaves, treedef):
+    """A `ValueError` naming the parameter if a concrete leaf is outside its range (a negative
+    γ set by `eqx.tree_at`, which `replace`'s check does not see); each array once."""
+    ranged = _RANGED.get(treedef)
+    if ranged is None:
+        specs = system.parameter_specs()
+        names = [n for n, p in specs.items() if p.range != "real"]
+        seen, ranged = set(), []
+        for name, i in zip(names, system._leaf_index(names)):
+            if i not in seen:
+                seen.add(i)
+                ranged.append((i, name, specs[name]))
+        ranged = _RANGED[treedef] = tuple(ranged)
+    for i, name, spec in ranged:
+        x = leaves[i]
+        if isinstance(x, jax.core.Tracer) or _IN_RANGE.get((id(x), spec.range)) is x:
+            continue
+        _validate.check(name, x, spec.range, finite=spec.finite, what=spec.doc)
+        if isinstance(x, jax.Array):
+            _IN_RANGE[(id(x), spec.range)] = x
 
 
 #: XLA options of a single run's executable. A single run has no batch to vectorise, and

@@ -69,13 +69,42 @@ def integrate(integrator, f, t, s, u, dt, n_substeps: int, bound=None):
 
 
 def _check_integrator(integrator):
+    r"""'rk4', or a diffrax solver that can take `n_substeps` fixed steps of an ODE: tried once
+    per solver on $\dot s = -s$ (abstractly, nothing runs), so that a solver diffrax would
+    refuse inside the first simulation (an SDE solver, an implicit one without tolerances) is
+    refused here, with diffrax's reason."""
     if isinstance(integrator, str) and integrator == "rk4":
         return
     import diffrax
 
-    if isinstance(integrator, diffrax.AbstractSolver):
+    if not isinstance(integrator, diffrax.AbstractSolver):
+        raise ValueError(
+            f"integrator must be 'rk4' or a diffrax solver instance (e.g. diffrax.Tsit5()), "
+            f"got {integrator!r}"
+        )
+    try:
+        key = (type(integrator), hash(integrator))
+    except TypeError:  # (a solver with an unhashable field: tried every time)
+        key = None
+    if key is not None and key in _SOLVERS_OK:
         return
-    raise ValueError(
-        f"integrator must be 'rk4' or a diffrax solver instance (e.g. diffrax.Tsit5()), "
-        f"got {integrator!r}"
-    )
+    f = lambda t, s, u: u - s
+    z = jax.ShapeDtypeStruct((1,), jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
+    try:
+        jax.eval_shape(lambda s: diffrax_step(integrator, f, 0.0, s, s, 0.01, 1), z)
+    except Exception as err:  # (diffrax's own errors: ValueError, TermAndSolverIncompatible)
+        reason = str(err).strip().splitlines()[0]
+        if reason.startswith("Terms are not compatible"):
+            reason = "its terms are not one ODE's (it solves SDEs or split, multi-term systems)"
+        raise ValueError(
+            f"integrator={type(integrator).__name__}() cannot take fixed steps of the plant's "
+            f"ODE: {reason}. Use an explicit ODE solver (diffrax.Tsit5(), "
+            "diffrax.Heun(), ...), or give an implicit one tolerances, e.g. "
+            "diffrax.Kvaerno3(root_finder=diffrax.VeryChord(rtol=1e-8, atol=1e-8))"
+        ) from None
+    if key is not None:
+        _SOLVERS_OK.add(key)
+
+
+#: the hashes of the diffrax solvers `_check_integrator` found to step an ODE
+_SOLVERS_OK: set = set()

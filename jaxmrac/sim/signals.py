@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import NamedTuple
 
+import numpy as np
 from jaxtyping import Array
 
 from .._validate import positive_int
@@ -53,7 +54,15 @@ class SaveAt:
     signals: tuple[str, ...] = DEFAULT_SIGNALS
 
     def __post_init__(self):
-        sig = (self.signals,) if isinstance(self.signals, str) else tuple(self.signals)
+        sig = self.signals
+        if isinstance(sig, str):
+            sig = (sig,)
+        elif not np.iterable(sig):
+            raise ValueError(
+                f"SaveAt signals must be a name or a sequence of names of Signals fields "
+                f"(e.g. ('y', 'u')), got {sig!r}"
+            )
+        sig = tuple(sig)
         object.__setattr__(self, "signals", sig)
         unknown = [s for s in sig if s not in Signals._fields]
         if unknown:

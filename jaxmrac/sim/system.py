@@ -290,8 +290,8 @@ class ClosedLoop(eqx.Module):
         new = []
         for name in names:
             leaf = specs[name].get(self)
-            if isinstance(values[name], (str, bytes, bool)):
-                raise ValueError(f"{name} must be a number or an array, got {values[name]!r}")
+            if not isinstance(values[name], jax.core.Tracer):  # (strings, bools, None: refused)
+                _validate.numeric(name, values[name], "a number or an array of numbers")
             v = jnp.asarray(values[name], dtype=leaf.dtype)
             if v.shape != leaf.shape:
                 raise ValueError(
