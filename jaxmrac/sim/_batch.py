@@ -155,15 +155,19 @@ class BatchRunner:
         for name, bad in zip(self._ranged, out):
             if np.any(bad):
                 runs = np.flatnonzero(np.asarray(bad))
-                one = jax.tree_util.tree_map(lambda x: x[runs[0]], params)
+                first = int(runs[0])
+                one = jax.tree_util.tree_map(lambda x: x[first], params)
                 spec = self.probe.parameter_specs()[name]
+                more = ", ".join(map(str, runs[1:6])) + (", ..." if len(runs) > 6 else "")
+                more = f" (and {len(runs) - 1} more: {more})" if len(runs) > 1 else ""
                 try:  # (make's own `replace` names the value, where it calls one)
                     value = spec.get(self._make(shared, one))
                     _validate.check(name, value, spec.range, finite=False, what=spec.doc)
                 except ValueError as err:
-                    more = ", ".join(map(str, runs[1:6])) + (", ..." if len(runs) > 6 else "")
-                    more = f" (and {len(runs) - 1} more: {more})" if len(runs) > 1 else ""
-                    raise ValueError(f"run {runs[0]} of the batch{more}: {err}") from None
+                    raise ValueError(f"run {first} of the batch{more}: {err}") from None
+                raise ValueError(  # (not reached: the two checks agree)
+                    f"run {first} of the batch{more}: {name} is outside its range {spec.range!r}"
+                )
 
     def __call__(self, params, keys=None) -> SimulationResult:
         return self._call(None, params, keys)

@@ -9,7 +9,6 @@ should call `jaxmrac.configure_cpu` before anything else (`docs/performance.md`)
 from __future__ import annotations
 
 import functools
-import math
 import weakref
 
 import equinox as eqx
