@@ -156,7 +156,7 @@ class BatchRunner:
             if np.any(bad):
                 runs = np.flatnonzero(np.asarray(bad))
                 first = int(runs[0])
-                one = jax.tree_util.tree_map(lambda x: x[first], params)
+                one = jax.tree_util.tree_map(lambda x, i=first: x[i], params)
                 spec = self.probe.parameter_specs()[name]
                 more = ", ".join(map(str, runs[1:6])) + (", ..." if len(runs) > 6 else "")
                 more = f" (and {len(runs) - 1} more: {more})" if len(runs) > 1 else ""
