@@ -155,6 +155,28 @@ def test_place_repeated_poles_single_input():
     np.testing.assert_allclose(K, [[9.0, 6.0]], rtol=1e-12)  # s^2 + 6 s + 9
 
 
+@pytest.mark.parametrize("kappa", [1.0, 5.0, 20.0])
+def test_small_single_input_placement_is_exact_and_needs_no_scipy_signal(kappa):
+    # Ackermann's formula up to 4 states: the wing rock's observer gain is its closed form
+    # L = kappa [a1, kappa a2] with s^2 + a1 s + a2 the polynomial of A - B Kx (place_poles was
+    # 7e-8 off it), in a process that never imports scipy.signal (0.6 s of start-up)
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np, jaxmrac as jm\n"
+        "from jaxmrac.scenarios._wing_rock import wing_rock_design\n"
+        f"d = wing_rock_design(kappa={kappa})\n"
+        "a = np.poly(np.asarray(d['A']) - np.asarray(d['B']) @ np.asarray(d['Kx']))\n"
+        f"want = np.array([{kappa} * a[1], {kappa}**2 * a[2]])\n"
+        "print(float(np.max(np.abs(np.ravel(d['L']) - want) / np.abs(want))), "
+        "'scipy.signal' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    err, imported = out.stdout.split()
+    assert float(err) < 1e-14 and imported == "False"
+
+
 @pytest.mark.parametrize("n", [8, 12])
 def test_place_never_returns_a_gain_that_misses_its_poles(n):
     # a single-output observer 100 times faster than an n-state chain: SciPy's place_poles

@@ -272,6 +272,23 @@ def test_a_plant_that_indexes_its_last_axis_cannot_claim_batch_trailing(stable):
         jm.sim.simulate_batch(make, T, params=b)
 
 
+def test_jaxmrac_plants_treat_trailing_axes_as_a_batch():
+    """The batch runner skips its trailing check for jaxmrac's own plants (start-up time):
+    this is where they pass it, each with its scenario's leaves, two runs against one."""
+    from jaxmrac.sim import _layout
+
+    systems = [
+        jm.scenarios.wing_rock(),
+        jm.scenarios.spacecraft(4, noise=True),
+        jm.scenarios.flexible_uav(adaptive=False),
+    ]
+    assert {type(s.plant) for s in systems} == set(_layout.TESTED_PLANTS)
+    for s in systems:
+        _layout._CHECKED.discard(_layout._structure(s.plant))
+        _layout.check_trailing_plant(s.plant, s.x0, tested_too=True)  # (raises if not)
+        assert _layout._structure(s.plant) in _layout._CHECKED
+
+
 # --- compile_batch: a runner of one chunk at a time, compiled once
 
 

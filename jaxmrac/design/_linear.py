@@ -315,8 +315,9 @@ def place(A, B, poles):
 
     Multi-input systems use SciPy's `place_poles` (Tits–Yang method, which also maximises the
     robustness of the closed-loop eigenvectors; a pole may be repeated at most rank(B) times).
-    Single-input systems have a unique gain; when the requested poles contain repeats (which
-    `place_poles` rejects for rank(B) = 1) it is computed by Ackermann's formula instead.
+    Single-input systems have a unique gain: up to `ACKERMANN_MAX_N` = 4 states, and for
+    repeated poles (which `place_poles` rejects for rank(B) = 1), it is computed by
+    Ackermann's formula $K = e_n^T \mathcal C^{-1} \phi(A)$; larger ones use `place_poles`.
     Ackermann's formula goes through the controllability matrix and loses accuracy for large n
     or poorly controllable pairs; an ill-conditioned controllability matrix raises.
 
@@ -342,19 +343,26 @@ def place(A, B, poles):
     p = _as_poles(poles, n)
     p = np.where(np.abs(p.imag) <= 1e-10 * max(1.0, float(np.max(np.abs(p)))), p.real, p)
     repeated = len(np.unique(np.round(p, 10))) < n
-    if B.shape[1] == 1 and repeated:
-        return _acker(A, B, p)
-    import scipy.signal  # (lazily: half a second of import time for this one function)
+    single = B.shape[1] == 1
+    K, miss = None, float("inf")
+    if single and (repeated or n <= ACKERMANN_MAX_N):
+        K = _acker(A, B, p)  # (raises if (A, B) is not controllable)
+        miss = _placement_error(A, B, K, p)
+        if repeated or miss <= PLACE_RTOL:
+            return K
+    import scipy.signal  # (lazily: 0.6 s of import time for this one function)
 
     try:
-        K = np.asarray(scipy.signal.place_poles(A, B, p, method="YT").gain_matrix, np.float64)
-        miss = _placement_error(A, B, K, p)
+        K_yt = np.asarray(scipy.signal.place_poles(A, B, p, method="YT").gain_matrix, np.float64)
+        miss_yt = _placement_error(A, B, K_yt, p)
     except ValueError as err:
-        if B.shape[1] > 1:
+        if not single:
             raise ValueError(f"place: cannot place poles {p}: {err}") from None
-        K, miss = None, float("inf")
-    if miss > PLACE_RTOL and B.shape[1] == 1:  # (place_poles missed: the unique gain, directly)
-        K_ack = _acker(A, B, p)  # (raises if (A, B) is not controllable)
+        K_yt, miss_yt = None, float("inf")
+    if miss_yt <= miss:
+        K, miss = K_yt, miss_yt
+    if miss > PLACE_RTOL and single and n > ACKERMANN_MAX_N:  # (place_poles missed: the
+        K_ack = _acker(A, B, p)  # unique gain, directly; raises if not controllable)
         miss_ack = _placement_error(A, B, K_ack, p)
         if miss_ack < miss:
             K, miss = K_ack, miss_ack
@@ -368,6 +376,12 @@ def place(A, B, poles):
         )
     return K
 
+
+#: single-input systems of at most this many states are placed by Ackermann's formula first:
+#: their gain is unique, the formula is exact to round-off there (SciPy's `place_poles` put
+#: the wing rock's observer gain 7e-8 off its closed form [2.0976 κ, 2 κ²]), and it spares
+#: importing `scipy.signal` (0.6 s of a figure's start-up)
+ACKERMANN_MAX_N = 4
 
 #: how far the characteristic polynomial of A - BK may be from that of the requested poles,
 #: its coefficients scaled to poles of modulus at most 1 (`_placement_error`)

@@ -61,12 +61,28 @@ def use_trailing(system, metrics: dict, layout: str) -> bool:
 _CHECKED: set = set()
 
 
-def check_trailing_plant(plant, x0):
+def _tested_plants() -> frozenset:
+    from ..plants import FlexibleUAV, Spacecraft, WingRock
+
+    return frozenset({FlexibleUAV, Spacecraft, WingRock})
+
+
+#: the plant classes `tests/test_sim_batch.py` passes through `check_trailing_plant`
+TESTED_PLANTS = _tested_plants()
+
+
+def check_trailing_plant(plant, x0, *, tested_too: bool = False):
     """A plant class that declares `batch_trailing` must treat trailing axes as a batch: check
     its methods on two runs at once against one at a time (one small compiled program, once
     per plant structure per process; skipped under a transform). The two runs differ in their
     states, inputs and every floating leaf (a sampled parameter is a per-run leaf), and the
-    vector field is checked at two times (t = 0 and t = 1.3 s)."""
+    vector field is checked at two times (t = 0 and t = 1.3 s).
+
+    jaxmrac's own plant classes (`TESTED_PLANTS`, exactly: not a subclass) are not checked
+    again in every process (0.15 s of a figure's start-up, most of it small eager
+    computations); the test suite checks them (``tested_too=True``)."""
+    if not tested_too and type(plant) in TESTED_PLANTS:
+        return
     try:
         key = _structure(plant)
         if key in _CHECKED:
