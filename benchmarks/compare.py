@@ -98,6 +98,14 @@ def report(results, rev, one_core=False):
         results["old"][0]["ise"][c] == results["new"][0]["ise"][c] for c in results["new"][0]["ise"]
     )
     print(f"  results (ISE of every run of every case) bitwise identical: {same}")
+    if not same:  # (a deliberate change of the numbers: by how much, per case)
+        import numpy as np
+
+        for c in results["new"][0]["ise"]:
+            o = np.asarray(results["old"][0]["ise"][c], dtype=float)
+            n = np.asarray(results["new"][0]["ise"][c], dtype=float)
+            rel = np.max(np.abs(n - o) / np.maximum(np.abs(o), 1e-300)) if o.size else 0.0
+            print(f"    {c:44s} largest relative ISE difference {rel:.2e}")
     if not same:
         differ = [c for c in results["new"][0]["ise"]
                   if results["old"][0]["ise"][c] != results["new"][0]["ise"][c]]  # fmt: skip

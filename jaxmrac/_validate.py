@@ -123,9 +123,18 @@ def numeric(name: str, x, what: str = "numbers", complex_ok: bool = False) -> np
         a = np.asarray(x)
     except (TypeError, ValueError):  # (ragged lists and the like)
         a = None
-    if a is None or a.dtype.kind not in ("iufc" if complex_ok else "iuf"):
+    if a is None or not (a.dtype.kind in ("iufc" if complex_ok else "iuf") or _ml_float(a.dtype)):
         raise ValueError(f"{name} must be {what}, got {x!r}")
     return a
+
+
+def _ml_float(dtype) -> bool:
+    """Whether `dtype` is one of JAX's extra floats (bfloat16, float8_*: NumPy kind 'V')."""
+    if dtype.kind != "V":
+        return False
+    import jax.numpy as jnp
+
+    return bool(jnp.issubdtype(dtype, jnp.floating))
 
 
 def as_float(x):

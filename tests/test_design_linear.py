@@ -177,6 +177,21 @@ def test_small_single_input_placement_is_exact_and_needs_no_scipy_signal(kappa):
     assert float(err) < 1e-14 and imported == "False"
 
 
+def test_small_single_input_placement_falls_back_to_scipy():
+    # where Ackermann's formula refuses (an ill-conditioned controllability matrix), SciPy's
+    # place_poles is still tried: a badly scaled chain, and an uncontrollable mode that is
+    # itself one of the requested poles
+    A0, b = np.array([[0, 1, 0], [0, 0, 1], [-1, -2, -3.0]]), np.array([[0], [0], [1.0]])
+    T = np.diag([1.0, 1e8, 1e-8])
+    A, B = T @ A0 @ np.linalg.inv(T), T @ b
+    K = place(A, B, [-1.0, -2.0, -3.0])
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(A - B @ K).real), [-3, -2, -1], rtol=1e-6)
+    K = place(np.diag([-1.0, -2.0]), [[1.0], [0.0]], [-3.0, -2.0])
+    np.testing.assert_allclose(K, [[2.0, 0.0]], atol=1e-12)
+    with pytest.raises(ValueError, match=r"\(A, B\) is not controllable"):
+        place(np.diag([-1.0, -2.0]), [[1.0], [0.0]], [-3.0, -4.0])
+
+
 @pytest.mark.parametrize("n", [8, 12])
 def test_place_never_returns_a_gain_that_misses_its_poles(n):
     # a single-output observer 100 times faster than an n-state chain: SciPy's place_poles

@@ -205,13 +205,28 @@ def test_out_of_range_values_of_a_batch_are_errors_naming_the_run(stable):
     """`make` runs under vmap, where `replace` cannot see the values: the runner checks each
     concrete run's named parameters against their ranges (NaN is left to the screen)."""
     make = lambda g: stable.replace(gamma=g)
-    with pytest.raises(ValueError, match=r"run 1 of the batch \(and 1 more: 3\): gamma must be"):
+    with pytest.raises(
+        ValueError, match=r"run 1 of the batch \(and 1 more: 3\): gamma_W1/gamma must"
+    ):
         jm.simulate_batch(make, T, params=jnp.array([1.0, -1.0, 2.0, -3.0]))
+    tree_at = lambda g: eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, stable, g)
+    with pytest.raises(ValueError, match=r"run 1 of the batch: gamma_W1/gamma must be a finite"):
+        jm.simulate_batch(tree_at, T, params=jnp.array([1.0, -1.0]))  # (a make without replace)
+    keys = jax.random.split(jax.random.key(0), 2)
+    with pytest.raises(ValueError, match=r"gamma_W1/gamma must be a finite number >= 0"):
+        jm.simulate_batch(tree_at(jnp.asarray(-1.0)), T, keys)  # (one system for every key)
+    # not refused: params closed over inside a user's jit (traced: left to the screen), and
+    # a keys-only batch whose params hold nothing
+    ok = jax.jit(lambda k: jm.simulate_batch(make, T, k, params=jnp.array([800.0, 900.0])))(keys)
+    assert ok.status.tolist() == [Status.ok, Status.ok]
+    assert jm.simulate_batch(lambda p: stable, T, keys, params={}).status.tolist() == [0, 0]
     runner = jm.compile_batch(lambda lam: stable.replace(Lambda=lam), T, chunk_size=2)
-    with pytest.raises(ValueError, match=r"run 1 of the batch: Lambda must be a finite number > 0"):
+    with pytest.raises(
+        ValueError, match=r"run 1 of the batch: d0/Lambda must be a finite number > 0"
+    ):
         runner(jnp.array([1.0, 0.0]))
     batched = jax.vmap(make)(jnp.array([1.0, -2.0]))  # (the batched ClosedLoop form)
-    with pytest.raises(ValueError, match=r"run 1 of the batch: gamma_W1 must be"):
+    with pytest.raises(ValueError, match=r"run 1 of the batch: gamma_W1/gamma must be"):
         jm.simulate_batch(batched, T)
     with pytest.warns(RuntimeWarning, match="1 of 2 runs have non-finite inputs"):
         res = jm.simulate_batch(make, T, params=jnp.array([1.0, jnp.nan]))
@@ -225,7 +240,7 @@ def test_out_of_range_values_of_a_batch_are_errors_naming_the_run(stable):
 
 def test_simulate_checks_the_range_of_a_leaf_set_by_tree_at(stable):
     bad = eqx.tree_at(lambda s: s.adaptive.channels[0].gamma, stable, jnp.asarray(-1.0))
-    with pytest.raises(ValueError, match=r"gamma_W1 must be a finite number >= 0.*got -1.0"):
+    with pytest.raises(ValueError, match=r"gamma_W1/gamma must be a finite number >= 0.*got -1.0"):
         jm.simulate(bad, T, save=False)
     off = eqx.tree_at(lambda s: s.adaptive.mu, stable, jnp.asarray(jnp.inf))  # (inf allowed)
     assert jm.simulate(off, T, save=False).status == Status.ok
@@ -260,6 +275,12 @@ def test_loose_types_elsewhere_are_errors(stable):
         stable.replace(gamma=np.bool_(True))
     with pytest.raises(ValueError, match="gamma must be a number or an array of numbers"):
         stable.replace(gamma=None)
+    # accepted: a list holding tracers (a make building x0 from a sample), JAX's extra floats
+    x0 = jax.jit(lambda a: stable.replace(x0=[a, 0.0, 0.0, 0.0]).x0)(0.1)
+    np.testing.assert_allclose(np.asarray(x0), [0.1, 0.0, 0.0, 0.0])
+    assert (
+        float(stable.replace(gamma=jnp.asarray(900.0, jnp.bfloat16)).parameters()["gamma"]) == 900
+    )
 
 
 @pytest.mark.parametrize(

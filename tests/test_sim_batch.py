@@ -279,8 +279,9 @@ def test_jaxmrac_plants_treat_trailing_axes_as_a_batch():
 
     systems = [
         jm.scenarios.wing_rock(),
-        jm.scenarios.spacecraft(4, noise=True),
+        *(jm.scenarios.spacecraft(ch, noise=ch == 3) for ch in (2, 3, 4)),
         jm.scenarios.flexible_uav(adaptive=False),
+        jm.scenarios.flexible_uav(chapter=4),
     ]
     assert {type(s.plant) for s in systems} == set(_layout.TESTED_PLANTS)
     for s in systems:

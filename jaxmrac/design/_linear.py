@@ -344,28 +344,38 @@ def place(A, B, poles):
     p = np.where(np.abs(p.imag) <= 1e-10 * max(1.0, float(np.max(np.abs(p)))), p.real, p)
     repeated = len(np.unique(np.round(p, 10))) < n
     single = B.shape[1] == 1
-    K, miss = None, float("inf")
+    found, errors = [], []  # (miss, K) of each gain computed; Ackermann's errors, then SciPy's
+
+    def ackermann():
+        try:  # (raises if the controllability matrix is ill-conditioned)
+            K = _acker(A, B, p)
+        except ValueError as err:
+            errors.insert(0, err)  # (it says why: "(A, B) is not controllable")
+            return
+        found.append((_placement_error(A, B, K, p), K))
+
     if single and (repeated or n <= ACKERMANN_MAX_N):
-        K = _acker(A, B, p)  # (raises if (A, B) is not controllable)
-        miss = _placement_error(A, B, K, p)
-        if repeated or miss <= PLACE_RTOL:
-            return K
+        ackermann()
+        if repeated:  # (place_poles refuses repeated poles for rank(B) = 1)
+            if not found:
+                raise errors[0]
+            return found[0][1]
+        if found and found[0][0] <= PLACE_RTOL:
+            return found[0][1]
     import scipy.signal  # (lazily: 0.6 s of import time for this one function)
 
     try:
-        K_yt = np.asarray(scipy.signal.place_poles(A, B, p, method="YT").gain_matrix, np.float64)
-        miss_yt = _placement_error(A, B, K_yt, p)
+        K = np.asarray(scipy.signal.place_poles(A, B, p, method="YT").gain_matrix, np.float64)
+        found.append((_placement_error(A, B, K, p), K))
     except ValueError as err:
         if not single:
             raise ValueError(f"place: cannot place poles {p}: {err}") from None
-        K_yt, miss_yt = None, float("inf")
-    if miss_yt <= miss:
-        K, miss = K_yt, miss_yt
-    if miss > PLACE_RTOL and single and n > ACKERMANN_MAX_N:  # (place_poles missed: the
-        K_ack = _acker(A, B, p)  # unique gain, directly; raises if not controllable)
-        miss_ack = _placement_error(A, B, K_ack, p)
-        if miss_ack < miss:
-            K, miss = K_ack, miss_ack
+        errors.append(ValueError(f"place: cannot place poles {p}: {err}"))
+    if single and n > ACKERMANN_MAX_N and min([m for m, _ in found], default=np.inf) > PLACE_RTOL:
+        ackermann()  # (place_poles missed: the unique gain, directly)
+    if not found:
+        raise errors[0]
+    miss, K = min(found, key=lambda f: f[0])
     if miss > PLACE_RTOL:
         got = np.sort_complex(np.linalg.eigvals(A - B @ K))
         raise ValueError(

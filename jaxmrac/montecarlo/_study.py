@@ -646,7 +646,7 @@ def run(
         if c in done:
             continue
         params = {k: jnp.asarray(values[k][lo:hi]) for k in samples}
-        res = runner._call(shared, params, keys[lo:hi])
+        res = runner._call(shared, params, keys[lo:hi], lo)
         chunk = _metrics_of(res.metrics, names)
         for k in names:
             out[k][lo:hi] = chunk[k]
@@ -872,7 +872,7 @@ def _chunk_task(x64, token, blob, c, lo, hi, chunk_vals, key_data, typed):
     params = {k: jnp.asarray(v) for k, v in chunk_vals.items()}
     keys = jnp.asarray(key_data)
     keys = jax.random.wrap_key_data(keys) if typed else keys
-    res = job["runner"]._call(job["shared"], params, keys)
+    res = job["runner"]._call(job["shared"], params, keys, lo)
     chunk = _metrics_of(res.metrics, job["names"])
     Store(Path(job["path"]), job["spec"]).write(c, lo, hi, chunk)
     return c, lo, hi, int(np.sum(chunk["status"] != int(Status.ok)))

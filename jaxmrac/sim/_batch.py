@@ -38,7 +38,15 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from .. import _validate
 from .._validate import flag, positive_int
 from . import _layout
-from ._simulate import SimulationResult, _n_steps, _saving, _simulate, check_key, check_t_final
+from ._simulate import (
+    SimulationResult,
+    _n_steps,
+    _saving,
+    _simulate,
+    check_key,
+    check_t_final,
+)
+from ._simulate import _check_ranges as _check_leaf_ranges
 from .metrics import check_user_metrics, check_windows
 from .status import Status
 from .system import ClosedLoop
@@ -136,45 +144,53 @@ class BatchRunner:
         self.padded_size = n_dev * self._n_chunks * self._chunk
         self._ready = True
 
-    def _check_ranges(self, shared, params):
+    def _check_ranges(self, shared, params, n: int, first_run: int = 0):
         """A `ValueError` naming the run and the parameter if a concrete run's parameter is
         outside its range (a negative γ, a Λ ≤ 0): `replace` checks concrete values, but
-        `make` runs under `vmap`, where they are traced. NaN and infinities are left to the
-        screen (`Status.non_finite_input`)."""
+        `make` runs under `vmap`, where they are traced. On the padded, placed chunk (one
+        compiled check per runner); NaN and infinities are left to the screen
+        (`Status.non_finite_input`). `first_run`: the chunk's first run in a study."""
         if self._ranged is None:
             specs = self.probe.parameter_specs()
-            names, leaves = [], set()
+            by_leaf = {}  # (one name a leaf; the others it has, for the message)
             for name, leaf in zip(specs, self.probe._leaf_index(specs)):
-                if specs[name].range != "real" and leaf not in leaves:  # (one name a leaf)
-                    names.append(name)
-                    leaves.add(leaf)
-            self._ranged = tuple(names)
+                if specs[name].range != "real":
+                    by_leaf.setdefault(leaf, []).append(name)
+            self._ranged = tuple(names[0] for names in by_leaf.values())
+            self._aliases = {names[0]: "/".join(names) for names in by_leaf.values()}
         if not self._ranged:
             return
-        out = _out_of_range(self._make, self._ranged, shared, params)
-        for name, bad in zip(self._ranged, out):
-            if np.any(bad):
-                runs = np.flatnonzero(np.asarray(bad))
-                first = int(runs[0])
-                one = jax.tree_util.tree_map(lambda x, i=first: x[i], params)
-                spec = self.probe.parameter_specs()[name]
-                more = ", ".join(map(str, runs[1:6])) + (", ..." if len(runs) > 6 else "")
-                more = f" (and {len(runs) - 1} more: {more})" if len(runs) > 1 else ""
-                try:  # (make's own `replace` names the value, where it calls one)
-                    value = spec.get(self._make(shared, one))
-                    _validate.check(name, value, spec.range, finite=False, what=spec.doc)
-                except ValueError as err:
-                    raise ValueError(f"run {first} of the batch{more}: {err}") from None
-                raise ValueError(  # (not reached: the two checks agree)
-                    f"run {first} of the batch{more}: {name} is outside its range {spec.range!r}"
-                )
+        values = _ranged_values(self._make, self._ranged, shared, params)
+        if any(isinstance(v, jax.core.Tracer) for v in values):
+            return  # (inside a user's jit, with the params closed over: left to the screen)
+        specs = self.probe.parameter_specs()
+        for name, v in zip(self._ranged, values):
+            spec = specs[name]
+            v = np.asarray(v)[:n]
+            inside = v > 0 if spec.range == "positive" else v >= 0
+            skip = ~np.isfinite(v) if spec.finite else np.isnan(v)
+            bad = np.any((~inside & ~skip).reshape(n, -1), axis=1)
+            if not np.any(bad):
+                continue
+            runs = np.flatnonzero(bad)
+            more = ", ".join(str(first_run + i) for i in runs[1:6])
+            more += ", ..." if len(runs) > 6 else ""
+            more = f" (and {len(runs) - 1} more: {more})" if len(runs) > 1 else ""
+            where = f"run {first_run + runs[0]} of the batch"
+            try:
+                value = np.where(skip[runs[0]], 1.0, v[runs[0]])  # (the screen's, not ours)
+                _validate.check(self._aliases[name], value, spec.range, finite=spec.finite,
+                                what=spec.doc)  # fmt: skip
+            except ValueError as err:
+                raise ValueError(f"{where}{more}: {err}") from None
 
     def __call__(self, params, keys=None) -> SimulationResult:
         return self._call(None, params, keys)
 
-    def _call(self, _shared, params, keys) -> SimulationResult:
+    def _call(self, _shared, params, keys, first_run: int = 0) -> SimulationResult:
         """A chunk, with `shared`: the part of the systems that all runs share (what
-        `simulate_batch`'s single-system form passes to its builder)."""
+        `simulate_batch`'s single-system form passes to its builder); `first_run`: the
+        chunk's first run in a study (for messages)."""
         n = _batch_size(params, keys)
         if not self._ready:
             self._prepare(_shared, params)
@@ -186,9 +202,6 @@ class BatchRunner:
         if self._noise and keys is None:
             raise ValueError("system has sensor noise: pass keys=jax.random.split(key, N)")
         keys = check_key(keys, n)
-        concrete = jax.tree_util.tree_leaves((_shared, params))
-        if params is not None and not any(isinstance(x, jax.core.Tracer) for x in concrete):
-            self._check_ranges(_shared, params)  # (a shared system was checked when built)
         # padded, and placed on the mesh explicitly: the transpose of that placement brings a
         # gradient back to where the caller's values were (one leaf at a time: the transpose of
         # a multi-leaf device_put mixes up its cotangents)
@@ -200,6 +213,12 @@ class BatchRunner:
         _shared = jax.tree_util.tree_map(
             lambda x: jax.device_put(x, everywhere) if eqx.is_array(x) else x, _shared
         )
+        concrete = not any(isinstance(x, jax.core.Tracer)
+                           for x in jax.tree_util.tree_leaves((_shared, params)))  # fmt: skip
+        if concrete and jax.tree_util.tree_leaves(params):
+            self._check_ranges(_shared, params, n, first_run)
+        elif concrete and isinstance(_shared, ClosedLoop):  # (one system for every key: as
+            _check_system_ranges(_shared)  # `simulate` checks it, a leaf set by tree_at too)
         opts = (self.n_steps, self._every, self._saved, self._checkpoint, self.layout == "trailing")
         arrays, user_static = eqx.partition(self._user, eqx.is_array)
         out = _run(self._make, _shared, params, keys, arrays, user_static, self._mesh,
@@ -309,22 +328,19 @@ def simulate_batch(
 
 
 @eqx.filter_jit
-def _out_of_range(make, names, shared, params):
-    """For each name, whether each run's value is outside the name's range (ignoring NaN, and
-    infinities where the name must be finite: the screen's)."""
+def _ranged_values(make, names, shared, params):
+    """Each run's value of each name (a leading batch axis on every one)."""
 
     def one(b):
-        system = make(shared, b)
-        specs, values = system.parameter_specs(), system.parameters()
-        out = []
-        for name in names:
-            v, spec = values[name], specs[name]
-            inside = v > 0 if spec.range == "positive" else v >= 0
-            skip = ~jnp.isfinite(v) if spec.finite else jnp.isnan(v)
-            out.append(jnp.any(~inside & ~skip))
-        return out
+        values = make(shared, b).parameters()
+        return [jnp.asarray(values[name]) for name in names]
 
     return jax.vmap(one)(params)
+
+
+def _check_system_ranges(system):
+    leaves, treedef = jax.tree_util.tree_flatten(system)
+    _check_leaf_ranges(system, leaves, treedef)
 
 
 @eqx.filter_jit

@@ -284,12 +284,11 @@ def _check_ranges(system, leaves, treedef):
     if ranged is None:
         specs = system.parameter_specs()
         names = [n for n, p in specs.items() if p.range != "real"]
-        seen, ranged = set(), []
+        by_leaf = {}  # (one check a leaf, under all its names: "gamma_W1/gamma")
         for name, i in zip(names, system._leaf_index(names)):
-            if i not in seen:
-                seen.add(i)
-                ranged.append((i, name, specs[name]))
-        ranged = _RANGED[treedef] = tuple(ranged)
+            by_leaf.setdefault(i, []).append(name)
+        ranged = tuple((i, "/".join(ns), specs[ns[0]]) for i, ns in by_leaf.items())
+        ranged = _RANGED[treedef] = ranged
     for i, name, spec in ranged:
         x = leaves[i]
         if isinstance(x, jax.core.Tracer) or _IN_RANGE.get((id(x), spec.range)) is x:

@@ -93,7 +93,8 @@ def _check_integrator(integrator):
     try:
         jax.eval_shape(lambda s: diffrax_step(integrator, f, 0.0, s, s, 0.01, 1), z)
     except Exception as err:  # (diffrax's own errors: ValueError, TermAndSolverIncompatible)
-        reason = str(err).strip().splitlines()[0]
+        lines = str(err).strip().splitlines()
+        reason = lines[0] if lines else type(err).__name__
         if reason.startswith("Terms are not compatible"):
             reason = "its terms are not one ODE's (it solves SDEs or split, multi-term systems)"
         raise ValueError(

@@ -290,8 +290,10 @@ class ClosedLoop(eqx.Module):
         new = []
         for name in names:
             leaf = specs[name].get(self)
-            if not isinstance(values[name], jax.core.Tracer):  # (strings, bools, None: refused)
-                _validate.numeric(name, values[name], "a number or an array of numbers")
+            if not any(
+                isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(values[name])
+            ):  # (strings, bools, None: refused; a list of tracers is
+                _validate.numeric(name, values[name], "a number or an array of numbers")  # fine)
             v = jnp.asarray(values[name], dtype=leaf.dtype)
             if v.shape != leaf.shape:
                 raise ValueError(
