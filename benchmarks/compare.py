@@ -102,8 +102,8 @@ def report(results, rev, one_core=False):
         import numpy as np
 
         for c in results["new"][0]["ise"]:
-            o = np.asarray(results["old"][0]["ise"][c], dtype=float)
-            n = np.asarray(results["new"][0]["ise"][c], dtype=float)
+            o = np.asarray([float.fromhex(x) for x in results["old"][0]["ise"][c]])
+            n = np.asarray([float.fromhex(x) for x in results["new"][0]["ise"][c]])
             rel = np.max(np.abs(n - o) / np.maximum(np.abs(o), 1e-300)) if o.size else 0.0
             print(f"    {c:44s} largest relative ISE difference {rel:.2e}")
     if not same:
