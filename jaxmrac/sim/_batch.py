@@ -163,6 +163,8 @@ class BatchRunner:
         values = _ranged_values(self._make, self._ranged, shared, params)
         if any(isinstance(v, jax.core.Tracer) for v in values):
             return  # (inside a user's jit, with the params closed over: left to the screen)
+        if not all(v.is_fully_addressable for v in values):
+            return  # (a multi-host mesh: each host sees its own runs only; left to the screen)
         specs = self.probe.parameter_specs()
         for name, v in zip(self._ranged, values):
             spec = specs[name]
@@ -183,6 +185,7 @@ class BatchRunner:
                                 what=spec.doc)  # fmt: skip
             except ValueError as err:
                 raise ValueError(f"{where}{more}: {err}") from None
+            raise ValueError(f"{where}{more}: {self._aliases[name]} is outside {spec.range!r}")
 
     def __call__(self, params, keys=None) -> SimulationResult:
         return self._call(None, params, keys)
