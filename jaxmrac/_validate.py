@@ -172,11 +172,50 @@ def as_int(value):
 
 def floating(x):
     """`x` as a JAX array of a floating dtype (the default float for ints and lists), keeping
-    a floating input's precision: a converter for the matrices of the control components."""
+    a floating input's precision: a converter for the matrices of the control components.
+    A concrete input is converted by NumPy and placed (`_host`), compiling nothing."""
     import jax.numpy as jnp
 
+    a = _host(x, keep_float=True)
+    if a is not None:
+        return a
     a = jnp.asarray(x)
     return a if jnp.issubdtype(a.dtype, jnp.floating) else a.astype(float)
+
+
+def float_array(x, ndmin: int = 0):
+    """`x` as a JAX array of the default float dtype with at least `ndmin` axes (prepended),
+    as ``jnp.atleast_1d(jnp.asarray(x, dtype=float))`` gives for ``ndmin=1``. A concrete
+    input (a number, a list, a NumPy array) is converted by NumPy and placed with
+    `jax.device_put`: the `jnp` route compiles a small copy or conversion per shape the first
+    time in a process (a few ms each, 35 of them in a figure's start-up)."""
+    import jax.numpy as jnp
+
+    a = _host(x, ndmin=ndmin)
+    if a is not None:
+        return a
+    a = jnp.asarray(x, dtype=float)
+    return a.reshape((1,) * (ndmin - a.ndim) + a.shape) if a.ndim < ndmin else a
+
+
+def _host(x, ndmin: int = 0, keep_float: bool = False):
+    """`x` converted on the host and placed, or None where that does not apply (a JAX array
+    or a tracer, which `jnp` converts without a copy where the dtype is right, or something
+    NumPy does not read as numbers: the caller's `jnp` route raises its usual error)."""
+    import jax
+
+    if isinstance(x, jax.Array) or isinstance(x, (str, bytes)):
+        return None
+    try:
+        a = np.array(x, ndmin=ndmin)
+    except Exception:  # (a list holding tracers, ragged lists, ...)
+        return None
+    if a.dtype.kind not in "biuf" and not _ml_float(a.dtype):
+        return None
+    float_ = jax.dtypes.canonicalize_dtype(np.dtype(float))
+    if not (keep_float and (a.dtype.kind == "f" or _ml_float(a.dtype))):
+        a = a.astype(float_)
+    return jax.device_put(a)
 
 
 def floating_or_none(x):

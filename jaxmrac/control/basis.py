@@ -12,6 +12,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .. import _validate
+
 ACTIVATIONS = ("sigmoid", "tanh", "rbf", "linear")
 
 
@@ -50,7 +52,7 @@ class Activation(eqx.Module):
     ):
         if kind not in ACTIVATIONS:
             raise ValueError(f"kind must be one of {ACTIVATIONS}, got {kind!r}")
-        self.potentials = jnp.atleast_1d(jnp.asarray(potentials, dtype=float))
+        self.potentials = _validate.float_array(potentials, 1)
         n = self.potentials.shape[0]
         if self.potentials.ndim != 1:
             raise ValueError(f"potentials must be 1-D, got shape {self.potentials.shape}")
@@ -95,7 +97,7 @@ class Activation(eqx.Module):
 
 
 def _broadcast(name, value, n):
-    arr = jnp.asarray(value, dtype=float)
+    arr = _validate.float_array(value)
     if arr.ndim == 0:
         return jnp.full((n,), arr)
     if arr.shape != (n,):

@@ -55,7 +55,7 @@ class OutputError(eqx.Module):
     M: Float[Array, "m p"]
 
     def __init__(self, M):
-        self.M = jnp.atleast_2d(jnp.asarray(M, dtype=float))
+        self.M = _validate.float_array(M, 2)
         _validate.check("M", self.M, "real", what="the output map of (2.17)")
 
     @property
@@ -86,7 +86,7 @@ class StateError(eqx.Module):
     error_map: Float[Array, "m n_x"]
 
     def __init__(self, error_map):
-        self.error_map = jnp.atleast_2d(jnp.asarray(error_map, dtype=float))
+        self.error_map = _validate.float_array(error_map, 2)
 
     @property
     def m(self) -> int:
@@ -125,7 +125,7 @@ class FilteredError(eqx.Module):
         order = _validate.positive_int("order (the filter sections)", order)
         _validate.check("tau", tau, what="the filter time constant of (3.2)")
         self.error = error
-        self.tau = jnp.asarray(tau, dtype=float)
+        self.tau = _validate.float_array(tau)
         self.order = order
 
     @property

@@ -132,13 +132,13 @@ class Channel(eqx.Module):
         for arg, v in (("gamma", gamma), ("sigma", sigma)):
             _validate.check(arg, v, "nonnegative")
         self.basis = basis
-        self.gamma = jnp.asarray(gamma, dtype=float)
-        self.sigma = jnp.asarray(sigma, dtype=float)
+        self.gamma = _validate.float_array(gamma)
+        self.sigma = _validate.float_array(sigma)
         self.source = source
         self.diagonal = diagonal
         if mu_divisor is not None:
             _validate.check("mu_divisor", mu_divisor)
-            mu_divisor = jnp.asarray(mu_divisor, dtype=float)
+            mu_divisor = _validate.float_array(mu_divisor)
         self.mu_divisor = mu_divisor
         if name is not None and not (isinstance(name, str) and name.isidentifier()):
             raise ValueError(f"name must be an identifier such as 'W1', got {name!r}")
@@ -197,8 +197,8 @@ class AdaptiveElement(eqx.Module):
         self.error = error
         _validate.check("mu", mu, finite=False, what="0 < mu < mu_bar of Lemma 2.2.1")
         _validate.check("mu_divisor", mu_divisor)
-        self.mu = jnp.asarray(mu, dtype=float)
-        self.mu_divisor = jnp.asarray(mu_divisor, dtype=float)
+        self.mu = _validate.float_array(mu)
+        self.mu_divisor = _validate.float_array(mu_divisor)
         _check_delay_line(self.channels, delay_line)
         self.delay_line = delay_line
         self.adapt = adapt

@@ -81,7 +81,7 @@ class AbstractPlant(eqx.Module):
 def input_uncertainty(Lambda) -> Array:
     r"""Validate a control effectiveness $\Lambda$ of (4.1) / (4.55): a `(3,)` vector or a diagonal
     `(3, 3)` matrix, entries > 0 (the spacecraft's and the flexible UAV's)."""
-    lam = jnp.asarray(Lambda, dtype=float)
+    lam = _validate.float_array(Lambda)
     if lam.shape == (3, 3):
         try:
             off = np.asarray(lam) - np.diag(np.diag(np.asarray(lam)))

@@ -297,12 +297,12 @@ class FlexibleUAV(AbstractPlant):
         mode_gains=(),
         model: str = "custom",
     ):
-        self.A = jnp.asarray(A, dtype=float)
+        self.A = _validate.float_array(A)
         n = self.A.shape[0] if self.A.ndim == 2 else -1
         if self.A.shape != (n, n) or n < 1:
             raise ValueError(f"A must be a square matrix, got shape {self.A.shape}")
-        self.B = jnp.asarray(B, dtype=float)
-        self.C = jnp.asarray(C, dtype=float)
+        self.B = _validate.float_array(B)
+        self.C = _validate.float_array(C)
         for name, arr, shape in (("B", self.B, (n, 3)), ("C", self.C, (3, n))):
             if arr.shape != shape:
                 raise ValueError(
@@ -318,9 +318,9 @@ class FlexibleUAV(AbstractPlant):
                 "mode_of_state must give each unmodeled state its mode 0, 1, ..., n_modes - 1 "
                 f"(every mode used), got {self.mode_of_state}"
             )
-        self.mode_A = jnp.zeros((0, 0)) if mode_A is None else jnp.asarray(mode_A, dtype=float)
-        self.mode_B = jnp.zeros((0, 3)) if mode_B is None else jnp.asarray(mode_B, dtype=float)
-        self.mode_C = jnp.zeros((3, 0)) if mode_C is None else jnp.asarray(mode_C, dtype=float)
+        self.mode_A = jnp.zeros((0, 0)) if mode_A is None else _validate.float_array(mode_A)
+        self.mode_B = jnp.zeros((0, 3)) if mode_B is None else _validate.float_array(mode_B)
+        self.mode_C = jnp.zeros((3, 0)) if mode_C is None else _validate.float_array(mode_C)
         for name, arr, shape in (
             ("mode_A", self.mode_A, (nd, nd)),
             ("mode_B", self.mode_B, (nd, 3)),
@@ -332,10 +332,10 @@ class FlexibleUAV(AbstractPlant):
                     f"mode_of_state), got {arr.shape}"
                 )
         self.mode_partner = _partners(self.mode_A, self.mode_of_state)
-        self.coupling = jnp.asarray(coupling, dtype=float)
+        self.coupling = _validate.float_array(coupling)
         if self.coupling.shape != ():
             raise ValueError(f"coupling must be a scalar, got shape {self.coupling.shape}")
-        self.mode_gains = jnp.atleast_1d(jnp.asarray(mode_gains, dtype=float))
+        self.mode_gains = _validate.float_array(mode_gains, 1)
         if self.mode_gains.shape != (n_modes,):
             raise ValueError(
                 f"mode_gains must have shape ({n_modes},) (one per unmodeled mode), got "
@@ -431,7 +431,7 @@ class FlexibleUAV(AbstractPlant):
 
     def initial_state(self, x=None):
         """A flat state: the rigid state `x` (default 0) and the unmodeled modes at rest."""
-        x = jnp.zeros(self.n_x) if x is None else jnp.asarray(x, dtype=float)
+        x = jnp.zeros(self.n_x) if x is None else _validate.float_array(x)
         if x.shape != (self.n_x,):
             raise ValueError(f"x must have shape ({self.n_x},), got {x.shape}")
         return jnp.concatenate([x, jnp.zeros(self.n_state - self.n_x)])

@@ -143,17 +143,17 @@ class Spacecraft(AbstractPlant):
             raise ValueError(f"control must be one of {CONTROLS}, got {control!r}")
         if inversion not in INVERSIONS:
             raise ValueError(f"inversion must be one of {INVERSIONS}, got {inversion!r}")
-        self.J = jnp.asarray(J, dtype=float)
+        self.J = _validate.float_array(J)
         if self.J.shape != (3, 3):
             raise ValueError(f"J must have shape (3, 3), got {self.J.shape}")
-        self.delta = jnp.asarray(delta, dtype=float)
+        self.delta = _validate.float_array(delta)
         if self.delta.ndim != 2 or self.delta.shape[1] != 3:
             raise ValueError(
                 f"delta must have shape (N, 3) (one row per flexible mode), got {self.delta.shape}"
             )
         n = self.delta.shape[0]
-        self.mode_frequencies = jnp.atleast_1d(jnp.asarray(mode_frequencies, dtype=float))
-        self.mode_damping = jnp.atleast_1d(jnp.asarray(mode_damping, dtype=float))
+        self.mode_frequencies = _validate.float_array(mode_frequencies, 1)
+        self.mode_damping = _validate.float_array(mode_damping, 1)
         for name in ("mode_frequencies", "mode_damping"):
             got = getattr(self, name).shape
             if got != (n,):
@@ -233,10 +233,10 @@ class Spacecraft(AbstractPlant):
             eta: modal coordinates, shape `(N,)` (default zeros).
         """
         quat = attitude_quaternion(attitude)
-        omega = jnp.asarray(omega, dtype=float)
+        omega = _validate.float_array(omega)
         if omega.shape != (3,):
             raise ValueError(f"omega must have shape (3,), got {omega.shape}")
-        eta = jnp.zeros(self.n_modes) if eta is None else jnp.asarray(eta, dtype=float)
+        eta = jnp.zeros(self.n_modes) if eta is None else _validate.float_array(eta)
         if eta.shape != (self.n_modes,):
             raise ValueError(f"eta must have shape ({self.n_modes},), got {eta.shape}")
         return jnp.concatenate([quat, omega, eta, jnp.zeros(self.n_modes)])
@@ -337,7 +337,7 @@ def spacecraft_nominal_model(J=INERTIA, control: str = "torque"):
 def attitude_quaternion(attitude) -> Array:
     """A unit quaternion `(4,)` from a quaternion `(4,)` or a vector part `(3,)`; see
     `Spacecraft.initial_state`."""
-    a = jnp.asarray(attitude, dtype=float)
+    a = _validate.float_array(attitude)
     if a.shape == (4,):
         nrm = float(jnp.linalg.norm(a))
         if abs(nrm - 1.0) > 1e-9:

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _validate
 from .._params import Parameter
 from ..ops import matvec
 from ._base import AbstractPlant
@@ -62,12 +63,12 @@ class WingRock(AbstractPlant):
     output_unit: ClassVar[str] = "rad"
 
     def __init__(self, b=B_COEFFS, d0=1.0, F=F_MATRIX, G=G_MATRIX, delta_gain=1.0, xd_gain=1.0):
-        self.b = jnp.asarray(b, dtype=float)
-        self.d0 = jnp.asarray(d0, dtype=float)
-        self.F = jnp.asarray(F, dtype=float)
-        self.G = jnp.asarray(G, dtype=float)
-        self.delta_gain = jnp.asarray(delta_gain, dtype=float)
-        self.xd_gain = jnp.asarray(xd_gain, dtype=float)
+        self.b = _validate.float_array(b)
+        self.d0 = _validate.float_array(d0)
+        self.F = _validate.float_array(F)
+        self.G = _validate.float_array(G)
+        self.delta_gain = _validate.float_array(delta_gain)
+        self.xd_gain = _validate.float_array(xd_gain)
         for name, shape in (("b", (6,)), ("F", (2, 2)), ("G", (2, 2))):
             got = np.shape(getattr(self, name))
             if got != shape:

@@ -151,12 +151,12 @@ def wing_rock(
     plant = WingRock(
         b=b, F=F, G=G, delta_gain=1.0 if uncertainty else 0.0, xd_gain=1.0 if unmodeled else 0.0
     )
-    nominal = NominalController(Kx=jnp.asarray(d["Kx"]), Kr=jnp.asarray(d["Kr"]))
+    nominal = NominalController(Kx=d["Kx"], Kr=d["Kr"])
     observer = Observer(
-        A=jnp.asarray(A),
-        B=jnp.asarray(B),
-        C=jnp.asarray(C),
-        L=jnp.asarray(d["L"]),
+        A=A,
+        B=B,
+        C=C,
+        L=d["L"],
         rule=observer_rule,
     )
     Q0 = np.eye(2) if Q0 is None else np.asarray(Q0, dtype=float)
@@ -205,10 +205,10 @@ def wing_rock(
         plant=plant,
         nominal=nominal,
         observer=observer,
-        reference=Step(jnp.array([math.radians(r0_deg)])),
-        Cr=jnp.asarray(C),
-        x0=jnp.zeros(4),
-        xhat0=jnp.zeros(2),
+        reference=Step([math.radians(r0_deg)]),
+        Cr=C,
+        x0=np.zeros(4),
+        xhat0=np.zeros(2),
         dt=dt,
         adaptive=element,
         noise=None if noise_psd is None else BandLimitedWhiteNoise(jnp.array([noise_psd])),

@@ -421,4 +421,17 @@ def _to_trailing(tree, dep):
 
 
 def first(tree):
-    return jax.tree_util.tree_map(lambda x: x[0], tree)
+    """The first run of a batch (a concrete JAX array is sliced on the host: eager indexing
+    compiles a slice per shape, a few ms each of a first batch)."""
+    return jax.tree_util.tree_map(_first, tree)
+
+
+def _first(x):
+    if (
+        isinstance(x, jax.Array)
+        and not isinstance(x, jax.core.Tracer)
+        and not jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+        and x.is_fully_addressable
+    ):
+        return jax.device_put(np.asarray(x)[0])
+    return x[0]

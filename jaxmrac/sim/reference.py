@@ -22,7 +22,7 @@ class Step(eqx.Module):
     batch_trailing: ClassVar[bool] = True
 
     def __init__(self, r0):
-        self.r0 = jnp.atleast_1d(jnp.asarray(r0, dtype=float))
+        self.r0 = _validate.float_array(r0, 1)
 
     @property
     def m(self) -> int:
@@ -51,8 +51,8 @@ class PiecewiseConstant(eqx.Module):
     def __init__(self, times, values):
         for name, x in (("times", times), ("values", values)):
             _validate.numeric(name, x)
-        self.times = jnp.asarray(times, dtype=float)
-        self.values = jnp.atleast_2d(jnp.asarray(values, dtype=float))
+        self.times = _validate.float_array(times)
+        self.values = _validate.float_array(values, 2)
         if self.times.ndim != 1 or self.times.shape[0] == 0:
             raise ValueError(f"times must be a non-empty 1-D array, got shape {self.times.shape}")
         if self.values.shape[0] != self.times.shape[0]:

@@ -48,7 +48,7 @@ class BandLimitedWhiteNoise(eqx.Module):
     batch_trailing: ClassVar[bool] = True
 
     def __init__(self, psd, *, draw="float32"):
-        psd_ = jnp.atleast_1d(jnp.asarray(psd, dtype=float))
+        psd_ = _validate.float_array(psd, 1)
         _validate.check("psd", psd_, "nonnegative", what="band-limited white noise PSD")
         if draw not in DRAWS:
             raise ValueError(f"draw must be one of {DRAWS}, got {draw!r}")

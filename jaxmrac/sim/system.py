@@ -86,17 +86,17 @@ class ClosedLoop(eqx.Module):
         self.nominal = nominal
         self.observer = observer
         self.reference = reference
-        self.Cr = jnp.atleast_2d(jnp.asarray(Cr, dtype=float))
-        self.x0 = jnp.asarray(x0, dtype=float)
-        self.xhat0 = jnp.asarray(xhat0, dtype=float)
+        self.Cr = _validate.float_array(Cr, 2)
+        self.x0 = _validate.float_array(x0)
+        self.xhat0 = _validate.float_array(xhat0)
         self.adaptive = adaptive
         self.noise = noise
         self.dt = _validate.number("dt", dt, what="the controller period (s)")
         for name, v in (("divergence_bound", divergence_bound), ("error_bound", error_bound)):
             what = "inf switches the check off"
             _validate.check(name, v, "positive", finite=False, what=what)
-        self.divergence_bound = jnp.asarray(divergence_bound, dtype=float)
-        self.error_bound = jnp.asarray(error_bound, dtype=float)
+        self.divergence_bound = _validate.float_array(divergence_bound)
+        self.error_bound = _validate.float_array(error_bound)
         self.n_substeps = _validate.positive_int("n_substeps", n_substeps)
         _check_integrator(integrator)
         self.integrator = integrator
