@@ -312,3 +312,23 @@ def test_an_implicit_diffrax_solver_with_tolerances_runs():
     assert b.status == Status.ok
     # 3rd order against RK4 over 100 samples of 2.5 ms: agree to the integrators' error
     np.testing.assert_allclose(np.asarray(b.y), np.asarray(a.y), atol=1e-6)
+
+
+def test_a_float32_horizon_is_a_whole_number_of_samples(stable):
+    # np.float32(0.1) is 0.10000000149: whole to float32's precision, refused at 1e-9
+    a = jm.simulate(stable, np.float32(0.1), save=False)
+    b = jm.simulate(stable, 0.1, save=False)
+    assert float(a.ise) == float(b.ise)
+    with pytest.raises(ValueError, match="is not a whole number of samples"):
+        jm.simulate(stable, np.float32(0.1013), save=False)
+
+
+def test_implicit_diffrax_solvers_are_refused_in_batches_with_the_way_out():
+    import diffrax
+
+    finder = diffrax.VeryChord(rtol=1e-8, atol=1e-8)
+    s = jm.scenarios.wing_rock(mu=85.0, integrator=diffrax.Kvaerno3(root_finder=finder))
+    with pytest.raises(ValueError, match=r"Kvaerno3\(\) is an implicit diffrax solver.*jax.vmap"):
+        jm.simulate_batch(lambda g: s.replace(gamma=g), 0.05, params=jnp.array([500.0, 1e3]))
+    with pytest.raises(ValueError, match="is an implicit diffrax solver"):
+        jm.simulate_batch(s, 0.05, jax.random.split(jax.random.key(0), 2))

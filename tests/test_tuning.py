@@ -653,3 +653,12 @@ print(repr(r.history["cost"].tolist()))
                          steps=2, validation=0, progress=False, mode="forward",
                          samples={"delta_gain": jm.montecarlo.uniform(0.8, 1.2)})  # fmt: skip
     np.testing.assert_allclose(two, one.history["cost"], rtol=1e-8)
+
+
+def test_a_float32_system_tunes_in_forward_mode_under_x64():
+    # the forward-mode gradient of a float32 system came back float64 under x64, and optax's
+    # finite-step guard (a cond) refused the mix of float64 updates and float32 variables
+    s = jm.sim.astype(jm.scenarios.wing_rock(mu=85.0), jnp.float32)
+    res = jm.tuning.tune(s, ("gamma",), t_final=0.1, n=4, steps=2, mode="forward", progress=False)
+    assert np.isfinite(float(res.parameters["gamma"]))
+    assert float(res.parameters["gamma"]) != 1000.0  # (the steps were applied)

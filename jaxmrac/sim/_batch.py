@@ -124,6 +124,7 @@ class BatchRunner:
                 got = f"an array or a number ({probe.dtype}{list(probe.shape)})"
             raise ValueError(f"system(params) must return a ClosedLoop, got {got}")
         self.probe = probe  # (its shapes: `jaxmrac.montecarlo` reads the units off it)
+        _check_batch_integrator(probe.integrator)
         self.n_steps = _n_steps(self.t_final, probe.dt, self._every)
         check_windows(self._user, float(self.t_final), probe.dt)
         self._noise = probe.noise is not None
@@ -328,6 +329,23 @@ def simulate_batch(
     runner = BatchRunner(make, t_final, n, chunk_size, save, save_every, checkpoint, metrics,
                          devices, layout)  # fmt: skip
     return runner._call(shared, batched, keys)
+
+
+def _check_batch_integrator(integrator):
+    """Implicit diffrax solvers run in `simulate` and in a `jax.vmap` of it, but not inside
+    the batch's `shard_map` (their linear solve fails there: "pytree does not match
+    out_structure"); say so before anything is traced."""
+    if isinstance(integrator, str):
+        return
+    import diffrax
+
+    if isinstance(integrator, diffrax.AbstractImplicitSolver):
+        raise ValueError(
+            f"integrator={type(integrator).__name__}() is an implicit diffrax solver: it runs in "
+            "jm.simulate and in jax.vmap(jm.simulate), not in simulate_batch, compile_batch, "
+            "montecarlo.run or tune (its linear solve fails inside the batch's shard_map); use "
+            "an explicit solver (the default 'rk4', diffrax.Tsit5(), ...) or jax.vmap(simulate)"
+        )
 
 
 @eqx.filter_jit

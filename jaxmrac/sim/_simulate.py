@@ -180,13 +180,15 @@ def check_t_final(t_final) -> float:
 
 
 def _whole_samples(t_final, dt):
-    t_final = check_t_final(t_final)
+    dtype = getattr(t_final, "dtype", None)  # (a float32 horizon, np.float32(0.1) =
+    t_final = check_t_final(t_final)  # 0.10000000149, is as whole as float32 can be)
+    eps = float(np.finfo(dtype).eps) if isinstance(dtype, np.dtype) and dtype.kind == "f" else 0.0
     n = round(t_final / dt)
     if n < 1:
         raise ValueError(
             f"t_final={t_final} is shorter than one controller period dt={dt}: give at least dt"
         )
-    if abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
+    if abs(n * dt - t_final) > max(1e-9, 4.0 * eps) * max(1.0, t_final):
         raise ValueError(
             f"t_final={t_final} is not a whole number of samples dt={dt}; use e.g. {n * dt:g}"
         )

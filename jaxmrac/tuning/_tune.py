@@ -242,6 +242,9 @@ def tune(
         value, aux, g = prob.value_and_grad(z, batch)
         # a non-finite cost makes the whole gradient non-finite, so the step is not applied
         g = jax.tree_util.tree_map(lambda x: jnp.where(jnp.isfinite(value), x, jnp.nan), g)
+        # in the variables' dtype (a float32 system's forward-mode gradient came back float64
+        # under x64, and optax's finite-step guard refused the mix)
+        g = jax.tree_util.tree_map(lambda x, v: x.astype(v.dtype), g, z)
         # the cost and a function of it for transformations that use them
         # (`optax.contrib.reduce_on_plateau`, `optax.lbfgs`'s line search); others ignore them
         updates, state = opt.update(g, state, z, value=value, grad=g,
