@@ -113,7 +113,6 @@ class BatchRunner:
         _layout.check_layout(layout)
         self._mesh = Mesh(np.asarray(self.devices), (_AXIS,))
         self._ready = False
-        self._ranged = None
 
     def _prepare(self, shared, params):
         """Probe the system (once): its horizon, noise, layout and the padded size."""
@@ -151,26 +150,17 @@ class BatchRunner:
         `make` runs under `vmap`, where they are traced. On the padded, placed chunk (one
         compiled check per runner); NaN and infinities are left to the screen
         (`Status.non_finite_input`). `first_run`: the chunk's first run in a study."""
-        if self._ranged is None:
-            specs = self.probe.parameter_specs()
-            by_leaf = {}  # (one name a leaf; the others it has, for the message)
-            for name, leaf in zip(specs, self.probe._leaf_index(specs)):
-                if specs[name].range != "real":
-                    by_leaf.setdefault(leaf, []).append(name)
-            self._ranged = tuple(names[0] for names in by_leaf.values())
-            self._aliases = {names[0]: "/".join(names) for names in by_leaf.values()}
-        if not self._ranged:
+        ranged = self.probe.ranged_leaves()
+        if not ranged:
             return
-        values = _ranged_values(self._make, self._ranged, shared, params)
+        values = _ranged_values(self._make, tuple(ns[0] for _, ns, _ in ranged), shared, params)
         if any(isinstance(v, jax.core.Tracer) for v in values):
             return  # (inside a user's jit, with the params closed over: left to the screen)
         if not all(v.is_fully_addressable for v in values):
             return  # (a multi-host mesh: each host sees its own runs only; left to the screen)
-        specs = self.probe.parameter_specs()
-        for name, v in zip(self._ranged, values):
-            spec = specs[name]
+        for (_, names, spec), v in zip(ranged, values):
             v = np.asarray(v)[:n]
-            inside = v > 0 if spec.range == "positive" else v >= 0
+            inside = _validate.RANGES[spec.range][0](v)
             skip = ~np.isfinite(v) if spec.finite else np.isnan(v)
             bad = np.any((~inside & ~skip).reshape(n, -1), axis=1)
             if not np.any(bad):
@@ -182,11 +172,11 @@ class BatchRunner:
             where = f"run {first_run + runs[0]} of the batch"
             try:
                 value = np.where(skip[runs[0]], 1.0, v[runs[0]])  # (the screen's, not ours)
-                _validate.check(self._aliases[name], value, spec.range, finite=spec.finite,
+                _validate.check("/".join(names), value, spec.range, finite=spec.finite,
                                 what=spec.doc)  # fmt: skip
             except ValueError as err:
                 raise ValueError(f"{where}{more}: {err}") from None
-            raise ValueError(f"{where}{more}: {self._aliases[name]} is outside {spec.range!r}")
+            raise ValueError(f"{where}{more}: {'/'.join(names)} is outside {spec.range!r}")
 
     def __call__(self, params, keys=None) -> SimulationResult:
         return self._call(None, params, keys)
@@ -221,8 +211,9 @@ class BatchRunner:
                            for x in jax.tree_util.tree_leaves((_shared, params)))  # fmt: skip
         if concrete and jax.tree_util.tree_leaves(params):
             self._check_ranges(_shared, params, n, first_run)
-        elif concrete and isinstance(_shared, ClosedLoop):  # (one system for every key: as
-            _check_system_ranges(_shared)  # `simulate` checks it, a leaf set by tree_at too)
+        elif concrete and isinstance(_shared, ClosedLoop):  # (one system for every key:
+            # checked as `simulate` checks it, a leaf set by tree_at too)
+            _check_leaf_ranges(_shared, jax.tree_util.tree_leaves(_shared))
         opts = (self.n_steps, self._every, self._saved, self._checkpoint, self.layout == "trailing")
         arrays, user_static = eqx.partition(self._user, eqx.is_array)
         out = _run(self._make, _shared, params, keys, arrays, user_static, self._mesh,
@@ -357,11 +348,6 @@ def _ranged_values(make, names, shared, params):
         return [jnp.asarray(values[name]) for name in names]
 
     return jax.vmap(one)(params)
-
-
-def _check_system_ranges(system):
-    leaves, treedef = jax.tree_util.tree_flatten(system)
-    _check_leaf_ranges(system, leaves, treedef)
 
 
 @eqx.filter_jit

@@ -180,9 +180,10 @@ def check_t_final(t_final) -> float:
 
 
 def _whole_samples(t_final, dt):
-    dtype = getattr(t_final, "dtype", None)  # (a float32 horizon, np.float32(0.1) =
-    t_final = check_t_final(t_final)  # 0.10000000149, is as whole as float32 can be)
+    # a float32 horizon (np.float32(0.1) = 0.10000000149) is as whole as float32 can be
+    dtype = getattr(t_final, "dtype", None)
     eps = float(np.finfo(dtype).eps) if isinstance(dtype, np.dtype) and dtype.kind == "f" else 0.0
+    t_final = check_t_final(t_final)
     n = round(t_final / dt)
     if n < 1:
         raise ValueError(
@@ -271,31 +272,28 @@ def _check_finite(system, leaves, treedef):
     _check_ranges(system, leaves, treedef)
 
 
-#: for each structure of the system: (leaf position, name, Parameter) of each named leaf with
-#: a range (one name per leaf)
-_RANGED: dict = {}
-
 #: (id, range) of the arrays already found inside their range (weak, as `_FINITE`)
 _IN_RANGE = weakref.WeakValueDictionary()
 
 
-def _check_ranges(system, leaves, treedef):
+#: `ClosedLoop.ranged_leaves` by the structure of (system, user metrics), already at hand
+_RANGED: dict = {}
+
+
+def _check_ranges(system, leaves, treedef=None):
     """A `ValueError` naming the parameter if a concrete leaf is outside its range (a negative
-    γ set by `eqx.tree_at`, which `replace`'s check does not see); each array once."""
-    ranged = _RANGED.get(treedef)
+    γ set by `eqx.tree_at`, which `replace`'s check does not see); each array once. The
+    system's leaves come first in `leaves`."""
+    ranged = _RANGED.get(treedef) if treedef is not None else None
     if ranged is None:
-        specs = system.parameter_specs()
-        names = [n for n, p in specs.items() if p.range != "real"]
-        by_leaf = {}  # (one check a leaf, under all its names: "gamma_W1/gamma")
-        for name, i in zip(names, system._leaf_index(names)):
-            by_leaf.setdefault(i, []).append(name)
-        ranged = tuple((i, "/".join(ns), specs[ns[0]]) for i, ns in by_leaf.items())
-        ranged = _RANGED[treedef] = ranged
-    for i, name, spec in ranged:
+        ranged = system.ranged_leaves()
+        if treedef is not None:
+            _RANGED[treedef] = ranged
+    for i, names, spec in ranged:
         x = leaves[i]
         if isinstance(x, jax.core.Tracer) or _IN_RANGE.get((id(x), spec.range)) is x:
             continue
-        _validate.check(name, x, spec.range, finite=spec.finite, what=spec.doc)
+        _validate.check("/".join(names), x, spec.range, finite=spec.finite, what=spec.doc)
         if isinstance(x, jax.Array):
             _IN_RANGE[(id(x), spec.range)] = x
 

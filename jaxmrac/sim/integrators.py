@@ -70,7 +70,7 @@ def integrate(integrator, f, t, s, u, dt, n_substeps: int, bound=None):
 
 def _check_integrator(integrator):
     r"""'rk4', or a diffrax solver that can take `n_substeps` fixed steps of an ODE: tried once
-    per solver on $\dot s = -s$ (abstractly, nothing runs), so that a solver diffrax would
+    per solver on $\dot s = u - s$ (abstractly, nothing runs), so that a solver diffrax would
     refuse inside the first simulation (an SDE solver, an implicit one without tolerances) is
     refused here, with diffrax's reason."""
     if isinstance(integrator, str) and integrator == "rk4":

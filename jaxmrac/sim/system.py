@@ -235,6 +235,22 @@ class ClosedLoop(eqx.Module):
             found = _INFINITE_LEAVES[treedef] = frozenset(self._leaf_index(names))
         return set(found)
 
+    def ranged_leaves(self) -> tuple[tuple[int, tuple[str, ...], Parameter], ...]:
+        """`(leaf position, names, Parameter)` of each leaf whose parameter has a range other
+        than ``"real"``: one entry a leaf, with all the names that reach it (``("gamma_W1",
+        "gamma")``, the first one's spec). Once per structure, as `infinite_leaves`."""
+        treedef = jax.tree_util.tree_structure(self)
+        found = _RANGED_LEAVES.get(treedef)
+        if found is None:
+            specs = self.parameter_specs()
+            names = [n for n, p in specs.items() if p.range != "real"]
+            by_leaf = {}
+            for name, i in zip(names, self._leaf_index(names)):
+                by_leaf.setdefault(i, []).append(name)
+            found = tuple((i, tuple(ns), specs[ns[0]]) for i, ns in by_leaf.items())
+            _RANGED_LEAVES[treedef] = found
+        return found
+
     def non_finite_inputs(self) -> list[str]:
         """The paths of the concrete leaves that hold a NaN, or an infinity where none is
         allowed (`infinite_leaves`); [] if none (or if the leaves are traced).
@@ -410,6 +426,7 @@ def input_ok(v: np.ndarray, inf_allowed: bool) -> bool:
 
 #: `ClosedLoop.infinite_leaves` by tree structure
 _INFINITE_LEAVES: dict = {}
+_RANGED_LEAVES: dict = {}
 
 
 def _check_adaptive(a, n_x, n_mod, n_meas, m, n_ref):
