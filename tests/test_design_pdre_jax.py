@@ -172,6 +172,35 @@ def test_mu_bar_lightly_damped_modes():
     assert float(mb) == pytest.approx(mu_bar_bisection(Ae, B, Ce, np.eye(5)), rel=1e-6)
 
 
+# An observer error matrix with poles -1, ..., -5 but entries of 1e3-1e4 (cond 1e7): random A,
+# C (default_rng(3)) and the L that places those poles. mu_bar = 6.9e-6 (the peak at w = 0).
+AE_ILL = np.array([
+    [3149.8485398918506, -534.26405034708, 3854.6159550867483, 6822.703727080502, 1243.7315903899212],
+    [2280.0994813106163, -386.51236424035994, 2792.190005447915, 4940.04279978067, 901.4548031022083],
+    [3153.703615784402, -534.2907160802259, 3859.141216222379, 6829.026232084804, 1246.774887926242],
+    [-2309.7318224196906, 391.9904038778037, -2826.5482697753596, -5001.27475948235, -912.9104895288909],
+    [-4143.016051832489, 701.0294863838615, -5068.349829306958, -8972.952925481844, -1636.2026323913065],
+])  # fmt: skip
+B_ILL = np.array([[0.7532546907537343], [1.2089702496885697], [0.7144889121895972],
+                  [0.02846183335685169], [0.8365259894445134]])  # fmt: skip
+C_ILL = np.array([[0.5936032404079788, -0.10057526654145102, 0.726072718540168,
+                   1.285697394529069, 0.2345713239341999]])  # fmt: skip
+
+
+def test_mu_bar_certified_for_a_badly_conditioned_observer():
+    # The sign function leaves a residual of 1e-7 at (1 - 1.5e-6) mu_bar here, one Newton
+    # step 1e-10 (above the 2e-13 tolerance): the certificate used to fail (nan, False) where
+    # the Schur-based NumPy mu_bar works. Further Newton steps reach round-off.
+    Q0 = np.eye(5)
+    mb, ok = mu_bar_jax(AE_ILL, B_ILL, C_ILL, Q0, return_info=True)
+    assert bool(ok)
+    assert float(mb) == pytest.approx(mu_bar_bisection(AE_ILL, B_ILL, C_ILL, Q0), rel=1e-6)
+    for frac in (0.9999, 1 - 1.5e-6):
+        P, ok = solve_pdre_jax(AE_ILL, B_ILL, C_ILL, Q0, frac * float(mb), return_info=True)
+        assert bool(ok)
+        assert rel(P, potter_scipy(AE_ILL, B_ILL, C_ILL, Q0, frac * float(mb))) < 1e-6
+
+
 def test_mu_bar_certificate_catches_a_missed_peak():
     # A weakly coupled mode (zeta = 1e-4 at 3 rad/s) added to the wing rock: its peak of Phi
     # is the highest but only ~1e-3 rad/s wide, so a plain log grid steps over it. The PDRE

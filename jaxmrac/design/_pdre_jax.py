@@ -100,6 +100,9 @@ _KRON_MAX = 16
 _SIGN_MAX_ITER = 100
 _GOLDEN_ITERS = 100
 _N_CANDIDATES = 4
+# Newton-Kleinman steps beyond the first, taken only while the residual is too large and
+# falling (`_polish_and_accept`)
+_EXTRA_NEWTON = 3
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,14 +417,19 @@ def _is_pd(X):
 
 
 def _polish_and_accept(P, Ae, B, Ce, Q0, mu):
-    r"""One Newton–Kleinman step on (2.24), $A_c^T\,\Delta + \Delta A_c + \mathcal R(P) = 0$
-    (kept if it lowers the residual), and the acceptance test of P as *the* solution of
+    r"""Newton–Kleinman steps on (2.24), $A_c^T\,\Delta + \Delta A_c + \mathcal R(P) = 0$
+    (each kept if it lowers the residual), and the acceptance test of P as *the* solution of
     Lemma 2.2.1: relative residual at most $10^3\epsilon$, $P \succ 0$, and $A_c$ Hurwitz
     (Lyapunov's test: $A_c^T X + X A_c + I = 0$ has a solution $X \succ 0$; solved with the
-    same operator as the Newton step).
+    same operator as the first Newton step).
+
+    One step is the rule; up to `_EXTRA_NEWTON` more run only while the residual is above the
+    tolerance and still falling: close to $\bar\mu$ of a badly conditioned $A_e$ (cond
+    $10^7$) the sign function leaves a residual of $10^{-7}$, which one quadratic step brings
+    to $10^{-10}$ and the next to round-off.
 
     The tolerance is tight on purpose. A genuine solution reaches a relative residual of
-    about $\epsilon$ after the Newton step (measured: $\le 10^{-16}$ in float64 up to
+    about $\epsilon$ after the Newton steps (measured: $\le 10^{-16}$ in float64 up to
     $(1 - 10^{-6})\bar\mu$, $\le 5\cdot 10^{-8}$ in float32), whereas beyond $\bar\mu$ a
     narrow violation of $\Pi_\mu \succ 0$ (a weakly coupled, lightly damped mode) can leave
     near-solutions with residuals of $10^{-12}$–$10^{-10}$ that Newton cannot improve.
@@ -438,6 +446,21 @@ def _polish_and_accept(P, Ae, B, Ce, Q0, mu):
     r1 = _relative_residual(P1, Ae, B, Ce, Q0, mu)
     better = jnp.isfinite(r1) & (r1 < r0)
     P, res = jnp.where(better, P1, P), jnp.where(better, r1, r0)
+
+    def more(c):
+        k, _, res, falling = c
+        return (k < _EXTRA_NEWTON) & (res > tol) & falling
+
+    def step(c):
+        k, P, res, _ = c
+        Ac = _closed_loop(P, Ae, B, Ce, mu)
+        D = _make_lyap_solver(Ac)(-pdre_residual(P, Ae, B, Ce, Q0, mu)[None], False)[0]
+        P1 = _sym(P + D)
+        r1 = _relative_residual(P1, Ae, B, Ce, Q0, mu)
+        better = jnp.isfinite(r1) & (r1 < res)
+        return k + 1, jnp.where(better, P1, P), jnp.where(better, r1, res), better
+
+    _, P, res, _ = lax.while_loop(more, step, (0, P, res, better))
 
     X_ok = jnp.all(jnp.isfinite(X))
     X = _sym(jnp.where(X_ok, X, -eye))
