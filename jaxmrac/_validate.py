@@ -75,7 +75,7 @@ def number(name: str, x, range_: str = "positive", *, finite: bool = True, what:
         extra = f" ({what})" if what else ""
         raise ValueError(f"{name} must be a real number{extra}, got {x!r}")
     try:
-        v = float(x)
+        v = to_float(x)
     except (TypeError, ValueError):
         extra = f" ({what})" if what else ""
         raise ValueError(f"{name} must be a real number{extra}, got {x!r}") from None
@@ -83,9 +83,10 @@ def number(name: str, x, range_: str = "positive", *, finite: bool = True, what:
     return v
 
 
-def finite_array(name: str, x) -> np.ndarray:
+def finite_array(name: str, x, *, inf_ok: bool = False) -> np.ndarray:
     """`x` as a finite float64 array (a number or an array of numbers), or an error naming
-    `name`: strings and bools are refused, though NumPy would read them as numbers."""
+    `name`: strings and bools are refused, though NumPy would read them as numbers. With
+    `inf_ok`, only NaN is refused (``mu = inf`` switches the μ-term off)."""
     a = None
     if not isinstance(x, (str, bytes, bool, np.bool_)):
         try:
@@ -96,8 +97,9 @@ def finite_array(name: str, x) -> np.ndarray:
         raise ValueError(f"{name} must be a number or an array of numbers, got {x!r}")
     if np.asarray(x).dtype == bool:
         raise ValueError(f"{name} must hold numbers, not booleans, got {x!r}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {x!r}")
+    if not np.all(~np.isnan(a) if inf_ok else np.isfinite(a)):
+        need = "must not be NaN" if inf_ok else "must be finite"
+        raise ValueError(f"{name} {need}, got {x!r}")
     return a
 
 
@@ -144,9 +146,24 @@ def as_float(x):
     if isinstance(x, (bool, str)) or np.ndim(x) != 0:
         return x
     try:
-        return float(x)
+        return to_float(x)
     except (TypeError, ValueError):  # (a tracer, an object)
         return x
+
+
+def to_float(x) -> float:
+    """`float(x)`, but a concrete float16/float32 scalar is read as the shortest decimal that
+    rounds to it, the number its writer typed: ``np.float32(0.001)`` is 0.001, not
+    0.0010000000474974513 (which is no whole divisor of a 0.15 s delay or a 10 s horizon).
+    Raises `TypeError`/`ValueError` as `float` does (a tracer, a string)."""
+    dtype = getattr(x, "dtype", None)
+    if dtype is not None and dtype in (np.float16, np.float32) and np.ndim(x) == 0:
+        try:
+            a = np.asarray(x)  # (a tracer raises here)
+        except Exception as err:
+            raise TypeError(f"not a concrete number: {x!r}") from err
+        return float(np.format_float_scientific(a[()], unique=True))
+    return float(x)
 
 
 def flag(name: str, value) -> bool:

@@ -116,6 +116,10 @@ def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", l
     x, y = np.asarray(x, float), np.asarray(y, float)
     if x.ndim != 1 or y.ndim != 1:
         raise ValueError(f"x and y must be 1-D, got shapes {x.shape} and {y.shape}")
+    for arg, a in (("x", x), ("y", y)):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{arg} must be finite to be drawn, got {a.tolist()[:8]}: map the "
+                             f"runs of a non-finite value (mu = inf) on their own")  # fmt: skip
     if value is None and status is None:
         raise ValueError("give value= (what to colour by), status= (Status codes), or both")
     gridded = value is not None and np.ndim(value) == 2

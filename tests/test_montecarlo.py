@@ -72,6 +72,18 @@ def test_grids_make_a_full_factorial_and_adding_a_name_leaves_the_others(wr):
     np.testing.assert_array_equal(a["d0"], b["d0"])
 
 
+def test_grid_takes_inf_where_the_name_allows_it(wr):
+    # mu = inf switches the mu-term off (mu's range allows it): a grid may hold it, and the
+    # run equals simulate at mu = inf; NaN is refused, and so is inf where the range is finite
+    st = mc.run(wr, {"mu": mc.grid([85.0, np.inf])}, 0.5, progress=False)
+    ise = st.to_xarray()["ise"].values
+    assert ise[1] == pytest.approx(float(jm.simulate(wr.replace(mu=np.inf), 0.5).metrics.ise))
+    with pytest.raises(ValueError, match="grid values must not be NaN"):
+        mc.grid([1.0, np.nan])
+    with pytest.raises(ValueError, match=r"samples\['gamma'\] must be a finite number"):
+        mc.run(wr, {"gamma": mc.grid([1.0, np.inf])}, 0.5, progress=False)
+
+
 # ------------------------------------------------------------------------------ running
 
 
@@ -363,6 +375,8 @@ def test_robustness_map_leaves_runs_not_run_out_and_checks_its_shapes():
         plotting.robustness_map(x, y, np.ones(4), status=[0, 1])
     with pytest.raises(ValueError, match="give value="):
         plotting.robustness_map(x, y, None)
+    with pytest.raises(ValueError, match=r"y must be finite to be drawn.*mu = inf"):
+        plotting.robustness_map(x, [1.0, 2.0, np.inf, 3.0], np.ones(4))
     with pytest.raises(ValueError, match=r"value must have shape \(4, 3\)"):
         plotting.robustness_map(x, np.arange(3.0), np.ones((3, 4)))
 

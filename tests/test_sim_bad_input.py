@@ -332,3 +332,66 @@ def test_implicit_diffrax_solvers_are_refused_in_batches_with_the_way_out():
         jm.simulate_batch(lambda g: s.replace(gamma=g), 0.05, params=jnp.array([500.0, 1e3]))
     with pytest.raises(ValueError, match="is an implicit diffrax solver"):
         jm.simulate_batch(s, 0.05, jax.random.split(jax.random.key(0), 2))
+
+
+def test_raw_keys_are_typed_keys_same_numbers_one_program():
+    # raw uint32 key data is wrapped as typed keys: the same noise, and no second program
+    s = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+    typed = jax.random.split(jax.random.key(4), 3)
+    a = jm.simulate_batch(s, T, keys=typed).metrics.ise
+    compiled = []
+
+    def listen(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiled.append(kw.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        b = jm.simulate_batch(s, T, keys=jax.random.key_data(typed)).metrics.ise
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert [f for f in compiled if "random_wrap" not in str(f)] == []
+    one = jm.simulate(s, T, key=typed[1], save=False).metrics.ise
+    raw = jm.simulate(s, T, key=jax.random.key_data(typed[1]), save=False).metrics.ise
+    assert float(one) == float(raw) == pytest.approx(float(b[1]), rel=1e-12)  # (layouts)
+
+
+def test_float32_times_read_as_the_decimal_written():
+    # np.float32(0.005) is 0.004999999888..., which divides no 0.15 s delay or 1 s horizon:
+    # a float32 period, horizon or window start is read as the decimal it was written as
+    s = jm.scenarios.wing_rock(mu=85.0, dt=np.float32(0.005), delay=np.float32(0.15))
+    assert s.dt == 0.005 and s == jm.scenarios.wing_rock(mu=85.0)
+    sc = jm.scenarios.spacecraft(dt=jnp.float32(0.001))
+    assert sc.dt == 0.001
+    ise = jm.sim.metrics.ISE(t0=np.float32(0.05))
+    assert ise.t0 == 0.05
+    a = jm.simulate(s, np.float32(T), save=False, metrics={"w": ise})
+    b = jm.simulate(s, T, save=False, metrics={"w": jm.sim.metrics.ISE(t0=0.05)})
+    assert float(a.metrics["w"]) == float(b.metrics["w"])
+
+
+def test_gamma_zero_is_no_adaptation_in_both_scenarios():
+    # gamma >= 0 as the law documents (0 switches a block off), for the wing rock as for the
+    # spacecraft: the loop is then the nominal one, exactly
+    off = jm.simulate(jm.scenarios.wing_rock(gamma=0.0), T, save=False).metrics
+    nominal = jm.simulate(jm.scenarios.wing_rock(adaptive=False), T, save=False).metrics
+    assert float(off.ise) == float(nominal.ise) > 0
+    with pytest.raises(ValueError, match="gamma must be a finite number >= 0"):
+        jm.scenarios.wing_rock(gamma=-1.0)
+
+
+def test_replace_checks_what_a_range_cannot():
+    # J's range is "real" entry by entry; replace checks the plant as its constructor does
+    sc = jm.scenarios.spacecraft()
+    J = np.asarray(sc.plant.J)
+    with pytest.raises(ValueError, match=r"replace\(J=...\): J must be symmetric positive"):
+        sc.replace(J=-J)
+    with pytest.raises(ValueError, match=r"replace\(delta=...\): the mass matrix"):
+        sc.replace(delta=100.0 * np.asarray(sc.plant.delta))
+    assert np.array_equal(np.asarray(sc.replace(J=2.0 * J).plant.J), 2.0 * J)
+    # a tracer is not checked (the simulation flags what goes wrong)
+    jax.jit(lambda j: sc.replace(J=j).plant.J)(-J)
+    uav = jm.scenarios.flexible_uav()
+    with pytest.raises(ValueError, match="must have no unstable eigenvalues"):
+        uav.replace(A=-np.asarray(uav.plant.A))

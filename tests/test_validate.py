@@ -62,3 +62,28 @@ def test_concrete_inputs_compile_nothing_and_tracers_pass_through():
     np.testing.assert_array_equal(np.asarray(out), [[0.0, 2.0, 4.0]])
     with pytest.raises(TypeError):  # (not numbers: the jnp route's own error)
         _validate.float_array(object())
+
+
+@pytest.mark.parametrize(
+    "x,want",
+    [
+        (np.float32(0.001), 0.001),
+        (jnp.float32(0.005), 0.005),
+        (np.float16(0.1), 0.1),
+        (np.array(0.15, np.float32), 0.15),
+        (np.float32(np.inf), np.inf),
+        (np.float64(0.1 + 0.2), 0.1 + 0.2),  # (float64: as float() reads it)
+        (3, 3.0),
+    ],
+)
+def test_to_float_reads_a_float32_as_the_decimal_written(x, want):
+    got = _validate.to_float(x)
+    assert type(got) is float and got == want
+    dtype = np.asarray(x).dtype  # (the same number in x's dtype: nothing but the reading)
+    assert np.asarray(got, dtype) == np.asarray(x)
+    assert _validate.number("x", x, "nonnegative", finite=False) == want
+
+
+def test_to_float_refuses_a_tracer():
+    with pytest.raises(TypeError):
+        jax.jit(lambda t: _validate.to_float(t))(jnp.float32(1.0))

@@ -189,7 +189,8 @@ class sobol(_Box):
 @dataclasses.dataclass(frozen=True)
 class grid(Sampler):
     """The given values, one axis of the study's full factorial (module docstring); for a
-    parameter with entries, each value is a whole entry set (shape `(k, *shape)`)."""
+    parameter with entries, each value is a whole entry set (shape `(k, *shape)`). A value
+    may be infinite where the parameter allows it (``mu = inf``: no μ-term); NaN is refused."""
 
     values: object
 
@@ -204,7 +205,7 @@ class grid(Sampler):
             raise ValueError(
                 f"grid values must be numbers, or arrays of one shape, got {self.values!r}"
             ) from None
-        _numbers(self)
+        _validate.finite_array("grid values", self.values, inf_ok=True)
 
     def points(self, shape) -> np.ndarray:
         v = np.asarray(self.values, dtype=float)

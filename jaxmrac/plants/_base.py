@@ -37,7 +37,8 @@ class AbstractPlant(eqx.Module):
     time, the runs differing in their states, inputs and floating leaves (a clear error if
     they differ).
 
-    `parameters()` names the leaves a study may sample or tune (`ClosedLoop.parameters`).
+    `parameters()` names the leaves a study may sample or tune (`ClosedLoop.parameters`);
+    `check_values()` checks what their ranges cannot (J symmetric positive definite).
 
     `command_unit`, `input_unit`, `output_unit` give the units of the command $r$ (and of
     $y_r$ and the tracking error), of $u$ and of the measurement $y$, for axis labels and
@@ -62,6 +63,12 @@ class AbstractPlant(eqx.Module):
     def parameters(self) -> dict:
         """Named leaves, ``{name: jaxmrac.Parameter}`` (none by default)."""
         return {}
+
+    def check_values(self) -> None:
+        """Raise a `ValueError` if the leaves' values do not make a plant, beyond each
+        parameter's own range (a symmetric positive definite inertia, a stable mode): called
+        by the constructor and by `ClosedLoop.replace` after setting concrete values. Leaves
+        that are tracers are not checked. Nothing to check by default."""
 
     @abc.abstractmethod
     def vector_field(

@@ -344,7 +344,7 @@ class FlexibleUAV(AbstractPlant):
         self.model = model
         self.n_x = n
         self.n_state = n + nd
-        self._check_values()
+        self.check_values()
 
     @classmethod
     def from_model(
@@ -380,7 +380,7 @@ class FlexibleUAV(AbstractPlant):
             coupling=coupling, mode_gains=gains, model=model,
         )  # fmt: skip
 
-    def _check_values(self):
+    def check_values(self):
         try:
             A = np.asarray(self.A)
             k = np.asarray(self.coupling)

@@ -167,9 +167,9 @@ class Spacecraft(AbstractPlant):
         self.n_x = 6
         self.n_y = 3
         self.n_u = 3
-        self._check_values()
+        self.check_values()
 
-    def _check_values(self):
+    def check_values(self):
         try:
             J = np.asarray(self.J)
             delta = np.asarray(self.delta)

@@ -40,6 +40,7 @@ BASES = ("delay-line", "observer-states", "state-mrac")
 def whole_samples(name: str, value: float, dt: float) -> int:
     """`value / dt` as an int, or a ValueError if it is not a whole number of samples."""
     dt = _validate.number("dt", dt, what="the controller period (s)")
+    value = _validate.number(name, value, what="a time (s)")
     n = round(value / dt)
     if n < 1 or abs(n * dt - value) > 1e-9 * max(1.0, abs(value)):
         raise ValueError(
@@ -47,6 +48,11 @@ def whole_samples(name: str, value: float, dt: float) -> int:
             f"(e.g. {max(n, 1) * dt:g})"
         )
     return n
+
+
+def _sigma(gamma: float) -> float:
+    """The default σ = 0.05/γ of §2.4 (0 for γ = 0, a block that does not adapt)."""
+    return 0.05 / gamma if gamma > 0 else 0.0
 
 
 def wing_rock_design(kappa: float = 8.0, Qbar=(20.0, 2.0), R: float = 5.0):
@@ -126,7 +132,8 @@ def wing_rock(
         dt, delay: controller period and tap delay $d$ (a whole number of samples).
         kappa: observer poles κ times faster than $A_m$.
         gamma, sigma, mu, M: adaptation gain, σ-modification (default 0.05/γ for the delay line,
-            0.005 for the observer-state baseline as printed), μ, output map.
+            0.005 for the observer-state baseline as printed; 0 when γ = 0, which switches
+            the adaptation off), μ, output map.
         Q0: $Q_0$ of (2.24) used for the μ̄ check (default $I_2$).
         potentials: activation potentials of the delay line, one per regressor (default: 0.82
             on every φ tap and 5 on every u tap, given per signal, `AdaptiveElement.cached_channel`).
@@ -144,7 +151,7 @@ def wing_rock(
     if basis not in BASES:
         raise ValueError(f"basis must be one of {BASES}, got {basis!r}")
     _validate.number("mu", mu, what="0 < mu < mu_bar (Lemma 2.2.1)")
-    _validate.number("gamma", gamma, what="the adaptation gain")
+    gamma = _validate.number("gamma", gamma, "nonnegative", what="the adaptation gain (0: off)")
     _validate.number("kappa", kappa, what="the observer speed-up")
     d = wing_rock_design(kappa)
     A, B, C = d["A"], d["B"], d["C"]
@@ -179,7 +186,7 @@ def wing_rock(
                 a, scale = [0.82, 5.0], [normalisation, 1.0]
             else:  # one per regressor
                 a, scale = potentials, [normalisation] * n_y_taps + [1.0] * n_u_taps
-            ch = Channel(Activation(a, scale), gamma, 0.05 / gamma if sigma is None else sigma)
+            ch = Channel(Activation(a, scale), gamma, _sigma(gamma) if sigma is None else sigma)
             element = AdaptiveElement([ch], OutputError(Mm), mu, delay_line=dl)
         elif basis == "observer-states":
             a = [0.82, 0.82] if potentials is None else potentials
@@ -197,7 +204,7 @@ def wing_rock(
             ch = Channel(
                 Activation(a, normalisation),
                 gamma,
-                0.05 / gamma if sigma is None else sigma,
+                _sigma(gamma) if sigma is None else sigma,
                 source="state",
             )
             element = AdaptiveElement([ch], StateError(B.T @ Pm), jnp.inf)

@@ -115,7 +115,9 @@ def simulate(
 
 def check_key(key, n: int | None = None):
     """`key` checked: a typed `jax.random` key (shape ``()``, or ``(n,)`` for `n` runs) or
-    the raw uint32 key data of the default implementation (``(2,)`` or ``(n, 2)``)."""
+    the raw uint32 key data of the default implementation (``(2,)`` or ``(n, 2)``), which is
+    returned wrapped as typed keys (the same random numbers, and one compiled program for
+    both forms)."""
     if key is None:
         return None
     name, shape = ("key", ()) if n is None else ("keys", (n,))
@@ -139,7 +141,7 @@ def check_key(key, n: int | None = None):
             f"{name} must be a typed jax.random key array of shape {shape} ({example}) or raw uint32 "
             f"key data of shape {shape + raw}; got dtype {dtype}, shape {got}"
         )
-    return key
+    return jax.random.wrap_key_data(key)
 
 
 @functools.lru_cache

@@ -287,7 +287,9 @@ class ClosedLoop(eqx.Module):
 
         Works under `jit`, `vmap` and `grad`: the values become the leaves, in the leaves'
         dtype. A value must have the leaf's shape; a concrete value outside the parameter's
-        range (a negative gain, Λ ≤ 0) is an error. Two names of one leaf (``gamma`` and
+        range (a negative gain, Λ ≤ 0), or values that make no plant
+        (`AbstractPlant.check_values`: an inertia J that is not positive definite), is an
+        error. Two names of one leaf (``gamma`` and
         ``gamma_W1``) may be given together only with the same value.
         """
         specs = self.parameter_specs()
@@ -318,7 +320,13 @@ class ClosedLoop(eqx.Module):
             spec = specs[name]
             _validate.check(name, v, spec.range, finite=spec.finite, what=spec.doc)
             new.append(v)
-        return eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
+        out = eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
+        if any(_validate.concrete(v) is not None for v in new):
+            try:
+                out.plant.check_values()  # (J > 0, J - δᵀδ > 0: what one range cannot say)
+            except ValueError as err:
+                raise ValueError(f"replace({', '.join(names)}=...): {err}") from None
+        return out
 
 
 def psd_unit(unit: str) -> str:
