@@ -169,3 +169,40 @@ def test_a_users_error_signal_plugs_in():
     r2 = jm.simulate(eqx.tree_at(lambda m: m.adaptive, s, lib), 1.0, save=False)
     np.testing.assert_allclose(r1.final_W[0], r2.final_W[0], rtol=1e-12, atol=1e-15)
     assert float(jnp.max(jnp.abs(r1.final_W[0]))) > 1e-3
+
+
+@pytest.mark.parametrize("rule", ["zoh", "euler"])
+def test_carried_bound_covers_the_weights_and_flags_as_the_pass_does(rule):
+    # `step` carries B_k >= sum_i |W_ij| instead of summing the weights each step: over a
+    # growing, then exploding sequence of errors, it stays above the sum (to rounding) and
+    # the status equals that of the pass over the weights, step by step
+    a = spacecraft(4, weight_rule=rule).adaptive
+    rng = np.random.default_rng(5)
+    W = a.init_weights()
+    bounds = a.init().bound
+    assert [b is None for b in bounds] == [c.diagonal for c in a.channels]
+
+    @eqx.filter_jit
+    def both(W, bounds, z, e):
+        return a.advance(W, z, e, DT), a._advance(W, z, e, DT, bounds)
+
+    flagged = None
+    for k in range(400):
+        z = tuple(jnp.asarray(rng.uniform(-1, 1, size=w.shape[0])) for w in W)
+        scale = 1.0 if k < 200 else 10.0 ** min(3 * (k - 200), 305)  # bounded, then huge
+        e = jnp.asarray(rng.normal(size=3) * scale)
+        (W_pass, ok_pass), (W_new, ok_new, bounds) = both(W, bounds, z, e)
+        assert bool(ok_new) == bool(ok_pass), k
+        if not bool(ok_pass):
+            flagged = k
+            break
+        for Wb, Wp in zip(W_new, W_pass):
+            np.testing.assert_array_equal(np.asarray(Wb), np.asarray(Wp))
+        for c, Wb, b in zip(a.channels, W_new, bounds):
+            if not c.diagonal:
+                col = np.abs(np.asarray(Wb)).sum(axis=0)
+                assert np.all(np.asarray(b) >= col * (1 - 1e-12)), (k, np.asarray(b), col)
+                if k == 199:  # and not loose: sums of |increments| against a random walk
+                    assert np.all(np.asarray(b) < 100.0 * col), (np.asarray(b), col)
+        W = W_new
+    assert flagged is not None and flagged > 200  # the explosion, not the bounded part

@@ -80,10 +80,15 @@ class AdaptiveInputs(NamedTuple):
 
 
 class AdaptiveState(NamedTuple):
-    """The weights (one block per channel, in channel order) and the error filter's state."""
+    r"""The weights (one block per channel, in channel order), the error filter's state, and
+    per block a bound $B_{b,j} \ge \sum_i |\hat W_{b,ij}|$ on each column's absolute sum
+    (None for a diagonal block), carried so that the finiteness check of
+    `AdaptiveElement.advance` needs no pass over the weights; ``()`` (a state built without
+    it) takes that pass instead, with the same status."""
 
     W: tuple
     error: NamedTuple
+    bound: tuple = ()
 
 
 class AdaptiveOutput(NamedTuple):
@@ -276,8 +281,10 @@ class AdaptiveElement(eqx.Module):
         return tuple(jnp.zeros((self.n_basis(j), self.m), dtype) for j in range(len(self.channels)))
 
     def init(self, dtype=float) -> AdaptiveState:
-        """Zero weights, and the error filter at rest."""
-        return AdaptiveState(self.init_weights(dtype), self.error.init(dtype))
+        """Zero weights (and so zero bounds), and the error filter at rest."""
+        W = self.init_weights(dtype)
+        bound = tuple(None if c.diagonal else jnp.zeros((self.m,), dtype) for c in self.channels)
+        return AdaptiveState(W, self.error.init(dtype), bound)
 
     def discretise(self, dt: float):
         """What the step needs of the sample period: the error filter's pole, if any."""
@@ -322,11 +329,11 @@ class AdaptiveElement(eqx.Module):
         err, e, e_law = self.error.step(d, state.error, inputs)
         e_law = materialize(e_law, 1)
         if not self.adapt:
-            return AdaptiveState(state.W, err), AdaptiveOutput(jnp.zeros_like(u_ad), e, True)
+            return state._replace(error=err), AdaptiveOutput(jnp.zeros_like(u_ad), e, True)
         if not update:
-            return AdaptiveState(state.W, err), AdaptiveOutput(u_ad, e, True)
-        W, ok = self.advance(state.W, zetas, e_law, dt)
-        return AdaptiveState(W, err), AdaptiveOutput(u_ad, e, ok)
+            return state._replace(error=err), AdaptiveOutput(u_ad, e, True)
+        W, ok, bound = self._advance(state.W, zetas, e_law, dt, state.bound or None)
+        return AdaptiveState(W, err, bound if state.bound else ()), AdaptiveOutput(u_ad, e, ok)
 
     def _inv_mu(self, c: Channel):
         r"""$1/(c_\mu\mu)$ for channel `c`."""
@@ -353,9 +360,24 @@ class AdaptiveElement(eqx.Module):
         which were finite, and small vectors, not a second pass over the new weights (which
         would cost a pass and a select over every weight per step). So weights within 2¹⁶ of
         the largest float count as diverged. Diagonal channels are checked entry by entry.
+
+        Here $\sum_i |\hat W_{k,ij}|$ is computed from the weights (a pass over them); `step`
+        carries a bound $B_k$ on it instead (`AdaptiveState.bound`, $B_0 = 0$), that of the
+        new weights themselves: $B_{k+1} = |\alpha| B_k + \sum_i|\zeta_i||c_j|$ for zoh,
+        $|1 - \Delta t\gamma\sigma| B_k + \Delta t\gamma\sum_i|\zeta_i||q_j|$ for euler. It
+        never falls below the sum (up to rounding, which the 2¹⁶ covers), so the check flags
+        every run the pass would; it could flag more only where $B_k$ outgrew the weights to
+        within 2¹⁶ of the largest float (it contracts as the weights do for σ > 0, and grows
+        by at most $|\zeta||c|$ per step for σ = 0).
         """
-        out, ok = [], True
-        for c, Wb, z in zip(self.channels, W, zetas):
+        W, ok, _ = self._advance(W, zetas, e, dt, None)
+        return W, ok
+
+    def _advance(self, W, zetas, e, dt, bounds):
+        """`advance`, with each block's column bound from `bounds` (None: from `W`), and the
+        new bounds."""
+        out, ok, new_bounds = [], True, []
+        for j, (c, Wb, z) in enumerate(zip(self.channels, W, zetas)):
             a = c.gamma * c.sigma
             b = c.gamma * self._inv_mu(c)
             if c.diagonal:
@@ -366,6 +388,7 @@ class AdaptiveElement(eqx.Module):
                     d = jnp.exp(-lam * dt) * diagonal(Wb) + c.gamma * dt * _phi1(lam * dt) * z * e
                     new = eye_like(Wb) * d[None, :]
                 out.append(new)
+                new_bounds.append(None)
                 ok = ok & all_finite(new, 2)
                 continue
             v = vecmat(z, Wb)  # ζᵀW, so ζζᵀW = ζ vᵀ
@@ -377,6 +400,8 @@ class AdaptiveElement(eqx.Module):
                 g = jnp.abs(c.gamma)
                 alpha = 1.0 + jnp.abs(c.sigma) * (1.0 + g + dt * g)
                 col = (1.0 + g + dt * g) * q
+                # the result itself is (1 - dtγσ)W + dtγ ζqᵀ: the bound carried on
+                keep, add = 1.0 - dt * c.gamma * c.sigma, dt * c.gamma * q
             else:
                 s = dot0(z, z)
                 decay = jnp.exp(-a * dt)
@@ -385,13 +410,17 @@ class AdaptiveElement(eqx.Module):
                 col = materialize(gain * e - shrink * v, 1)
                 alpha = materialize(decay, 0)
                 out.append(alpha * Wb + z[:, None] * col[None, :])
-            bound = jnp.abs(alpha) * abs_sum0(Wb) + abs_sum0(z) * jnp.abs(col)
+                keep, add = alpha, col
+            old = abs_sum0(Wb) if bounds is None else bounds[j]
+            z1 = abs_sum0(z)
+            bound = jnp.abs(alpha) * old + z1 * jnp.abs(col)
+            new_bounds.append(jnp.abs(keep) * old + z1 * jnp.abs(add))
             # (row by row, not max0: a reduce over the rows would become the loop that the
             # chains above run in, unvectorised)
             below = bound < jnp.finfo(Wb.dtype).max / 2**16
-            for j in range(below.shape[0]):
-                ok = ok & below[j]
-        return tuple(out), ok
+            for i in range(below.shape[0]):
+                ok = ok & below[i]
+        return tuple(out), ok, tuple(new_bounds)
 
 
 def _named(channels):
