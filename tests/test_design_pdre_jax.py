@@ -189,16 +189,38 @@ C_ILL = np.array([[0.5936032404079788, -0.10057526654145102, 0.726072718540168,
 
 def test_mu_bar_certified_for_a_badly_conditioned_observer():
     # The sign function leaves a residual of 1e-7 at (1 - 1.5e-6) mu_bar here, one Newton
-    # step 1e-10 (above the 2e-13 tolerance): the certificate used to fail (nan, False) where
-    # the Schur-based NumPy mu_bar works. Further Newton steps reach round-off.
+    # step 4e-10 (above the 2.2e-13 tolerance): the certificate used to fail (nan, False)
+    # where the NumPy mu_bar works. A second step reaches round-off. P is checked in NumPy:
+    # its residual, P > 0 and A_c Hurwitz (Lemma 2.2.1's solution); against SciPy's Schur
+    # form only to 1e-4, since P is this ill-conditioned (cond 2e7: SciPy's own residual is
+    # 2.5e-11, and the two differ by 1e-5 at 0.9999 mu_bar)
     Q0 = np.eye(5)
     mb, ok = mu_bar_jax(AE_ILL, B_ILL, C_ILL, Q0, return_info=True)
     assert bool(ok)
     assert float(mb) == pytest.approx(mu_bar_bisection(AE_ILL, B_ILL, C_ILL, Q0), rel=1e-6)
     for frac in (0.9999, 1 - 1.5e-6):
-        P, ok = solve_pdre_jax(AE_ILL, B_ILL, C_ILL, Q0, frac * float(mb), return_info=True)
+        mu = frac * float(mb)
+        P, ok = solve_pdre_jax(AE_ILL, B_ILL, C_ILL, Q0, mu, return_info=True)
         assert bool(ok)
-        assert rel(P, potter_scipy(AE_ILL, B_ILL, C_ILL, Q0, frac * float(mb))) < 1e-6
+        P = np.asarray(P)
+        N = C_ILL.T - P @ B_ILL
+        R = AE_ILL.T @ P + P @ AE_ILL + Q0 + mu * N @ N.T
+        # over the bound on its terms' sizes that the solver's tolerance uses, and over the
+        # terms' actual sizes (they cancel to 1e-4 of that bound here)
+        F, fro = AE_ILL - mu * B_ILL @ C_ILL, np.linalg.norm
+        bound = (
+            fro(Q0 + mu * C_ILL.T @ C_ILL)
+            + 2 * fro(F) * fro(P)
+            + mu * fro(B_ILL) ** 2 * fro(P) ** 2
+        )
+        assert fro(R) / bound < 1e-12
+        terms = [AE_ILL.T @ P, P @ AE_ILL, Q0, mu * N @ N.T]
+        assert fro(R) / sum(fro(t) for t in terms) < 1e-8
+        assert np.linalg.eigvalsh(P).min() > 0
+        Ac = AE_ILL - mu * B_ILL @ N.T
+        assert np.linalg.eigvals(Ac).real.max() < 0
+    P9, _ = solve_pdre_jax(AE_ILL, B_ILL, C_ILL, Q0, 0.9999 * float(mb), return_info=True)
+    assert rel(P9, potter_scipy(AE_ILL, B_ILL, C_ILL, Q0, 0.9999 * float(mb))) < 1e-4
 
 
 def test_mu_bar_certificate_catches_a_missed_peak():

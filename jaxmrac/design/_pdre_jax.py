@@ -20,7 +20,8 @@ under `jit`, `vmap`, `grad`, in float32 and float64, on CPU and accelerators:
 * **forward** (`solve_pdre_jax`): the matrix sign function of $H$ by the scaled Newton
   iteration $Z \leftarrow \tfrac12(cZ + (cZ)^{-1})$, $c = |\det Z|^{-1/2n}$ (Roberts 1971,
   Byers 1987); the stable subspace is the null space of $\mathrm{sign}(H) + I$, from which
-  $P$ follows by a least-squares solve; one Newton (Kleinman) step on (2.24) polishes it.
+  $P$ follows by a least-squares solve; a Newton (Kleinman) step on (2.24) polishes it (up to
+  three more while the residual is above tolerance and falling: a badly conditioned $A_e$).
 * **derivative**: implicit differentiation of the residual $\mathcal R(P, \theta)$ of (2.24).
   $d\mathcal R = A_c^T\,dP + dP\,A_c + \partial_\theta \mathcal R\,d\theta = 0$ is a Lyapunov
   equation in $dP$, solved in JAX (Kronecker/LU for $n \le 16$, the sign-function Lyapunov
@@ -525,8 +526,9 @@ def solve_pdre_jax(
     $A_c = A_e - \mu B N^T$ is Hurwitz and $P \succ 0$.
 
     Forward: sign function of $H$ by scaled Newton iteration (Potter's stable subspace without
-    an eigen-decomposition), $P$ from $(\mathrm{sign} H + I)[I; P] = 0$ by least squares, one
-    Newton–Kleinman polishing step. Derivative: implicit differentiation of (2.24),
+    an eigen-decomposition), $P$ from $(\mathrm{sign} H + I)[I; P] = 0$ by least squares, a
+    Newton–Kleinman polishing step (up to three more while the residual is above the
+    tolerance and still falling). Derivative: implicit differentiation of (2.24),
     $A_c^T\,dP + dP\,A_c + \partial_\theta\mathcal R\,d\theta = 0$ (a Lyapunov solve), so
     `jax.jvp`/`jacfwd`/`grad`/`vjp` give $dP/d\mu$, $dP/dA_e$, … (hence $dP/dL$ through
     $A_e = A - L C$). Works under `jit` and `vmap` (batch by `vmap`, not by extra axes).
