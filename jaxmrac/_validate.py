@@ -6,6 +6,8 @@ tracers and the check is skipped: the simulation then flags and freezes what goe
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import numbers
 
 import numpy as np
@@ -16,6 +18,27 @@ RANGES = {
     "nonnegative": (lambda v: v >= 0, ">= 0"),
     "real": (lambda v: np.ones_like(v, dtype=bool), "real"),
 }
+
+
+#: False inside `unchecked()`
+_CHECKING = contextvars.ContextVar("jaxmrac_checking", default=True)
+
+
+@contextlib.contextmanager
+def unchecked():
+    """Skip the value checks of `check` (and `ClosedLoop.replace`'s plant check) inside:
+    for a batch's probe, built from its first run's concrete values, whose runs are all
+    checked alike afterwards (named by run, NaN left to the screen)."""
+    token = _CHECKING.set(False)
+    try:
+        yield
+    finally:
+        _CHECKING.reset(token)
+
+
+def checking() -> bool:
+    """Whether value checks are on (`unchecked`)."""
+    return _CHECKING.get()
 
 
 def concrete(x) -> np.ndarray | None:
@@ -41,8 +64,8 @@ def check(name: str, x, range_: str = "positive", *, finite: bool = True, what: 
         `x` as a NumPy array, or None for a tracer.
     """
     v = concrete(x)
-    if v is None:
-        return None
+    if v is None or not _CHECKING.get():
+        return v
     test, words = RANGES[range_]
     ok = test(v) & (np.isfinite(v) if finite else ~np.isnan(v))
     if not np.all(ok):

@@ -395,3 +395,24 @@ def test_replace_checks_what_a_range_cannot():
     uav = jm.scenarios.flexible_uav()
     with pytest.raises(ValueError, match="must have no unstable eigenvalues"):
         uav.replace(A=-np.asarray(uav.plant.A))
+
+
+def test_a_batch_treats_its_first_run_as_the_others(stable):
+    # the batch's layout probe is built from run 0's concrete values: it must not check them
+    # (replace would refuse a NaN there that the screen stops in any other run, and name no run)
+    class SetGamma:
+        def __call__(self, g):
+            return stable.replace(gamma=g)
+
+    make = SetGamma()
+    with pytest.warns(RuntimeWarning, match="non-finite inputs"):
+        first = jm.simulate_batch(make, T, params=jnp.asarray([np.nan, 1000.0])).metrics
+    with pytest.warns(RuntimeWarning, match="non-finite inputs"):
+        second = jm.simulate_batch(make, T, params=jnp.asarray([1000.0, np.nan])).metrics
+    assert np.asarray(first.status).tolist() == [int(Status.non_finite_input), 0]
+    assert np.asarray(second.status).tolist() == [0, int(Status.non_finite_input)]
+    assert float(first.ise[1]) == float(second.ise[0])
+    for bad in ([-1.0, 1000.0], [1000.0, -1.0]):
+        run = int(np.argmin(bad))
+        with pytest.raises(ValueError, match=rf"run {run} of the batch: gamma_W1/gamma must be"):
+            jm.simulate_batch(make, T, params=jnp.asarray(bad))

@@ -84,7 +84,9 @@ class AdaptiveState(NamedTuple):
     per block a bound $B_{b,j} \ge \sum_i |\hat W_{b,ij}|$ on each column's absolute sum
     (None for a diagonal block), carried so that the finiteness check of
     `AdaptiveElement.advance` needs no pass over the weights; ``()`` (a state built without
-    it) takes that pass instead, with the same status."""
+    it) takes that pass instead, with the same status. A state with weights of its own
+    needs the bound of those weights (``abs(W).sum(0)`` per block) or ``()``: `init`'s zero
+    bound holds for its zero weights only."""
 
     W: tuple
     error: NamedTuple

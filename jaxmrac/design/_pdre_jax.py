@@ -427,7 +427,9 @@ def _polish_and_accept(P, Ae, B, Ce, Q0, mu):
     One step is the rule; up to `_EXTRA_NEWTON` more run only while the residual is above the
     tolerance and still falling: close to $\bar\mu$ of a badly conditioned $A_e$ (cond
     $10^7$) the sign function leaves a residual of $10^{-7}$, which one quadratic step brings
-    to $10^{-10}$ and the next to round-off.
+    to $4\cdot 10^{-10}$ and the next to round-off. The Lyapunov test is made at the $A_c$
+    of the P the last kept step started from (the final P differs from it by that step, of
+    the order of the residual before it).
 
     The tolerance is tight on purpose. A genuine solution reaches a relative residual of
     about $\epsilon$ after the Newton steps (measured: $\le 10^{-16}$ in float64 up to
@@ -449,19 +451,21 @@ def _polish_and_accept(P, Ae, B, Ce, Q0, mu):
     P, res = jnp.where(better, P1, P), jnp.where(better, r1, r0)
 
     def more(c):
-        k, _, res, falling = c
+        k, _, res, falling, _, _ = c
         return (k < _EXTRA_NEWTON) & (res > tol) & falling
 
     def step(c):
-        k, P, res, _ = c
-        Ac = _closed_loop(P, Ae, B, Ce, mu)
-        D = _make_lyap_solver(Ac)(-pdre_residual(P, Ae, B, Ce, Q0, mu)[None], False)[0]
+        k, P, res, _, Ac, X = c
+        Ac1 = _closed_loop(P, Ae, B, Ce, mu)
+        R = pdre_residual(P, Ae, B, Ce, Q0, mu)
+        D, X1 = _make_lyap_solver(Ac1)(jnp.stack([-R, -eye]), False)
         P1 = _sym(P + D)
         r1 = _relative_residual(P1, Ae, B, Ce, Q0, mu)
         better = jnp.isfinite(r1) & (r1 < res)
-        return k + 1, jnp.where(better, P1, P), jnp.where(better, r1, res), better
+        pick = lambda new, old: jnp.where(better, new, old)  # noqa: E731
+        return k + 1, pick(P1, P), pick(r1, res), better, pick(Ac1, Ac), pick(X1, X)
 
-    _, P, res, _ = lax.while_loop(more, step, (0, P, res, better))
+    _, P, res, _, Ac, X = lax.while_loop(more, step, (0, P, res, better, Ac, X))
 
     X_ok = jnp.all(jnp.isfinite(X))
     X = _sym(jnp.where(X_ok, X, -eye))
@@ -533,8 +537,8 @@ def solve_pdre_jax(
     `jax.jvp`/`jacfwd`/`grad`/`vjp` give $dP/d\mu$, $dP/dA_e$, … (hence $dP/dL$ through
     $A_e = A - L C$). Works under `jit` and `vmap` (batch by `vmap`, not by extra axes).
 
-    Success means: after the Newton step the relative residual of (2.24) (its norm over the
-    sum of its terms' norms) is at most $10^3\epsilon$, $P \succ 0$ and $A_c$ is Hurwitz (a
+    Success means: after the Newton steps the relative residual of (2.24) (its norm over a
+    bound on its terms' sizes, `_relative_residual`) is at most $10^3\epsilon$, $P \succ 0$ and $A_c$ is Hurwitz (a
     Lyapunov test). No symmetric solution exists beyond $\bar\mu$ (see the module
     docstring), so there the residual cannot be small.
     Inside `jit` nothing can be raised before running, so:

@@ -66,9 +66,14 @@ class AbstractPlant(eqx.Module):
 
     def check_values(self) -> None:
         """Raise a `ValueError` if the leaves' values do not make a plant, beyond each
-        parameter's own range (a symmetric positive definite inertia, a stable mode): called
-        by the constructor and by `ClosedLoop.replace` after setting concrete values. Leaves
-        that are tracers are not checked. Nothing to check by default."""
+        parameter's own range (a symmetric positive definite inertia, a stable mode).
+
+        A plant's constructor should call it (the spacecraft's and the UAV's do);
+        `ClosedLoop.replace` calls it after setting concrete values, also where other leaves
+        are tracers (inside a user's `jit`): return without checking when a leaf is one
+        (catch `jax.errors.TracerArrayConversionError` and `ConcretizationTypeError` around
+        `np.asarray`). Not called per run of a batch (`make` runs under `vmap` there; its
+        runs are checked by each parameter's range). Nothing to check by default."""
 
     @abc.abstractmethod
     def vector_field(

@@ -132,8 +132,8 @@ def wing_rock(
         dt, delay: controller period and tap delay $d$ (a whole number of samples).
         kappa: observer poles κ times faster than $A_m$.
         gamma, sigma, mu, M: adaptation gain, σ-modification (default 0.05/γ for the delay line,
-            0.005 for the observer-state baseline as printed; 0 when γ = 0, which switches
-            the adaptation off), μ, output map.
+            0.005 for the observer-state baseline as printed; γ = 0 switches the adaptation
+            off, and the delay line's default σ is then 0), μ, output map.
         Q0: $Q_0$ of (2.24) used for the μ̄ check (default $I_2$).
         potentials: activation potentials of the delay line, one per regressor (default: 0.82
             on every φ tap and 5 on every u tap, given per signal, `AdaptiveElement.cached_channel`).

@@ -130,7 +130,8 @@ class BatchRunner:
         trailing = _layout.use_trailing(probe, self._user, self._layout_asked)
         if trailing:
             try:
-                system = self._make(shared, _layout.first(params))
+                with _validate.unchecked():  # (every run is checked alike: `_check_ranges`)
+                    system = self._make(shared, _layout.first(params))
                 _layout.check_trailing_plant(system.plant, system.x0)
                 _layout.check_trailing_metrics(system, self._user)
                 _layout.check_trailing_error(system)

@@ -321,7 +321,7 @@ class ClosedLoop(eqx.Module):
             _validate.check(name, v, spec.range, finite=spec.finite, what=spec.doc)
             new.append(v)
         out = eqx.tree_at(lambda s: [specs[n].get(s) for n in names], self, new)
-        if any(_validate.concrete(v) is not None for v in new):
+        if _validate.checking() and any(_validate.concrete(v) is not None for v in new):
             try:
                 out.plant.check_values()  # (J > 0, J - δᵀδ > 0: what one range cannot say)
             except ValueError as err:
