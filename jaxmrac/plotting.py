@@ -274,17 +274,20 @@ def cdf(arms, metric: str = "ise", ax=None, log_x: bool = False, *, xlabel=None)
     count as +inf, so each curve ends at its arm's bounded fraction. `xlabel` defaults to
     `metric_label`."""
     arms = _arms(arms, metric)
+    log_x = _validate.flag("log_x", log_x)
     ax = _axes(ax)
+    positive = False
     for name, s in arms.items():
         v = np.sort(np.asarray(s.metrics[metric], float)[s.bounded])
         n = int(np.sum(s.ran))
         k = n - v.size
+        positive |= bool(np.any(np.isfinite(v) & (v > 0)))
         ax.step(v, np.arange(1, v.size + 1) / n, where="post",
                 label=f"{name} ({k} of {n} stopped)")  # fmt: skip
     ax.set_xlabel(metric_label(metric, _unit(arms, metric)) if xlabel is None else xlabel)
     ax.set_ylabel("fraction of runs (–)")
     ax.set_ylim(0, 1.02)
-    if log_x:
+    if log_x and positive:  # (no positive value, e.g. every run stopped: a linear axis)
         ax.set_xscale("log")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)

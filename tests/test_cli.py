@@ -67,3 +67,13 @@ def test_cli_writes_the_claims_report_and_the_chosen_format(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit:  # argparse's usage error, before any work
         main([*args[:-1], "png,jpg"])
     assert exit.value.code == 2 and "format must be one of" in capsys.readouterr().err
+
+
+def test_python_dash_m_runs_the_command_line():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "jaxmrac", "--help"], capture_output=True,
+                         text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("usage: jaxmrac") and "reproduce" in out.stdout

@@ -279,6 +279,8 @@ def test_bad_input_is_a_clear_error_before_anything_runs(wr):
         mc.run(wr, SAMPLES, T, n=2, store=123, progress=False)
     with pytest.raises(ValueError, match="wilson needs 0 <= k <= n"):
         mc.wilson(5, 4)
+    with pytest.raises(ValueError, match="k must be a non-negative int"):
+        mc.wilson(1.5, 5)
     with pytest.raises(ValueError, match="compare needs a dict"):
         mc.compare([1, 2])
 
@@ -625,3 +627,17 @@ def test_more_bad_input(wr):
     big = {"d0": mc.grid(np.linspace(0.5, 1.5, 10**6)), "gamma": mc.grid(np.ones(10**6))}
     with pytest.raises(ValueError, match=r"n=1000000000000 runs need"):
         mc.run(wr, big, T, progress=False)
+
+
+def test_a_log_cdf_of_a_study_whose_runs_all_stopped_saves(wr, tmp_path):
+    # no positive value to put on a log axis: the CDF stays linear instead of failing in
+    # matplotlib when saved; a string is no flag
+    from jaxmrac import plotting
+
+    st = mc.run(wr, {"delta_gain": [50.0, 80.0]}, 0.5, progress=False)
+    assert not st.bounded.any()
+    ax = plotting.cdf(st, log_x=True)
+    assert ax.get_xscale() == "linear"
+    plotting.save(ax, tmp_path / "cdf.png")
+    with pytest.raises(ValueError, match="log_x must be True or False"):
+        plotting.cdf(st, log_x="no")

@@ -432,8 +432,19 @@ def test_tune_errors_before_tracing():
         jm.tuning.tune(s, ("gamma",), **dict(kw, t_final=2.0001))
     with pytest.raises(ValueError, match="aggregate"):
         jm.tuning.Cost(aggregate="median")
-    with pytest.raises(ValueError, match="at least one"):
-        jm.tuning.tune(s, (), **kw)
+    for empty in ((), set(), {}, np.array([])):
+        with pytest.raises(ValueError, match="params must name at least one parameter"):
+            jm.tuning.tune(s, empty, **kw)
+    with pytest.raises(ValueError, match=r"constraints\['gamma'\] is BelowMuBar"):
+        jm.tuning.tune(s, ("gamma",), constraints={"gamma": jm.tuning.BelowMuBar()}, **kw)
+    with pytest.raises(ValueError, match="Q0 must be a matrix of numbers"):
+        jm.tuning.tune(s, ("mu",), Q0="eye", **kw)
+    with pytest.raises(ValueError, match="Q0 must be a matrix of numbers"):
+        jm.tuning.mu_bar_of(s, Q0="eye")
+    with pytest.raises(ValueError, match="Cost needs a weight above 0"):
+        jm.tuning.Cost(tracking=0.0)
+    with pytest.raises(ValueError, match="barrier_level=5 must be below the system's error_bound"):
+        jm.tuning.tune(s, ("gamma",), cost=jm.tuning.Cost(barrier=1.0, barrier_level=5.0), **kw)
     # each argument is named, before anything is traced
     with pytest.raises(ValueError, match="tracking must be a real number"):
         jm.tuning.Cost(tracking="1")
@@ -662,3 +673,14 @@ def test_a_float32_system_tunes_in_forward_mode_under_x64():
     res = jm.tuning.tune(s, ("gamma",), t_final=0.1, n=4, steps=2, mode="forward", progress=False)
     assert np.isfinite(float(res.parameters["gamma"]))
     assert float(res.parameters["gamma"]) != 1000.0  # (the steps were applied)
+
+
+def test_an_evaluation_of_a_loop_with_nothing_varying_runs_n_alike():
+    # no samples, no noise, nothing evaluated but the system itself: n identical runs (the
+    # batch gets its n runs from the keys, which a noise-free loop does not read)
+    s = jm.scenarios.wing_rock(mu=85.0)
+    with pytest.warns(RuntimeWarning, match="the held-out runs are the training runs"):
+        ev = jm.tuning.Evaluator(s, (), t_final=0.5, n=2)
+    rep = ev(s)
+    assert rep["ise"].shape == (2,) and rep["ise"][0] == rep["ise"][1]
+    assert rep["ise"][0] == pytest.approx(float(jm.simulate(s, 0.5, save=False).metrics.ise))

@@ -150,6 +150,7 @@ class Study:
 
 def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     """The Wilson score interval of a binomial proportion k/n (95 % by default)."""
+    k, n = _validate.integer("k", k, 0), _validate.integer("n", n, 0)
     if not 0 <= k <= n:
         raise ValueError(f"wilson needs 0 <= k <= n (k of n runs), got k={k}, n={n}")
     if n == 0:
@@ -232,6 +233,7 @@ def quantile(values: np.ndarray, q: float) -> float:
     """NumPy's (linear) quantile, and right where values are infinite (a settling time that
     never came: NumPy's interpolation gives NaN for inf − inf and for 0 · inf); NaN if there
     are no values."""
+    values = np.asarray(values, dtype=float)
     if values.size == 0:
         return float("nan")
     with np.errstate(invalid="ignore"):

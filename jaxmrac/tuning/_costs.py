@@ -121,6 +121,11 @@ class Cost(eqx.Module):
             _validate.number("barrier_level", self.barrier_level, "nonnegative")
         if self.stop_rate is not None:
             _validate.number("stop_rate", self.stop_rate, "nonnegative")
+        if not self.terms_used():
+            raise ValueError(
+                "Cost needs a weight above 0 (tracking, effort, rate, overshoot, noise or "
+                "barrier); with all of them 0 the cost is constant and there is nothing to tune"
+            )
 
     def terms_used(self) -> tuple[str, ...]:
         names = ("tracking", "effort", "rate", "overshoot", "noise", "barrier")
@@ -164,10 +169,17 @@ class Cost(eqx.Module):
                 "of the largest acceptable tracking error)"
             )
         if self.barrier > 0:
-            self.level(system)
-            if not np.all(np.isfinite(np.asarray(system.error_bound))):
+            level = self.level(system)
+            eb = np.asarray(system.error_bound)
+            if not np.all(np.isfinite(eb)):
                 raise ValueError("the barrier term needs a finite error_bound (it prices a "
                                  "stopped run's remaining window at (e_b - level)^2)")  # fmt: skip
+            if not level < float(np.min(eb)):
+                raise ValueError(
+                    f"Cost barrier_level={level:g} must be below the system's error_bound "
+                    f"{float(np.min(eb)):g}: a run stops there before its error reaches the level, "
+                    "so the barrier would never act"
+                )
 
     def terms(self, m, error_bound, t_final: float, dt: float, level: float = 0.0) -> dict:
         r"""Per-run terms from a batch's `Metrics` `m` (each an array over the runs);

@@ -214,7 +214,7 @@ def tune(
     if keep not in KEEP:
         raise ValueError(f"keep must be one of {KEEP}, got {keep!r}")
     progress = _validate.flag("progress", progress)
-    if isinstance(params, (tuple, list)) and not params:
+    if not isinstance(params, (str, Design)) and np.iterable(params) and len(params) == 0:
         raise ValueError("params must name at least one parameter to tune")
     if optimizer is not None and not (
         callable(getattr(optimizer, "init", None)) and callable(getattr(optimizer, "update", None))
@@ -509,7 +509,14 @@ class _Problem:
                     f"the bounds of {k} ({c.lo:g}, {c.hi:g}) reach below its range ({k} >= 0): "
                     "give a lower bound of at least 0"
                 )
+            if isinstance(c, C.BelowMuBar) and k != "mu":
+                raise ValueError(
+                    f"constraints[{k!r}] is BelowMuBar, which bounds mu by mu_bar (Lemma 2.2.1); "
+                    f"give {k} another constraint (e.g. Interval, Log)"
+                )
             self.constraints[k] = C.resolve(c, x0[k])
+        if Q0 is not None:
+            Q0 = _validate.numeric("Q0", Q0, "a matrix of numbers (the Q0 of (2.24))")
         self.Q0 = Q0
         self.mu_bar = None
         if any(isinstance(c, C.BelowMuBar) for c in self.constraints.values()):
@@ -587,7 +594,9 @@ class _Problem:
             if n2 != n:
                 raise ValueError(f"samples give {n2} runs, tuning asks for {n}")
         vals = {k: jnp.asarray(v) for k, v in vals.items()}
-        keys = run_keys(seed, n) if self.noise else None
+        # (keys also where nothing is sampled: they give the batch its n runs, which a
+        # noise-free loop then runs alike)
+        keys = run_keys(seed, n) if self.noise or not vals else None
         return vals, keys
 
     def _check_designs(self, specs, x0):
@@ -747,6 +756,8 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
             "below it, or tune mu with constraints={'mu': jm.tuning.Interval(lo, hi)}"
         )
     n_x = obs.A.shape[0]
+    if Q0 is not None and not isinstance(Q0, jax.core.Tracer):
+        Q0 = _validate.numeric("Q0", Q0, "a matrix of numbers (the Q0 of (2.24))")
     Q0 = jnp.eye(n_x) if Q0 is None else jnp.asarray(Q0, dtype=float)
     Lm = obs.L if L is None else jnp.asarray(L)
     try:
