@@ -439,14 +439,19 @@ def _polish_and_accept(P, Ae, B, Ce, Q0, mu):
     """
     eye = jnp.eye(Ae.shape[0], dtype=Ae.dtype)
     tol = 1e3 * _eps(Ae.dtype)
+
+    def newton(P):
+        """(P + Δ, its residual, A_c of P, and X of the Lyapunov test at that A_c)."""
+        Ac = _closed_loop(P, Ae, B, Ce, mu)
+        R = pdre_residual(P, Ae, B, Ce, Q0, mu)
+        D, X = _make_lyap_solver(Ac)(jnp.stack([-R, -eye]), False)
+        P1 = _sym(P + D)
+        return P1, _relative_residual(P1, Ae, B, Ce, Q0, mu), Ac, X
+
     finite = jnp.all(jnp.isfinite(P))
     P = jnp.where(finite, P, eye)
-    Ac = _closed_loop(P, Ae, B, Ce, mu)
-    R0 = pdre_residual(P, Ae, B, Ce, Q0, mu)
-    D, X = _make_lyap_solver(Ac)(jnp.stack([-R0, -eye]), False)
-    P1 = _sym(P + D)
+    P1, r1, Ac, X = newton(P)
     r0 = _relative_residual(P, Ae, B, Ce, Q0, mu)
-    r1 = _relative_residual(P1, Ae, B, Ce, Q0, mu)
     better = jnp.isfinite(r1) & (r1 < r0)
     P, res = jnp.where(better, P1, P), jnp.where(better, r1, r0)
 
@@ -456,11 +461,7 @@ def _polish_and_accept(P, Ae, B, Ce, Q0, mu):
 
     def step(c):
         k, P, res, _, Ac, X = c
-        Ac1 = _closed_loop(P, Ae, B, Ce, mu)
-        R = pdre_residual(P, Ae, B, Ce, Q0, mu)
-        D, X1 = _make_lyap_solver(Ac1)(jnp.stack([-R, -eye]), False)
-        P1 = _sym(P + D)
-        r1 = _relative_residual(P1, Ae, B, Ce, Q0, mu)
+        P1, r1, Ac1, X1 = newton(P)
         better = jnp.isfinite(r1) & (r1 < res)
         pick = lambda new, old: jnp.where(better, new, old)  # noqa: E731
         return k + 1, pick(P1, P), pick(r1, res), better, pick(Ac1, Ac), pick(X1, X)
@@ -538,9 +539,9 @@ def solve_pdre_jax(
     $A_e = A - L C$). Works under `jit` and `vmap` (batch by `vmap`, not by extra axes).
 
     Success means: after the Newton steps the relative residual of (2.24) (its norm over a
-    bound on its terms' sizes, `_relative_residual`) is at most $10^3\epsilon$, $P \succ 0$ and $A_c$ is Hurwitz (a
-    Lyapunov test). No symmetric solution exists beyond $\bar\mu$ (see the module
-    docstring), so there the residual cannot be small.
+    bound on its terms' sizes, `_relative_residual`) is at most $10^3\epsilon$, $P \succ 0$
+    and $A_c$ is Hurwitz (a Lyapunov test). No symmetric solution exists beyond $\bar\mu$
+    (see the module docstring), so there the residual cannot be small.
     Inside `jit` nothing can be raised before running, so:
 
     * `return_info=False`: a failure raises at run time through `equinox.error_if` (under
