@@ -461,6 +461,8 @@ def test_tune_errors_before_tracing():
         jm.tuning.tune(s, ("gamma",), bounds={"gamma": (-10.0, 2000.0)}, **kw)
     with pytest.raises(ValueError, match="give bounds that contain it"):
         jm.tuning.random_search(s, {"mu": (86.0, 200.0)}, t_final=2.0, budget=2, n=2)
+    with pytest.raises(ValueError, match=r"reaches 200, at or above mu_bar = 87\.568"):
+        jm.tuning.random_search(s, {"mu": (1.0, 200.0)}, t_final=2.0, budget=2, n=2)
     with pytest.raises(ValueError, match="mu_bar must be a finite number > 0"):
         jm.tuning.tune(s, ("mu",), mu_bar=-1.0, **kw)
     with pytest.warns(RuntimeWarning, match=r"above the mu_bar of the system's design .*87\.5"):
@@ -636,6 +638,10 @@ def test_random_search_keeps_the_best_candidate_of_its_budget():
     assert float(rs.initial["kappa"]) == pytest.approx(8.0)
     assert set(rs.report) == {"initial", "tuned"}
     assert str(rs).startswith("searched gamma, mu, kappa over 3 candidates")
+    # every candidate below the mu_bar of its own observer (Lemma 2.2.1; drawn again if not)
+    for kv, mu in zip(rs.history["value_kappa"], rs.history["value_mu"]):
+        L = np.asarray(kappa.parameters(float(kv))["L"])
+        assert mu < jm.tuning.mu_bar_of(s.replace(L=L))
 
 
 def test_forward_mode_tuning_on_two_devices(tmp_path):

@@ -878,6 +878,37 @@ def plot_history(history: dict, path=None, kept: int | None = None, units=None):
     return fig
 
 
+_MU_BAR_REDRAWS = 1000
+
+
+def _random_search_mu_cap(prob: _Problem, ranges: dict):
+    """μ < μ̄ (Lemma 2.2.1) for random search's candidates: with the observer fixed, an error
+    where ``ranges['mu']`` reaches μ̄; with it tuned, a test of each candidate (redrawn where
+    it fails), as `tune`'s `BelowMuBar` keeps every step below the μ̄ of its own observer."""
+    if "mu" not in prob.names:
+        return None
+    try:
+        mb = mu_bar_of(prob.system, prob.Q0)
+    except ValueError:  # (no output map M: no μ̄ of (2.24) to keep, as for tune)
+        return None
+    if not prob.observer_tuned:
+        hi = prob.constraints["mu"].hi
+        if hi >= mb:
+            raise ValueError(
+                f"ranges['mu'] reaches {hi:g}, at or above mu_bar = {mb:.6g} of the system's "
+                "observer (Lemma 2.2.1: the mu-term needs mu < mu_bar): give an upper end "
+                "below it"
+            )
+        return None
+
+    def below(z):
+        out = prob.values(z)
+        L = prob.system_values(out)["L"]
+        return bool(np.asarray(out["mu"]) < np.asarray(mu_bar_of(prob.system, prob.Q0, L=L)))
+
+    return below
+
+
 def random_search(
     system: ClosedLoop,
     ranges: dict,
@@ -896,7 +927,10 @@ def random_search(
     includes 0 or negatives) in `ranges` ``{name or Design: (lo, hi)}``, each evaluated on
     the same `n` training runs as `tune` would use (same `samples`, `seed`), until `budget`
     forward runs are spent (``budget // n`` candidates); the best on the training cost is reported on the
-    same held-out set as `tune`'s. Its `history` holds every candidate's cost and values."""
+    same held-out set as `tune`'s. Its `history` holds every candidate's cost and values.
+    As `tune`, it keeps μ below μ̄ (Lemma 2.2.1, $Q_0 = I$): a range of ``mu`` that reaches
+    the μ̄ of a fixed observer is an error; with the observer tuned, a candidate with μ at or
+    above the μ̄ of its own observer is drawn again."""
     if not isinstance(ranges, dict) or not ranges:
         raise ValueError("ranges must be a non-empty dict {name: (lo, hi)}")
     progress = _validate.flag("progress", progress)
@@ -906,6 +940,7 @@ def random_search(
     n_val = n if validation is None else _validate.integer("validation", validation, 0)
     train = prob.batch(seed, prob.n)
     loss = prob.forward_loss(prob.n)
+    cap = _random_search_mu_cap(prob, ranges)
     rng = np.random.default_rng(seed)
     n_cand = budget // prob.n
     hist = {"cost": []} | {f"value_{k}": [] for k in prob.names}
@@ -913,14 +948,21 @@ def random_search(
     bar = _bar(progress, n_cand)
     t_start = time.perf_counter()
     for _ in range(n_cand):
-        z = {}
-        for k in prob.names:
-            c = prob.constraints[k]
-            lo, hi = c.lo, c.hi
-            shape = np.shape(prob.z0[k])
-            u = rng.uniform(size=shape)
-            x = np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if lo > 0 else lo + u * (hi - lo)
-            z[k] = jax.device_put(jnp.asarray(c.start(x)), prob.replicated)
+        for _draw in range(_MU_BAR_REDRAWS):
+            z = {}
+            for k in prob.names:
+                c = prob.constraints[k]
+                lo, hi = c.lo, c.hi
+                u = rng.uniform(size=np.shape(prob.z0[k]))
+                x = np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if lo > 0 else lo + u * (hi - lo)
+                z[k] = jax.device_put(jnp.asarray(c.start(x)), prob.replicated)
+            if cap is None or cap(z):
+                break
+        else:
+            raise ValueError(
+                f"{_MU_BAR_REDRAWS} candidates in a row had mu >= the mu_bar of their observer "
+                "(Lemma 2.2.1): narrow ranges['mu'] or the observer's range"
+            )
         value = float(loss(z, train))
         hist["cost"].append(value)
         for k in prob.names:
