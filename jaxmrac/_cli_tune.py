@@ -63,7 +63,7 @@ def run(args, check_out) -> int:
     import optax
 
     from . import configure_cpu, scenarios, tuning
-    from .cli import pairs, samples_of, scenario
+    from .cli import flags, pairs, samples_of, scenario
 
     try:
         configure_cpu()  # one XLA device per core (a fresh `jaxmrac` process)
@@ -98,7 +98,9 @@ def run(args, check_out) -> int:
                           mode=args.mode, keep=args.keep,
                           progress=not args.no_progress)  # fmt: skip
     except (ValueError, TypeError) as err:
-        print(f"jaxmrac tune: {err}", file=sys.stderr)
+        words = {"n": "--n-train", "validation": "--n-validation", "t_final": "--t-final",
+                 "seed": "--seed"}  # fmt: skip
+        print(f"jaxmrac tune: {flags(str(err), words)}", file=sys.stderr)
         return 2
     out = Path(args.out)
     write_json(res, out / "tuning.json", scenario=args.scenario, scenario_kwargs=kwargs,

@@ -104,14 +104,27 @@ def _formats(text: str) -> str:
 
 
 def pairs(items, flag: str = "--set") -> dict:
-    """``KEY=VALUE`` items as a dict, each value a Python literal (parsed, never evaluated)."""
+    """``KEY=VALUE`` items as a dict, each value a Python literal (parsed, never evaluated);
+    a key given twice is an error (which one was meant?)."""
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
-        if not sep:
+        if not sep or not key.strip():
             raise ValueError(f"{flag} {item!r}: write KEY=VALUE")
-        out[key.strip()] = _literal(value.strip(), f"{flag} {key}")
+        key = key.strip()
+        if key in out:
+            raise ValueError(f"{flag} {key} is given twice; give each key once")
+        out[key] = _literal(value.strip(), f"{flag} {key}")
     return out
+
+
+def flags(message: str, names: dict) -> str:
+    """An error of the Python API in the words of the command line: each ``name=value`` of
+    `names` (e.g. ``{"n": "--n"}``) as its flag, ``--n value``."""
+    import re
+
+    pattern = r"(?<![\w.-])(" + "|".join(map(re.escape, names)) + r")=([^\s,;:)]+)"
+    return re.sub(pattern, lambda m: f"{names[m.group(1)]} {m.group(2)}", message)
 
 
 SAMPLERS = ("uniform", "loguniform", "normal", "truncnormal", "latin_hypercube", "sobol", "grid")
@@ -149,14 +162,32 @@ def _sampler(spec: str):
     name, dist, args = match.groups()
     if dist not in SAMPLERS:
         raise ValueError(f"--sample {spec!r}: unknown sampler {dist!r}; one of {SAMPLERS}")
-    values = _literal(f"({args},)", f"--sample {name}")
-    try:
-        return name, getattr(mc, dist)(*values)
-    except TypeError as err:  # (the sampler's arguments: how many)
-        import inspect
+    values, keywords = _call_args(args, f"--sample {name}")
+    import inspect
 
-        need = ", ".join(inspect.signature(getattr(mc, dist)).parameters)
+    sampler = getattr(mc, dist)
+    try:
+        inspect.signature(sampler).bind(*values, **keywords)
+    except TypeError as err:  # (the sampler's arguments: how many, which names)
+        need = ", ".join(inspect.signature(sampler).parameters)
         raise ValueError(f"--sample {name}: {dist} takes ({need}); {err}") from None
+    return name, sampler(*values, **keywords)
+
+
+def _call_args(text: str, what: str) -> tuple[list, dict]:
+    """The positional and keyword arguments of ``f(text)``, each a Python literal (parsed,
+    never evaluated)."""
+    import ast
+
+    try:
+        call = ast.parse(f"f({text})", mode="eval").body
+        values = [ast.literal_eval(a) for a in call.args]
+        keywords = {k.arg: ast.literal_eval(k.value) for k in call.keywords}
+        if None in keywords or any(isinstance(a, ast.Starred) for a in call.args):
+            raise ValueError
+    except (ValueError, SyntaxError, TypeError):
+        raise ValueError(f"{what}: {text!r} is not a list of Python literals") from None
+    return values, keywords
 
 
 def scenario(name: str, kwargs: dict):
@@ -209,7 +240,8 @@ def _montecarlo(args) -> int:
                                chunk_size=args.chunk_size, store=args.store,
                                progress=not args.no_progress)  # fmt: skip
     except (ValueError, TypeError) as err:
-        print(f"jaxmrac montecarlo: {err}", file=sys.stderr)
+        words = {"n": "--n", "t_final": "--t-final", "seed": "--seed"}
+        print(f"jaxmrac montecarlo: {flags(str(err), words)}", file=sys.stderr)
         return 2
     print(study.summary())
     if args.store is not None:

@@ -49,6 +49,16 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
         (["--set", "foo=1"], "wing_rock has no keyword 'foo'; it takes uncertainty"),
         (["--sample", "d0=uniform(0.8)"], "uniform takes (low, high)"),
         (["--sample", "d0=uniform(0.8, 1.2)", "--sample", "d0=uniform(1, 2)"], "given twice"),
+        (["--cost", "rate=0.1", "--cost", "rate=0.2"], "--cost rate is given twice"),
+        (
+            ["--sample", "d0=grid([1.0, 1.1])", "--n-train", "2"],  # (Python: validation=0)
+            "or --n-validation 0",
+        ),
+        (
+            ["--sample", "d0=grid([1.0, 1.1])", "--n-validation", "0"],
+            "--n-train 32 but the grid names ['d0'] make a full factorial of 2 runs: give "
+            "--n-train 2",
+        ),
     ):
         assert main(base + extra) == 2
         err = capsys.readouterr().err

@@ -413,6 +413,20 @@ def test_cli_runs_a_study_and_prints_its_summary(tmp_path, capsys):
     assert cli.main(["montecarlo", "wing_rock", "--n", "4", "--sample", "lam=uniform(1, 2)",
                      "--no-progress", "--no-cache"]) == 2  # fmt: skip
     assert "unknown parameter(s) ['lam']" in capsys.readouterr().err
+    base = ["montecarlo", "wing_rock", "--t-final", "0.1", "--no-progress", "--no-cache"]
+    for extra, message in (  # errors in the command line's words, one line each
+        (["--n", "3", "--sample", "d0=grid([1.0, 1.1])"],
+         "--n 3 but the grid names ['d0'] make a full factorial of 2 runs: give --n 2"),
+        (["--set", "mu=85", "--set", "mu=80", "--sample", "d0=uniform(1, 2)"],
+         "--set mu is given twice"),
+        (["--n", "2", "--sample", "d0=uniform(1, high=2, low=0)"], "uniform takes (low, high)"),
+        (["--n", "2", "--sample", "d0=uniform(*x)"], "'*x' is not a list of Python literals"),
+    ):  # fmt: skip
+        assert cli.main(base + extra) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    # samplers take keywords as in Python
+    assert cli.samples_of(["d0=uniform(low=0.5, high=1.5)"])["d0"] == mc.uniform(0.5, 1.5)
 
 
 @pytest.mark.slow

@@ -262,8 +262,8 @@ def draw(system, samples: dict, n: int | None, seed: int) -> tuple[dict, int]:
         size = math.prod(p.shape[0] for p in pts)
         if n is not None and n != size:
             raise ValueError(
-                f"n={n!r} but the grid names {list(grids)} make a full factorial of {size} runs; "
-                "leave n=None"
+                f"n={n!r} but the grid names {list(grids)} make a full factorial of {size} runs: "
+                f"give n={size}"
             )
         n = size
         _check_memory(n, shapes)

@@ -954,7 +954,11 @@ def random_search(
                 c = prob.constraints[k]
                 lo, hi = c.lo, c.hi
                 u = rng.uniform(size=np.shape(prob.z0[k]))
-                x = np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if lo > 0 else lo + u * (hi - lo)
+                x = (
+                    np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo)))
+                    if lo > 0
+                    else lo + u * (hi - lo)
+                )
                 z[k] = jax.device_put(jnp.asarray(c.start(x)), prob.replicated)
             if cap is None or cap(z):
                 break
