@@ -226,8 +226,12 @@ def _montecarlo(args) -> int:
         from ._xla import enable_compilation_cache
 
         enable_compilation_cache()
-    from . import montecarlo
+    from . import configure_cpu, montecarlo
 
+    try:
+        configure_cpu()  # one XLA device per core (a fresh `jaxmrac` process), as `tune`
+    except RuntimeError:
+        pass  # JAX already started in this process (main() called from Python): as it is
     try:
         kwargs = pairs(args.set)
         if not args.sample:

@@ -481,6 +481,38 @@ def test_a_partial_store_counts_the_runs_not_yet_run_apart(wr, tmp_path):
     assert ax.lines[0].get_ydata()[-1] == pytest.approx((16 - k) / 16)
 
 
+def test_a_chunk_cut_off_mid_write_reads_as_not_run_and_is_rewritten(wr, tmp_path):
+    # a kill between a chunk's arrays and its marker: the arrays hold part of the chunk, the
+    # marker is missing; the store reads the chunk as not run, and a resume writes it again
+    import zarr
+
+    path = tmp_path / "cut"
+    whole = mc.run(wr, SAMPLES, T, n=32, chunk_size=16, store=path, progress=False)
+    os.remove(path / "done" / "1")
+    group = zarr.open_group(str(path / "results.zarr"), mode="r+")
+    group["ise"][16:32] = 123.0  # (part of the chunk written, the rest as before)
+    part = mc.open_study(path)
+    assert not part.complete and int(part.ran.sum()) == 16
+    assert np.all(part.metrics["status"][16:] == -1) and np.all(np.isnan(part.metrics["ise"][16:]))
+    assert part.summary().not_run == 16
+    seen = []
+    again = mc.run(wr, SAMPLES, T, n=32, chunk_size=16, store=path, progress=False,
+                   on_chunk=lambda c, lo, hi: seen.append(c))  # fmt: skip
+    assert seen == [1]
+    for k in whole.metrics:
+        np.testing.assert_array_equal(again.metrics[k], whole.metrics[k], err_msg=k)
+
+
+def test_what_a_make_function_builds_is_checked_before_any_chunk_runs(wr, tmp_path):
+    d0 = np.ones(32)
+    d0[20] = -1.0  # (in the second chunk: the first must not run either)
+    seen = []
+    with pytest.raises(ValueError, match=r"run 20 of the batch: d0"):
+        mc.run(_Scale(wr, 1.0), {"d0": d0}, T, chunk_size=16, store=tmp_path / "s",
+               study_id="neg", progress=False, on_chunk=lambda c, lo, hi: seen.append(c))  # fmt: skip
+    assert seen == [] and not (tmp_path / "s").exists()
+
+
 class _Scale:
     def __init__(self, base, s):
         self.base, self.s = base, s

@@ -191,8 +191,9 @@ def _update_units(path: Path, units: dict) -> None:
 
 
 def open_study(store):
-    """The `Study` in a store (complete or not: runs of chunks not yet written have NaN
-    metrics and status -1). Reads arrays and JSON only."""
+    """The `Study` in a store (complete or not: runs of chunks not recorded as written, also
+    one whose write was cut off part-way, have NaN metrics and status -1). Reads arrays and
+    JSON only."""
     import xarray as xr
 
     from ._study import Study
@@ -213,4 +214,14 @@ def open_study(store):
             f"{e}); give a new folder"
         ) from None
     metrics["status"] = metrics["status"].astype(np.int32)
+    # a chunk counts once its marker is written (after all its arrays): a chunk whose write
+    # was cut off part-way reads as not run, whatever part of it reached the arrays
+    n, chunk = spec["n"], spec["chunk_size"]
+    done = done_chunks(path)
+    written = np.zeros(n, bool)
+    for c in done:
+        written[c * chunk : (c + 1) * chunk] = True
+    if not written.all():
+        for k, v in metrics.items():
+            v[~written] = -1 if k == "status" else np.nan
     return Study(samples, metrics, spec, units)

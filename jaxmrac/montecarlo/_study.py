@@ -615,6 +615,13 @@ def run(
         probe = make(shared, _layout.first(first))
     spec = specification(system_or_make, samples, n, seed, t_final, chunk_size, all_metrics,
                          values, keys, study_id, probe)  # fmt: skip
+    n_chunks = math.ceil(n / chunk_size)
+    if not isinstance(system_or_make, ClosedLoop) and samples:
+        # (a ClosedLoop's values were checked by `draw`; what a make function builds from
+        # them is checked here, every chunk before any runs: an error names its run)
+        for c in range(n_chunks):
+            lo, hi = c * chunk_size, min(n, (c + 1) * chunk_size)
+            runner._screen(shared, {k: jnp.asarray(values[k][lo:hi]) for k in samples}, lo)
     st = None
     if store is not None:
         if spec["system"] is None and study_id is None:
@@ -628,7 +635,6 @@ def run(
         st = open_store(store, spec, values, names, units)
     if keys is None:
         keys = run_keys(seed, n)
-    n_chunks = math.ceil(n / chunk_size)
     done = set() if st is None else st.done()
     if executor is not None:
         # (the store's path made absolute, not resolved: every worker reaches the same folder,
@@ -834,7 +840,7 @@ def _run_on(client, job, values, keys, todo, n, chunk_size, prog):
 
     x64 = bool(jax.config.jax_enable_x64)
     blob = cloudpickle.dumps(job)
-    token = hashlib.sha256(blob).hexdigest()[:16]
+    token = hashlib.sha256(blob + bytes([x64])).hexdigest()[:16]  # (a runner per precision)
     keys = jnp.asarray(keys)
     typed = jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)
     key_data = np.asarray(jax.random.key_data(keys) if typed else keys)
@@ -859,8 +865,10 @@ def _chunk_task(x64, token, blob, c, lo, hi, chunk_vals, key_data, typed):
     and record it. Returns `(c, lo, hi, number stopped)`."""
     import pickle
 
-    if x64:
-        jax.config.update("jax_enable_x64", True)
+    # the client's precision, both ways: a worker that ran a float64 study before runs a
+    # float32 one in float32
+    if bool(jax.config.jax_enable_x64) != x64:
+        jax.config.update("jax_enable_x64", x64)
     job = _WORKER_RUNNERS.get(token)
     if job is None:
         job = pickle.loads(blob)

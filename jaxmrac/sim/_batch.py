@@ -179,6 +179,30 @@ class BatchRunner:
                 raise ValueError(f"{where}{more}: {err}") from None
             raise ValueError(f"{where}{more}: {'/'.join(names)} is outside {spec.range!r}")
 
+    def _placed(self, shared, params, keys):
+        """`shared` on every device, `params` and `keys` padded and placed on the mesh
+        explicitly: the transpose of that placement brings a gradient back to where the
+        caller's values were (one leaf at a time: the transpose of a multi-leaf device_put
+        mixes up its cotangents)."""
+        on_mesh = NamedSharding(self._mesh, PartitionSpec(_AXIS))
+        put = lambda x: _place(_pad(x, self.padded_size), on_mesh)
+        params = jax.tree_util.tree_map(put, params)
+        keys = None if keys is None else put(keys)
+        everywhere = NamedSharding(self._mesh, PartitionSpec())
+        shared = jax.tree_util.tree_map(
+            lambda x: jax.device_put(x, everywhere) if eqx.is_array(x) else x, shared
+        )
+        return shared, params, keys
+
+    def _screen(self, shared, params, first_run: int = 0) -> None:
+        """`_check_ranges` of a chunk of concrete `params` alone, nothing simulated: a study
+        checks every chunk before its first run."""
+        if not self._ready:
+            self._prepare(shared, params)
+        n = _batch_size(params, None)
+        shared, params, _ = self._placed(shared, params, None)
+        self._check_ranges(shared, params, n, first_run)
+
     def __call__(self, params, keys=None) -> SimulationResult:
         return self._call(None, params, keys)
 
@@ -197,17 +221,7 @@ class BatchRunner:
         if self._noise and keys is None:
             raise ValueError("system has sensor noise: pass keys=jax.random.split(key, N)")
         keys = check_key(keys, n)
-        # padded, and placed on the mesh explicitly: the transpose of that placement brings a
-        # gradient back to where the caller's values were (one leaf at a time: the transpose of
-        # a multi-leaf device_put mixes up its cotangents)
-        on_mesh = NamedSharding(self._mesh, PartitionSpec(_AXIS))
-        put = lambda x: _place(_pad(x, self.padded_size), on_mesh)
-        params = jax.tree_util.tree_map(put, params)
-        keys = None if keys is None else put(keys)
-        everywhere = NamedSharding(self._mesh, PartitionSpec())
-        _shared = jax.tree_util.tree_map(
-            lambda x: jax.device_put(x, everywhere) if eqx.is_array(x) else x, _shared
-        )
+        _shared, params, keys = self._placed(_shared, params, keys)
         concrete = not any(isinstance(x, jax.core.Tracer)
                            for x in jax.tree_util.tree_leaves((_shared, params)))  # fmt: skip
         if concrete and jax.tree_util.tree_leaves(params):
