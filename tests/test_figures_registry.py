@@ -209,6 +209,18 @@ def test_readme_reproduction_table_is_the_generated_one(tmp_path):
     assert _readme.update_readme(copy, _readme.catalog_figures())
     text = copy.read_text()
     assert text.startswith("before\n") and text.endswith("after\n") and "stale" not in text
+    # a report of a partial run, or one whose statuses moved, is refused (rows would go, or
+    # the table would show the catalog's statuses over the run's)
+    full = {k: dict(f, docs_statuses=f["statuses"], matches_docs=True)
+            for k, f in _readme.catalog_figures().items()}  # fmt: skip
+    _readme.check_report(full)
+    with pytest.raises(ValueError, match=r"lacks figure\(s\) 6, 7, 8, 11"):
+        _readme.check_report(
+            {k: full[k] for k in ("9", "10")} | {str(n): full[str(n)] for n in range(12, 36)}
+        )
+    moved = dict(full, **{"9": dict(full["9"], statuses=["reproduces"], matches_docs=False)})
+    with pytest.raises(ValueError, match=r"Fig\. 9: computed reproduces, catalog"):
+        _readme.check_report(moved)
 
 
 def test_the_conventions_check_finds_titles_missing_units_and_overlaps():

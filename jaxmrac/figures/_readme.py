@@ -46,6 +46,33 @@ def reproduction_table(figures: dict) -> str:
     return "\n".join(rows)
 
 
+def check_report(figures: dict) -> None:
+    """A `ValueError` unless the report's ``figures`` cover every figure of the catalog and
+    each figure's computed statuses are the catalog's (``matches_docs``): the table is then
+    the catalog's, and the numbers of the run agree with it. A report of a partial run
+    (``--figure 9``) would drop rows; one whose statuses moved needs the catalog updated
+    first (`jaxmrac/figures/_catalog.py`, and the docs it quotes)."""
+    from ._catalog import CATALOG
+
+    missing = sorted(set(map(str, CATALOG)) - set(figures), key=int)
+    if missing:
+        raise ValueError(
+            f"the report lacks figure(s) {', '.join(missing)} (a partial run?): make it with "
+            "jaxmrac reproduce --all"
+        )
+    moved = [
+        f"Fig. {k}: computed {', '.join(f['statuses'])}, catalog "
+        f"{', '.join(f.get('docs_statuses', []))}"
+        for k, f in sorted(figures.items(), key=lambda kv: int(kv[0]))
+        if not f.get("matches_docs", False)
+    ]
+    if moved:
+        raise ValueError(
+            "the run's statuses differ from the catalog's (" + "; ".join(moved) + "): update "
+            "jaxmrac/figures/_catalog.py and the docs first"
+        )
+
+
 def update_readme(readme: Path, figures: dict) -> bool:
     """Rewrite the table between the markers of `readme`; whether it changed."""
     text = readme.read_text()
@@ -67,5 +94,9 @@ if __name__ == "__main__":
     if len(sys.argv) != 3:
         sys.exit("usage: python -m jaxmrac.figures._readme CLAIMS_JSON README_MD")
     figs = json.loads(Path(sys.argv[1]).read_text())["figures"]
+    try:
+        check_report(figs)
+    except ValueError as err:
+        sys.exit(f"{sys.argv[1]}: {err}; the README is unchanged")
     changed = update_readme(Path(sys.argv[2]), figs)
     print(f"{sys.argv[2]}: {'table updated' if changed else 'table unchanged'}")
