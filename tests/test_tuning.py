@@ -460,9 +460,13 @@ def test_tune_errors_before_tracing():
     with pytest.raises(ValueError, match=r"reach below its range \(gamma >= 0\)"):
         jm.tuning.tune(s, ("gamma",), bounds={"gamma": (-10.0, 2000.0)}, **kw)
     with pytest.raises(ValueError, match="give bounds that contain it"):
-        jm.tuning.random_search(s, {"mu": (86.0, 200.0)}, t_final=2.0, budget=2, n=2)
-    with pytest.raises(ValueError, match=r"reaches 200, at or above mu_bar = 87\.568"):
+        jm.tuning.random_search(s, {"mu": (86.0, 87.0)}, t_final=2.0, budget=2, n=2)
+    with pytest.raises(
+        ValueError, match=r"the bounds of mu reach 200, at or above mu_bar = 87\.568"
+    ):
         jm.tuning.random_search(s, {"mu": (1.0, 200.0)}, t_final=2.0, budget=2, n=2)
+    with pytest.raises(ValueError, match=r"the bounds of mu reach 500, at or above mu_bar"):
+        jm.tuning.tune(s, ("mu",), bounds={"mu": (1.0, 500.0)}, **kw)
     with pytest.raises(ValueError, match="mu_bar must be a finite number > 0"):
         jm.tuning.tune(s, ("mu",), mu_bar=-1.0, **kw)
     with pytest.warns(RuntimeWarning, match=r"above the mu_bar of the system's design .*87\.5"):
@@ -617,6 +621,26 @@ def test_streaming_cost_metrics_match_the_histories():
     np.testing.assert_allclose(float(res.metrics["exc"]), exc, rtol=1e-12)
     np.testing.assert_allclose(float(res.metrics["hp"]), float(res.metrics["hp_rms"]) ** 2,
                                rtol=1e-12)  # fmt: skip
+
+
+def test_mu_stays_below_the_mu_bar_of_a_tuned_output_map():
+    # mu_bar of (2.24) moves with M (C_e = M C) as with L: every step bounds mu by the mu_bar
+    # of its own M; an optimiser that pushes every variable up drives mu to that edge
+    s = jm.scenarios.wing_rock(mu=85.0)
+    up = optax.GradientTransformation(
+        lambda p: optax.EmptyState(),
+        lambda g, st, p=None: (jax.tree_util.tree_map(lambda x: jnp.full_like(x, 2.0), g), st),
+    )
+    r = jm.tuning.tune(s, ("M", "mu"), t_final=0.5, n=2, steps=2, validation=0, keep="last",
+                       optimizer=up, progress=False)  # fmt: skip
+    M = float(np.ravel(r.values["M"])[0])
+    mb = jm.tuning.mu_bar_of(r.system)
+    assert M > 1.5 and mb < 87.0  # (87.57 at M = 1: the bound moved)
+    assert 0.9 * mb < float(r.values["mu"]) < mb
+    assert r.settings["mu_bar_tuned"] == pytest.approx(mb, rel=1e-9)
+    with pytest.warns(RuntimeWarning, match="which replace BelowMuBar"):
+        jm.tuning.tune(s, ("M", "mu"), t_final=0.5, n=2, steps=0, validation=0,
+                       bounds={"mu": (1.0, 86.0)}, progress=False)  # fmt: skip
 
 
 def test_random_search_keeps_the_best_candidate_of_its_budget():

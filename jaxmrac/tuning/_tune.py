@@ -44,6 +44,9 @@ GRAD_TRAILING_MAX_STATES = 8
 #: reverse-mode gradient 15x (wing rock, trailing) and 35x (spacecraft, vmap)
 FORWARD_MAX_SCALARS = 12
 
+#: the names μ̄ of (2.24) depends on: the observer gain and the output map
+MU_BAR_INPUTS = ("L", "M")
+
 MODES = ("auto", "forward", "reverse")
 KEEP = ("best", "last")
 
@@ -227,6 +230,14 @@ def tune(
         raise ValueError(f"callback must be a function (step, values, cost), got {callback!r}")
     prob = _Problem(system, params, t_final, samples, n, seed, cost, constraints, bounds,
                     mu_bar, Q0, block, layout, devices, mode)  # fmt: skip
+    if prob.mu_bounded and prob.moves_mu_bar:
+        warnings.warn("mu has bounds (or an Interval), which replace BelowMuBar: nothing keeps "
+                      "mu below the mu_bar of the tuned L or M (Lemma 2.2.1); leave mu's "
+                      "constraint out to keep it there", RuntimeWarning, stacklevel=2)  # fmt: skip
+    if prob.sampled_mu_bar and "mu" in prob.names and not prob.mu_bounded:
+        warnings.warn(f"{prob.sampled_mu_bar} are sampled, so each run has its own mu_bar: "
+                      "BelowMuBar keeps mu below the mu_bar of the system's own "
+                      f"{'/'.join(prob.sampled_mu_bar)} only", RuntimeWarning, stacklevel=2)  # fmt: skip
     steps = _validate.integer("steps", steps, 0)
     validate_every = _validate.integer("validate_every", validate_every, 1)
     n_val = n if validation is None else _validate.integer("validation", validation, 0)
@@ -339,7 +350,7 @@ def tune(
         samples={k: repr(v) for k, v in prob.samples.items()},
         constraints={k: repr(c) for k, c in prob.constraints.items()},
         mu_bar=prob.mu_bar, seconds=seconds, cost=_cost_settings(prob.cost),
-        mu_bar_tuned=(float(mu_bar_of(tuned, Q0)) if prob.observer_tuned and prob.mu_bar
+        mu_bar_tuned=(float(mu_bar_of(tuned, Q0)) if prob.moves_mu_bar and prob.mu_bar
                       is not None else prob.mu_bar),
     )  # fmt: skip
     initial = prob.ordered(prob.values_of(z_start))
@@ -479,7 +490,12 @@ class _Problem:
         self.noise = system.noise is not None
         x0 = dict(system.parameters())
         self._check_designs(specs, x0)
-        self.observer_tuned = "L" in self.names or any("L" in s for s in self.sets.values())
+        # μ̄ of (2.24) moves with the observer gain L and the output map M (C_e = M C): when
+        # either is tuned or set by a design, every step computes it anew
+        self.moves_mu_bar = any(
+            p in self.names or any(p in s for s in self.sets.values()) for p in MU_BAR_INPUTS
+        )
+        self.sampled_mu_bar = [p for p in MU_BAR_INPUTS if p in self.samples]
         for k, d in self.designs.items():
             specs[k], x0[k] = d, np.asarray(d.value, dtype=float)
         self.constraints = {}
@@ -487,6 +503,7 @@ class _Problem:
             if given is not None and not isinstance(given, dict):
                 raise ValueError(f"{arg} must be a dict {{name: ...}}, got {given!r}")
         constraints = {_name(k): c for k, c in dict(constraints or {}).items()}
+        constraints_given = set(constraints)
         for k, b in {_name(k): b for k, b in dict(bounds or {}).items()}.items():
             if k in constraints:
                 raise ValueError(f"{k} has both a constraint and bounds: give one")
@@ -515,15 +532,18 @@ class _Problem:
                     f"give {k} another constraint (e.g. Interval, Log)"
                 )
             self.constraints[k] = C.resolve(c, x0[k])
+        self.mu_bounded = "mu" in self.names and isinstance(self.constraints["mu"], C.Interval)
+        if self.mu_bounded and not self.moves_mu_bar and "mu" not in constraints_given:
+            self._check_mu_bounds(system, Q0)
         if Q0 is not None:
             Q0 = _validate.numeric("Q0", Q0, "a matrix of numbers (the Q0 of (2.24))")
         self.Q0 = Q0
         self.mu_bar = None
         if any(isinstance(c, C.BelowMuBar) for c in self.constraints.values()):
-            if self.observer_tuned and mu_bar is not None:
+            if self.moves_mu_bar and mu_bar is not None:
                 raise ValueError("mu_bar= is computed in every step when L is tuned (or set by a "
                                  "design); leave it out")  # fmt: skip
-            if self.observer_tuned:  # the value every step computes, at the starting L
+            if self.moves_mu_bar:  # the value every step computes, at the starting L and M
                 self.mu_bar = float(mu_bar_of(system, Q0, L=jnp.asarray(system.observer.L)))
             else:
                 self.mu_bar = (
@@ -532,10 +552,11 @@ class _Problem:
                 )  # fmt: skip
                 if mu_bar is not None:
                     _check_given_mu_bar(system, Q0, self.mu_bar)
-        if self.observer_tuned and "mu" in specs and "mu" not in self.names and not evaluation:
-            warnings.warn("the observer gain L is tuned (or set by a design) but mu is not: "
-                          "nothing keeps mu below the mu_bar of the tuned observer (Theorem "
-                          "2.3.1); tune mu too", RuntimeWarning, stacklevel=3)  # fmt: skip
+        if self.moves_mu_bar and "mu" in specs and "mu" not in self.names and not evaluation:
+            warnings.warn("the observer gain L or the output map M is tuned (or set by a "
+                          "design) but mu is not: nothing keeps mu below the mu_bar of the "
+                          "tuned design (Theorem 2.3.1); tune mu too", RuntimeWarning,
+                          stacklevel=3)  # fmt: skip
         self.z0 = {}
         for k in self.names:
             try:
@@ -625,14 +646,35 @@ class _Problem:
                     )
             self.sets[k] = tuple(start)
 
+    def _check_mu_bounds(self, system, Q0):
+        """Bounds on μ (`bounds=`, random search's ranges) must stay below the μ̄ of the fixed
+        observer (Lemma 2.2.1), which they replace `BelowMuBar` for."""
+        try:
+            mb = mu_bar_of(system, Q0)
+        except ValueError:  # (no output map M: no μ̄ of (2.24) to keep)
+            return
+        hi = self.constraints["mu"].hi
+        if hi >= mb:
+            raise ValueError(
+                f"the bounds of mu reach {hi:g}, at or above mu_bar = {mb:.6g} of the system's "
+                "observer (Lemma 2.2.1: the mu-term needs mu < mu_bar): give an upper bound "
+                "below it"
+            )
+
+    def mu_bar_at(self, values: dict):
+        """μ̄ at tuned `values` (traced): of the L and M they set, the system's own otherwise."""
+        sv = self.system_values(values)
+        return mu_bar_of(self.system, self.Q0, L=sv.get("L", self.system.observer.L),
+                         M=sv.get("M"))  # fmt: skip
+
     def values(self, z):
         """The tuned values (by tuned name) of the unconstrained variables `z`; μ below the
         μ̄ of the observer gain they give (when L is tuned or set by a design)."""
         out = {k: self.constraints[k].value(z[k]) for k in self.names
                if not isinstance(self.constraints[k], C.BelowMuBar)}  # fmt: skip
         mb = self.mu_bar
-        if self.observer_tuned and mb is not None:
-            mb = mu_bar_of(self.system, self.Q0, L=self.system_values(out)["L"])
+        if self.moves_mu_bar and mb is not None:
+            mb = self.mu_bar_at(out)
         for k in self.names:
             if k not in out:
                 out[k] = self.constraints[k].value(z[k], mb)
@@ -710,7 +752,7 @@ class _Problem:
         not Hurwitz): the point is outside the design space, and its cost is not the finite
         price of runs stopped for a NaN μ."""
         value = self.cost.reduce(self.cost.per_run(terms))
-        if self.observer_tuned and self.mu_bar is not None:
+        if self.moves_mu_bar and self.mu_bar is not None:
             finite = [jnp.all(jnp.isfinite(v)) for k, v in values.items()
                       if isinstance(self.constraints[k], C.BelowMuBar)]  # fmt: skip
             value = jnp.where(jnp.all(jnp.asarray(finite)), value, jnp.nan)
@@ -740,17 +782,17 @@ class _Problem:
         return self._forward_loss[n]
 
 
-def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
+def mu_bar_of(system: ClosedLoop, Q0=None, L=None, M=None):
     r"""μ̄ (Lemma 2.2.1) of the system's design: $A_e = A - LC$ of its observer, $B$, and
     $C_e = M C$ with the output map $M$ of its error signal; $Q_0$ default the identity.
-    With `L` given (a traced value) it is `jaxmrac.design.mu_bar_jax`, differentiable."""
+    With `L` or `M` given (traced values) it is `jaxmrac.design.mu_bar_jax`, differentiable."""
     if not isinstance(system, ClosedLoop):
         raise ValueError(f"system must be a jaxmrac ClosedLoop, got {type(system).__name__}")
     obs = system.observer
     err = getattr(system.adaptive, "error", None)
     err = getattr(err, "error", err)  # (a FilteredError (3.2): the output error it filters)
-    M = getattr(err, "M", None)
-    if M is None:
+    M_sys = getattr(err, "M", None)
+    if M_sys is None:
         raise ValueError(
             "this system has no output map M (no output-error signal): give mu_bar= to tune mu "
             "below it, or tune mu with constraints={'mu': jm.tuning.Interval(lo, hi)}"
@@ -760,8 +802,9 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
         Q0 = _validate.numeric("Q0", Q0, "a matrix of numbers (the Q0 of (2.24))")
     Q0 = jnp.eye(n_x) if Q0 is None else jnp.asarray(Q0, dtype=float)
     Lm = obs.L if L is None else jnp.asarray(L)
+    Mm = M_sys if M is None else jnp.asarray(M)
     try:
-        Ae, Ce = obs.A - Lm @ obs.C, M @ obs.C
+        Ae, Ce = obs.A - Lm @ obs.C, Mm @ obs.C
     except (TypeError, ValueError) as e:
         raise ValueError(f"cannot form A - LC and M C for mu_bar ({e}): give mu_bar=") from None
     if Ce.shape[0] != obs.B.shape[1]:
@@ -769,7 +812,7 @@ def mu_bar_of(system: ClosedLoop, Q0=None, L=None):
             f"M C has {Ce.shape[0]} rows but B has {obs.B.shape[1]} inputs: mu_bar of (2.24) "
             "needs them equal; give mu_bar="
         )
-    if L is not None:
+    if L is not None or M is not None:
         # NaN where A - LC is not Hurwitz (or the search is not certified): the step's cost is
         # then NaN and `optax.apply_if_finite` skips it
         mb, ok = _design.mu_bar_jax(Ae, obs.B, Ce, Q0, return_info=True)
@@ -888,23 +931,15 @@ def _random_search_mu_cap(prob: _Problem, ranges: dict):
     if "mu" not in prob.names:
         return None
     try:
-        mb = mu_bar_of(prob.system, prob.Q0)
+        mu_bar_of(prob.system, prob.Q0)
     except ValueError:  # (no output map M: no μ̄ of (2.24) to keep, as for tune)
         return None
-    if not prob.observer_tuned:
-        hi = prob.constraints["mu"].hi
-        if hi >= mb:
-            raise ValueError(
-                f"ranges['mu'] reaches {hi:g}, at or above mu_bar = {mb:.6g} of the system's "
-                "observer (Lemma 2.2.1: the mu-term needs mu < mu_bar): give an upper end "
-                "below it"
-            )
-        return None
+    if not prob.moves_mu_bar:
+        return None  # (the ranges were checked against the fixed observer's μ̄: _Problem)
 
     def below(z):
         out = prob.values(z)
-        L = prob.system_values(out)["L"]
-        return bool(np.asarray(out["mu"]) < np.asarray(mu_bar_of(prob.system, prob.Q0, L=L)))
+        return bool(np.asarray(out["mu"]) < np.asarray(prob.mu_bar_at(out)))
 
     return below
 
