@@ -95,11 +95,11 @@ def test_stopped_run_cost_gradient_matches_fd_that_moves_t_div():
     for mode in ("reverse", "forward"):
         prob.mode = mode
         ad = float(jax.jit(prob.value_and_grad)(z0, batch)[2]["gamma"])
-        assert abs(ad - fd) < 1e-3 * abs(ad), mode
+        assert abs(ad - fd) < 2e-4 * abs(ad), mode  # (8.1e-5 measured: docs/tuning.md)
     # the truncated ISE is a staircase: there AD and the same FD disagree, even in sign
     ad_n = float(jax.grad(naive)(z0)["gamma"])
     fd_n = float((naive(zp) - naive(zm)) / (2 * h))
-    assert abs(ad_n - fd_n) > 0.5 * abs(ad_n)
+    assert abs(ad_n - fd_n) > 0.5 * abs(ad_n) and np.sign(ad_n) != np.sign(fd_n)
 
 
 def test_cost_of_a_stopped_run_counts_its_remaining_window():
