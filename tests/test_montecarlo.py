@@ -140,6 +140,14 @@ def test_summary_against_closed_forms(wr):
     assert s.quantiles["ise"][0.5] == pytest.approx(np.median(study.metrics["ise"][ok]))
     assert all(study.metrics["status"][i] == 0 for i, _, _ in s.worst)
     assert "stopped (any)" in str(s)
+    # the stopped runs that stopped first, with their cause, time and samples
+    t_div = np.where(st != 0, study.metrics["t_diverged"], np.inf)
+    got = s.earliest_stopped  # (worst=5: as many)
+    assert [i for i, *_ in got] == np.argsort(t_div, kind="stable")[: min(k, 5)].tolist()
+    i, cause, t, samp = got[0]
+    assert cause == jm.sim.Status(int(st[i])).name and t == study.metrics["t_diverged"][i]
+    assert samp == {"d0": float(study.samples["d0"][i])}
+    assert f"run {i}: {cause} at t = " in str(s)
 
 
 # ------------------------------------------------------------------------------ the store

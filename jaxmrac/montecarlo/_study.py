@@ -137,8 +137,9 @@ class Study:
     def summary(self, quantiles=(0.05, 0.5, 0.95), worst: int = 5, by: str = "ise"):
         """The fraction of runs stopped by cause (with 95 % Wilson intervals), quantiles of
         each metric over the **bounded** runs only (a stopped run's metrics are truncated at
-        its stop and never enter them), and the `worst` bounded runs by metric `by` with their
-        sample values. Returns a `Summary` (printable)."""
+        its stop and never enter them), the `worst` bounded runs by metric `by` with their
+        sample values, and as many of the stopped runs that stopped first (cause, time and
+        sample values). Returns a `Summary` (printable)."""
         if isinstance(quantiles, (str, bytes)) or not np.iterable(quantiles):
             raise ValueError(f"quantiles must be a sequence of levels in [0, 1], got {quantiles!r}")
         qs = [_validate.number("quantiles", q, "nonnegative", what="a level") for q in quantiles]
@@ -166,7 +167,9 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 class Summary:
     """What `Study.summary` returns: `n`, `stopped` (cause -> (count, fraction, (lo, hi))),
     `quantiles` (metric -> {q: value}, bounded runs), `worst` (rows: run, metric, samples),
-    `units` (the study's, printed beside the quantiles)."""
+    `units` (the study's, printed beside the quantiles), `earliest_stopped` (rows: run,
+    cause, t_diverged, samples: the stopped runs that stopped first, where to look for what
+    breaks the loop)."""
 
     n: int
     stopped: dict
@@ -175,6 +178,7 @@ class Summary:
     by: str
     not_run: int = 0
     units: dict = dataclasses.field(default_factory=dict)
+    earliest_stopped: list = dataclasses.field(default_factory=list)
 
     @classmethod
     def of(cls, study: Study, qs, n_worst, by):
@@ -203,7 +207,14 @@ class Summary:
         worst = [(int(i), float(study.metrics[by][i]),
                   {k: np.asarray(v[i]).tolist() for k, v in study.samples.items()})
                  for i in order]  # fmt: skip
-        return cls(n, stopped, quant, worst, by, not_run, dict(study.units))
+        status = np.asarray(study.metrics["status"])
+        gone = np.nonzero(study.ran & (status != int(Status.ok)))[0]
+        t_div = np.asarray(study.metrics["t_diverged"], dtype=float)
+        first = gone[np.argsort(t_div[gone], kind="stable")][:n_worst]
+        earliest = [(int(i), Status(int(status[i])).name, float(t_div[i]),
+                     {k: np.asarray(v[i]).tolist() for k, v in study.samples.items()})
+                    for i in first]  # fmt: skip
+        return cls(n, stopped, quant, worst, by, not_run, dict(study.units), earliest)
 
     def __str__(self):
         lines = [f"{self.n} runs"]
@@ -226,6 +237,10 @@ class Summary:
             lines.append(f"  worst bounded runs by {self.by}:")
             for i, v, s in self.worst:
                 lines.append(f"    run {i}: {self.by} = {v:.4g}{' ' + unit if unit else ''}  {s}")
+        if self.earliest_stopped:
+            lines.append("  earliest stopped runs:")
+            for i, cause, t, s in self.earliest_stopped:
+                lines.append(f"    run {i}: {cause} at t = {t:.4g} s  {s}")
         return "\n".join(lines)
 
 
