@@ -5,7 +5,9 @@ session: without the cache (``--no-cache`` / ``JAXMRAC_NO_CACHE=1``), the first 
 empty cache folder (it compiles and writes), and the second run (it loads). Reported:
 
 - ``import jaxmrac`` alone (best of 5 processes);
-- ``jaxmrac reproduce --figure 9`` wall time (Figs. 9-10: two single runs, the κ × μ batch);
+- ``jaxmrac reproduce --figure 9`` wall time (Figs. 9-10: two single runs, the κ × μ batch),
+  also with the compilation cache alone (``JAXMRAC_NO_PROGRAM_CACHE=1``: every process traces
+  and lowers its programs, `jaxmrac._programs`);
 - a Monte Carlo script: a 256-run Chapter 4 spacecraft batch over Λ with noise, 10 s, and the
   time of the batch call inside it (mostly compilation on a first run).
 
@@ -69,6 +71,11 @@ def main(argv=None) -> dict:
         results["fig9_no_cache_s"] = _wall(fig, off)[0]
         results["fig9_first_s"] = _wall(fig, env)[0]
         results["fig9_second_s"] = _wall(fig, env)[0]
+        # the compilation cache alone (the traced-program cache off, a cache folder of its own)
+        traces = dict(env, JAXMRAC_CACHE_DIR=os.path.join(tmp, "cache_xla_only"),
+                      JAXMRAC_NO_PROGRAM_CACHE="1")  # fmt: skip
+        results["fig9_xla_cache_only_first_s"] = _wall(fig, traces)[0]
+        results["fig9_xla_cache_only_second_s"] = _wall(fig, traces)[0]
         script = os.path.join(tmp, "mc.py")
         with open(script, "w") as f:
             f.write(MC_SCRIPT)

@@ -11,6 +11,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import time
 from pathlib import Path
@@ -302,10 +304,16 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    programs = contextlib.nullcontext()
     if not args.no_cache:  # a second run loads its compiled programs (benchmarks/bench_startup.py)
         from ._xla import enable_compilation_cache
 
-        enable_compilation_cache()
+        folder = enable_compilation_cache()
+        keep_traces = os.environ.get("JAXMRAC_NO_PROGRAM_CACHE", "").strip() in ("", "0")
+        if folder is not None and keep_traces:  # and its traced ones (jaxmrac._programs)
+            from . import _programs
+
+            programs = _programs.using(Path(folder) / "programs")
     from . import figures
 
     if args.list:
@@ -336,7 +344,7 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     todo = [t for t in targets if not (t in seen or seen.add(t))]
-    with figures.save_options(args.format, dpi=args.dpi):
+    with programs, figures.save_options(args.format, dpi=args.dpi):
         for target in tqdm(todo, desc="reproducing", unit="fig", disable=len(todo) < 2):
             t0 = time.perf_counter()
             report = figures.load(target)(args.out)

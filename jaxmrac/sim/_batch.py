@@ -35,7 +35,7 @@ import numpy as np
 from jax._src.interpreters import ad, batching  # (JVPTracer, BatchTracer: no public names)
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .. import _validate
+from .. import _programs, _validate
 from .._validate import flag, positive_int
 from . import _layout
 from ._simulate import (
@@ -231,8 +231,16 @@ class BatchRunner:
             _check_leaf_ranges(_shared, jax.tree_util.tree_leaves(_shared))
         opts = (self.n_steps, self._every, self._saved, self._checkpoint, self.layout == "trailing")
         arrays, user_static = eqx.partition(self._user, eqx.is_array)
-        out = _run(self._make, _shared, params, keys, arrays, user_static, self._mesh,
-                   self._n_chunks, self._chunk, opts)  # fmt: skip
+        out = NotImplemented
+        if concrete and _programs.enabled():  # (a program kept on disk: `jaxmrac._programs`)
+            shared_arrays, shared_static = eqx.partition(_shared, eqx.is_array)
+            static = (self._make, shared_static, user_static, self._mesh, self._n_chunks,
+                      self._chunk, opts)  # fmt: skip
+            out = _programs.call("simulate_batch", _run_static, static,
+                                 (shared_arrays, params, keys, arrays))  # fmt: skip
+        if out is NotImplemented:
+            out = _run(self._make, _shared, params, keys, arrays, user_static, self._mesh,
+                       self._n_chunks, self._chunk, opts)  # fmt: skip
         dev = self.devices[0]
         out = jax.tree_util.tree_map(lambda x: jax.device_put(x[:n], dev), out)
         _warn_non_finite_inputs(out.metrics.status)
@@ -398,6 +406,13 @@ def _run(make, shared, batched, keys, user_arrays, user_static, mesh, n_chunks, 
         out_specs=batch,
         check_vma=False,
     )(shared, batched, keys, user_arrays)
+
+
+def _run_static(static, shared_arrays, batched, keys, user_arrays):
+    """`_run` with its static arguments first (`jaxmrac._programs.call`)."""
+    make, shared_static, user_static, mesh, n_chunks, chunk, opts = static
+    shared = eqx.combine(shared_arrays, shared_static)
+    return _run(make, shared, batched, keys, user_arrays, user_static, mesh, n_chunks, chunk, opts)
 
 
 # --- the three forms of `system`, as make(shared, batched_slice) -> ClosedLoop

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from .. import _validate
+from .. import _programs, _validate
 from .._validate import flag, number, positive_int
 from . import _kernel
 from .metrics import Metrics, check_user_metrics, check_windows
@@ -227,6 +227,10 @@ def _dispatch(system, user, key, opts):
         _SHAPES_CHECKED.add(shapes)  # loop ran with the sum of both commands)
     args = (arrays, key, static, opts)
     if not any(isinstance(x, jax.core.Tracer) for x in [*arrays, key]):
+        out = _programs.call("simulate", _simulate_static, (static, opts), (arrays, key),
+                             SINGLE_RUN_COMPILER_OPTIONS)  # fmt: skip
+        if out is not NotImplemented:  # (a program kept on disk: `jaxmrac._programs`)
+            return out
         try:  # a top-level call: its own executable, with the single-run compiler options
             return _simulate_leaves_top(*args)
         except ValueError as err:  # inside a user's trace after all (closed-over arrays)
@@ -316,6 +320,12 @@ def _simulate_leaves(arrays, key, static, opts):
     if key is None:  # made here, a constant of the trace, not a computation of its own per call
         key = jax.random.key(0)
     return _simulate_impl(system, user, key, opts)
+
+
+def _simulate_static(static_opts, arrays, key):
+    """`_simulate_leaves` with its static arguments first (`jaxmrac._programs.call`)."""
+    static, opts = static_opts
+    return _simulate_leaves(arrays, key, static, opts)
 
 
 _simulate_leaves_top = jax.jit(
