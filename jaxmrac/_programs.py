@@ -281,6 +281,12 @@ def _describe(obj, h, depth: int = 0) -> None:
         put(f"{type(obj).__name__}[{len(obj)}]")
         for x in obj:
             _describe(x, h, d)
+    elif type(obj) in (set, frozenset):  # (a set literal in a function's constants)
+        put(f"{type(obj).__name__}[{len(obj)}]")
+        for x in sorted(obj, key=repr):
+            _describe(x, h, d)
+    elif obj is Ellipsis or isinstance(obj, slice):
+        put(repr(obj))
     elif isinstance(obj, dict) and type(obj) is dict:
         put(f"dict[{len(obj)}]")
         for k, v in obj.items():
@@ -387,7 +393,8 @@ def _describe_function(f, h, depth) -> None:
 
 def _describe_code(code, h, depth) -> None:
     h.update(code.co_code)
-    h.update(repr(code.co_names).encode())
+    h.update(repr((code.co_names, code.co_varnames, code.co_argcount,
+                   code.co_kwonlyargcount)).encode())  # fmt: skip
     for c in code.co_consts:
         _describe(c, h, depth)
 

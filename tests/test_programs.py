@@ -181,3 +181,22 @@ def test_the_command_line_keeps_its_figures_programs(tmp_path):
                         "--out", str(tmp_path / "third")], env=env, capture_output=True,
                        text=True, timeout=300)  # fmt: skip
     assert p.returncode == 0 and not (tmp_path / "cache2" / "programs").exists()
+
+
+def test_descriptions_tell_values_apart_and_refuse_the_unknown():
+    import hashlib
+
+    def d(x):
+        h = hashlib.sha256()
+        _programs._describe(x, h)
+        return h.hexdigest()
+
+    assert d(frozenset({1, 2, 3})) == d(frozenset({3, 2, 1}))  # (a set literal's constant)
+    assert d(frozenset({1, 2})) != d(frozenset({1, 3}))
+    assert d((1, 2.0)) != d((1, 2)) and d([1]) != d((1,))  # types count
+    assert d(np.arange(3.0)) != d(np.arange(3.0).astype(np.float32))
+    assert d(np.arange(3.0)) != d(np.array([0.0, 1.0, 2.0 + 1e-12]))  # every bit
+    assert d(jax.random.key(0)) != d(jax.random.key(1))
+    for unknown in (object(), lambda x: x, {1: object()}):
+        with pytest.raises(_programs.Unkeyable):
+            d(unknown)
