@@ -206,6 +206,16 @@ def test_readme_table_is_written_between_the_markers(tmp_path):
     assert "`python -m benchmarks --quick`" in table and "Test CPU" in table
 
 
+def test_the_readmes_performance_table_is_generated_from_docs_bench_json(tmp_path):
+    # the table in README.md is what `--readme --from docs/bench.json` writes: the results
+    # file behind every number in it is committed beside the docs
+    readme = tmp_path / "README.md"
+    shutil.copy(ROOT / "README.md", readme)
+    src = ROOT / "docs" / "bench.json"
+    assert suite.main(["--readme", "--from", str(src), "--readme-file", str(readme)]) == 0
+    assert readme.read_text() == (ROOT / "README.md").read_text()
+
+
 def test_readme_without_markers_is_an_error(tmp_path, capsys):
     readme = tmp_path / "README.md"
     readme.write_text("# no markers\n")
