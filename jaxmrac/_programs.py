@@ -119,7 +119,8 @@ def call(name: str, fn, static, dynamic: tuple, compiler_options=None):
     compiled with them)."""
     import jax
 
-    if _FOLDER is None:
+    folder = _FOLDER  # (read once: another thread may leave `using` meanwhile)
+    if folder is None:
         return NotImplemented
     # the traced arguments as a flat list (their structure, which may hold jaxmrac's module
     # types, goes into the key and into the exported function, not into the serialised file)
@@ -135,7 +136,7 @@ def call(name: str, fn, static, dynamic: tuple, compiler_options=None):
         def flat(*xs):
             return fn(static, *jax.tree_util.tree_unflatten(in_tree, xs))
 
-        run = _load_or_export(key, flat, leaves, compiler_options)
+        run = _load_or_export(folder, key, flat, leaves, compiler_options)
         if run is None:
             return NotImplemented
         try:
@@ -148,20 +149,20 @@ def call(name: str, fn, static, dynamic: tuple, compiler_options=None):
     return run(*leaves)
 
 
-def _load_or_export(key, flat, leaves, compiler_options):
+def _load_or_export(folder, key, flat, leaves, compiler_options):
     import jax
     from jax import export
 
-    path = _FOLDER / f"{key}.jaxexport"
+    path = folder / f"{key}.jaxexport"
     exported = None
-    if path.is_file():
-        try:
+    try:
+        if path.is_file():
             exported = export.deserialize(bytearray(path.read_bytes()))
-            want = [(tuple(x.shape), np.dtype(x.dtype)) for x in leaves]
-            if [(tuple(a.shape), np.dtype(a.dtype)) for a in exported.in_avals] != want:
+            want = [(tuple(x.shape), str(x.dtype)) for x in leaves]  # (str: also PRNG keys)
+            if [(tuple(a.shape), str(a.dtype)) for a in exported.in_avals] != want:
                 exported = None  # (not this call's program after all)
-        except Exception:  # (a damaged or foreign file: exported again below)
-            exported = None
+    except Exception:  # (a damaged or foreign file, an unreadable folder: exported again)
+        exported = None
     if exported is None:
         try:
             exported = export.export(jax.jit(flat))(*leaves)
@@ -184,13 +185,16 @@ def _note(why: str) -> None:
 
 def _write(path: Path, blob) -> None:
     """Atomically (a temporary file renamed): a reader sees a whole file or none."""
+    tmp = None
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             f.write(bytes(blob))
+        os.chmod(tmp, 0o644)  # (as the compilation cache's files: readable by other users)
         os.replace(tmp, path)
     except OSError:  # (a full or read-only disk: the program still runs, uncached)
-        pass
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 # --------------------------------------------------------------------------------- the key
@@ -248,6 +252,16 @@ def _environment() -> str:
             "jax_numpy_rank_promotion",
             "jax_default_prng_impl",
             "jax_threefry_partitionable",
+            "jax_random_seed_offset",
+            "jax_legacy_prng_key",
+            "jax_enable_custom_prng",
+            "jax_debug_key_reuse",
+            "jax_dynamic_shapes",
+            "jax_softmax_custom_jvp",
+            "jax_enable_checks",
+            "jax_debug_nans",
+            "jax_debug_infs",
+            "jax_disable_jit",
         )  # fmt: skip
     ]
     devices = [f"{d.platform}:{d.device_kind}:{d.id}" for d in jax.devices()]
@@ -272,7 +286,8 @@ def _describe(obj, h, depth: int = 0) -> None:
         raise Unkeyable("too deep")
     put = lambda s: h.update(s.encode() + b";")  # noqa: E731
     d = depth + 1
-    if obj is None or isinstance(obj, (bool, int, float, complex, str, bytes)):
+    # (exact types throughout: a subclass may change what the trace does with its value)
+    if obj is None or type(obj) in (bool, int, float, complex, str, bytes):
         put(f"{type(obj).__name__}:{obj!r}")
     elif isinstance(obj, enum.Enum):
         _describe_type(type(obj), h)
@@ -299,7 +314,7 @@ def _describe(obj, h, depth: int = 0) -> None:
     elif isinstance(obj, jax.Array) and jax.dtypes.issubdtype(obj.dtype, jax.dtypes.prng_key):
         put(f"key {obj.dtype} {obj.shape}")
         _describe_array(np.asarray(jax.random.key_data(obj)), h)
-    elif isinstance(obj, (jax.Array, np.ndarray, np.generic)):
+    elif isinstance(obj, (jax.Array, np.generic)) or type(obj) is np.ndarray:
         weak = (
             bool(getattr(jax.typeof(obj), "weak_type", False))
             if isinstance(obj, jax.Array)
@@ -307,7 +322,7 @@ def _describe(obj, h, depth: int = 0) -> None:
         )
         put(f"weak={weak}")
         _describe_array(np.asarray(obj), h)
-    elif isinstance(obj, np.dtype):
+    elif type(obj).__module__ == "numpy.dtypes" or type(obj) is np.dtype:
         put(f"dtype:{obj.str}")
     elif isinstance(obj, type):
         _describe_type(obj, h)
@@ -315,29 +330,34 @@ def _describe(obj, h, depth: int = 0) -> None:
         if obj.devices.size != 1:
             raise Unkeyable("a mesh of several devices")
         put(f"mesh {obj.axis_names} {[(x.platform, x.id) for x in obj.devices.flat]}")
-    elif isinstance(obj, functools.partial):
+    elif type(obj) is functools.partial:
         put("partial")
         _describe(obj.func, h, d)
         _describe(obj.args, h, d)
         _describe(dict(obj.keywords), h, d)
-    elif isinstance(obj, types.FunctionType):
+    elif type(obj) is types.FunctionType:
         _describe_function(obj, h, d)
-    elif isinstance(obj, types.CodeType):
+    elif type(obj) is types.CodeType:
         _describe_code(obj, h, d)
-    elif callable(obj) and isinstance(getattr(obj, "__wrapped__", None), types.FunctionType):
-        put(f"wrapped {type(obj).__module__}.{type(obj).__qualname__}")  # (a jitted function)
+    elif _jitted(obj):  # (jax.jit / equinox's filter_jit of a function: by that function)
+        put(f"wrapped {type(obj).__module__}.{type(obj).__qualname__}")
         _describe(obj.__wrapped__, h, d)
-    elif (
-        isinstance(obj, (types.BuiltinFunctionType, np.ufunc))
-        or callable(obj)
-        and not hasattr(obj, "__dict__")
-    ):
-        mod = _module_of(obj) or _module_of(type(obj))
-        if not _allowed(mod) or not hasattr(obj, "__qualname__") and not hasattr(obj, "__name__"):
-            raise Unkeyable(f"a callable of {mod or 'unknown origin'}")
-        put(f"callable {mod}.{getattr(obj, '__qualname__', getattr(obj, '__name__', ''))}")
+    elif type(obj) in (types.BuiltinFunctionType, np.ufunc):
+        mod = _module_of(obj)
+        owner = getattr(obj, "__self__", None)
+        if not _allowed(mod) or not (owner is None or isinstance(owner, types.ModuleType)):
+            raise Unkeyable(f"a builtin of {mod or 'unknown origin'} bound to {type(owner)}")
+        put(f"builtin {mod}.{getattr(obj, '__qualname__', getattr(obj, '__name__', ''))}")
     else:
         _describe_object(obj, h, d)
+
+
+def _jitted(obj) -> bool:
+    """A function wrapped by jax's or equinox's jit (its wrapper type theirs, its wrapped a
+    plain function): the trace is the wrapped function's."""
+    top = (type(obj).__module__ or "").split(".", 1)[0]
+    wrapped = getattr(obj, "__wrapped__", None)
+    return top in ("jax", "jaxlib", "equinox") and type(wrapped) is types.FunctionType
 
 
 def _describe_array(a: np.ndarray, h) -> None:
@@ -392,9 +412,10 @@ def _describe_function(f, h, depth) -> None:
 
 
 def _describe_code(code, h, depth) -> None:
+    h.update(f"code {len(code.co_code)};".encode())
     h.update(code.co_code)
     h.update(repr((code.co_names, code.co_varnames, code.co_argcount,
-                   code.co_kwonlyargcount)).encode())  # fmt: skip
+                   code.co_kwonlyargcount, code.co_flags)).encode())  # fmt: skip
     for c in code.co_consts:
         _describe(c, h, depth)
 
@@ -411,11 +432,13 @@ def _describe_object(obj, h, depth) -> None:
         _describe_treedef(td, h, depth)
         for x in leaves:
             _describe(x, h, depth)
-    elif dataclasses.is_dataclass(obj):
+    elif dataclasses.is_dataclass(obj):  # (of jaxmrac's: its type passed above)
         for f in dataclasses.fields(obj):
             h.update(f.name.encode())
+            if not hasattr(obj, f.name):
+                raise Unkeyable(f"a field {f.name} not set")
             _describe(getattr(obj, f.name), h, depth)
-    elif _module_of(type(obj)).startswith("equinox") and not vars(obj):
+    elif _module_of(type(obj)).startswith("equinox") and not getattr(obj, "__dict__", True):
         pass  # (a sentinel such as equinox's MISSING in a module's auxiliary data)
     else:
         raise Unkeyable(f"an object of {type(obj).__qualname__}")

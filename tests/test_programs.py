@@ -135,6 +135,20 @@ def test_a_program_from_disk_gives_the_traced_programs_results(tmp_path):
     assert {f.name: f.stat().st_mtime_ns for f in folder.iterdir()} == files  # not rewritten
 
 
+def test_a_program_with_a_prng_key_argument_is_loaded_not_exported_again(cache, monkeypatch):
+    wr = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+    want = jm.simulate(wr, 0.5, key=jax.random.key(1))
+    (path,) = list(cache.iterdir())
+    written = path.stat().st_mtime_ns
+    _programs._LOADED.clear()  # (as a new process would)
+    exports = []
+    real = jax.export.export
+    monkeypatch.setattr(jax.export, "export", lambda *a, **k: exports.append(1) or real(*a, **k))
+    got = jm.simulate(wr, 0.5, key=jax.random.key(1))
+    assert exports == [] and path.stat().st_mtime_ns == written
+    np.testing.assert_array_equal(np.asarray(got.metrics.ise), np.asarray(want.metrics.ise))
+
+
 def test_a_damaged_program_file_is_exported_again(cache):
     wr = jm.scenarios.wing_rock(mu=85.0)
     want = jm.simulate(wr, 0.5)
@@ -197,6 +211,23 @@ def test_descriptions_tell_values_apart_and_refuse_the_unknown():
     assert d(np.arange(3.0)) != d(np.arange(3.0).astype(np.float32))
     assert d(np.arange(3.0)) != d(np.array([0.0, 1.0, 2.0 + 1e-12]))  # every bit
     assert d(jax.random.key(0)) != d(jax.random.key(1))
-    for unknown in (object(), lambda x: x, {1: object()}):
+
+    class Gain(float):  # (a subclass may trace differently from its repr)
+        pass
+
+    class Partial(functools.partial):
+        pass
+
+    class Wrapper:  # (functools.update_wrapper: __wrapped__ is jaxmrac's, the call is not)
+        def __init__(self):
+            functools.update_wrapper(self, jm.scenarios.wing_rock)
+
+        def __call__(self, p):
+            return p
+
+    unknown = (object(), lambda x: x, {1: object()}, Gain(1.0), Partial(jm.scenarios.wing_rock),
+               Wrapper(), {"a": 1}.get, np.ones(2).__mul__)  # fmt: skip
+    for u in unknown:
         with pytest.raises(_programs.Unkeyable):
-            d(unknown)
+            d(u)
+    assert d(np.sin) != d(np.cos) and d(jax.numpy.sin) != d(jax.numpy.cos)  # libraries by name
