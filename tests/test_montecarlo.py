@@ -116,6 +116,8 @@ def test_user_metrics_and_tables(wr):
     ds = study.to_xarray()
     assert ds.sizes["run"] == 12 and set(mc.METRICS) <= set(ds.data_vars)
     assert json.loads(ds.attrs["jaxmrac_study"])["n"] == 12
+    assert (ds.attrs["n"], ds.attrs["seed"], ds.attrs["t_final"]) == (12, 0, T)  # plain too
+    assert "uniform" in ds.attrs["sampler_Lambda"]
     df = study.to_pandas()
     assert len(df) == 12 and set(df["status"]) <= {s.name for s in jm.sim.Status}
 

@@ -112,6 +112,14 @@ class Study:
             data[name] = (("run",), v, _unit_attrs(self.units, name))
         ds = xr.Dataset(data, coords={"run": np.arange(self.n)})
         ds.attrs["jaxmrac_study"] = json.dumps(self.settings, sort_keys=True)
+        # the settings one reads most, as plain attributes too (numbers and strings, which
+        # netCDF and zarr keep; the whole specification stays in the JSON above)
+        for k in ("n", "seed", "t_final", "chunk_size", "study_id"):
+            v = self.settings.get(k)
+            if isinstance(v, (int, float, str)) and not isinstance(v, bool):
+                ds.attrs[k] = v
+        for k, spec in (self.settings.get("samplers") or {}).items():
+            ds.attrs[f"sampler_{k}"] = spec if isinstance(spec, str) else json.dumps(spec)
         return ds
 
     def to_pandas(self):
