@@ -372,6 +372,10 @@ def test_infinite_metric_values_are_quantiles_and_left_out_of_histograms(tmp_pat
     ax = plotting.histogram(study, "settle")
     assert "0 stopped, 3 not finite, not shown" in ax.get_legend().get_texts()[0].get_text()
     assert "inf" in str(study.summary(by="settle"))  # (not nan)
+    # stopped runs of a study without t_diverged (made by hand): listed, in run order
+    st = np.array([0, 2, 0, 1, 0, 0, 0, 0], np.int32)
+    hand = mc.Study({"x": np.arange(8.0)}, {"settle": v, "status": st}, {})
+    assert [i for i, *_ in hand.summary(by="settle").earliest_stopped] == [1, 3]
 
 
 def test_robustness_map_leaves_runs_not_run_out_and_checks_its_shapes():

@@ -217,7 +217,7 @@ class Summary:
                  for i in order]  # fmt: skip
         status = np.asarray(study.metrics["status"])
         gone = np.nonzero(study.ran & (status != int(Status.ok)))[0]
-        t_div = np.asarray(study.metrics["t_diverged"], dtype=float)
+        t_div = np.asarray(study.metrics.get("t_diverged", np.full(study.n, np.nan)), float)
         first = gone[np.argsort(t_div[gone], kind="stable")][:n_worst]
         earliest = [(int(i), Status(int(status[i])).name, float(t_div[i]),
                      {k: np.asarray(v[i]).tolist() for k, v in study.samples.items()})
