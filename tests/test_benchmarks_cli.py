@@ -260,3 +260,26 @@ def test_json_is_plain_numbers_with_the_expected_keys(tmp_path):
     assert data["compile_s"] == {"wing_rock_float64_n64_s": 1.0}
     assert data["montecarlo"]["rows"][0]["ns_per_run_step"] is None  # NaN: not valid JSON
     assert isinstance(data["montecarlo"]["rows"][0]["runs"], int)
+
+
+def test_jaxmrac_bench_runs_end_to_end_on_one_real_section(tmp_path):
+    # `jaxmrac bench` as a user runs it (a process of its own, `python -m benchmarks` under
+    # it), every section but the 45-state mu_bar left out: a real measurement, its JSON, and
+    # the mu_bar it timed equal to jaxmrac.design.mu_bar of the same system computed here
+    import subprocess
+
+    import jaxmrac as jm
+    from benchmarks import bench_mu_bar
+
+    out = tmp_path / "bench.json"
+    skip = [a for n, _ in suite.SECTIONS if n != "mu_bar" for a in ("--skip", n)]
+    p = subprocess.run([sys.executable, "-m", "jaxmrac.cli", "bench", "--quick", *skip, "--json",
+                        str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    assert doc["errors"] == {} and doc["mode"] == "quick"
+    m = doc["mu_bar"]
+    assert m["states"] == 45 and 0 < m["ms_per_call_best"] <= m["ms_per_call_median"]
+    Ae, B, Ce, Q0 = bench_mu_bar.make_system(m["states"], m["inputs"], m["seed"])
+    assert m["mu_bar"] == pytest.approx(jm.design.mu_bar(Ae, B, Ce, Q0), rel=1e-12)
+    assert "mu_bar" in p.stdout
