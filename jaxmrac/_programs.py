@@ -31,9 +31,9 @@ program and its argument and result structure): no pickles, and nothing runs on 
 the program itself when it is called. A file that does not deserialise, or holds a program
 for other arguments, is exported again; a program that loads but fails to run is left aside
 for this process (the normal path runs instead). `MISSES` says why recent calls were not
-cached. Measured in `docs/performance.md` (session 16): a warm ``reproduce --figure 9`` 3.5 s
-→ 2.5 s, a warm ``reproduce --all`` 75 s against 253 s for the first run, every claim equal
-to a run without any cache.
+cached. Measured in `docs/performance.md` (session 16): a warm ``reproduce --figure 9`` 3.8–3.9
+s → 2.6–3.0 s (the first run about 0.6 s slower: it exports), a warm ``reproduce --all`` 75 s
+against 253 s for the first run, every claim equal to a run without any cache.
 """
 
 from __future__ import annotations

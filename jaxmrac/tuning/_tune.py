@@ -541,8 +541,8 @@ class _Problem:
         self.mu_bar = None
         if any(isinstance(c, C.BelowMuBar) for c in self.constraints.values()):
             if self.moves_mu_bar and mu_bar is not None:
-                raise ValueError("mu_bar= is computed in every step when L is tuned (or set by a "
-                                 "design); leave it out")  # fmt: skip
+                raise ValueError("mu_bar= is computed in every step when L or M is tuned (or "
+                                 "set by a design); leave it out")  # fmt: skip
             if self.moves_mu_bar:  # the value every step computes, at the starting L and M
                 self.mu_bar = float(mu_bar_of(system, Q0, L=jnp.asarray(system.observer.L)))
             else:
@@ -924,18 +924,17 @@ def plot_history(history: dict, path=None, kept: int | None = None, units=None):
 _MU_BAR_REDRAWS = 1000
 
 
-def _random_search_mu_cap(prob: _Problem, ranges: dict):
-    """μ < μ̄ (Lemma 2.2.1) for random search's candidates: with the observer fixed, an error
-    where ``ranges['mu']`` reaches μ̄; with it tuned, a test of each candidate (redrawn where
-    it fails), as `tune`'s `BelowMuBar` keeps every step below the μ̄ of its own observer."""
-    if "mu" not in prob.names:
+def _random_search_mu_cap(prob: _Problem):
+    """μ < μ̄ (Lemma 2.2.1) for random search's candidates where μ̄ moves (L or M searched
+    too): a test of each candidate, which is drawn again where it fails, as `tune`'s
+    `BelowMuBar` keeps every step below the μ̄ of its own design. (With the design fixed,
+    `_Problem` has checked the range of μ against its μ̄.)"""
+    if "mu" not in prob.names or not prob.moves_mu_bar:
         return None
     try:
         mu_bar_of(prob.system, prob.Q0)
     except ValueError:  # (no output map M: no μ̄ of (2.24) to keep, as for tune)
         return None
-    if not prob.moves_mu_bar:
-        return None  # (the ranges were checked against the fixed observer's μ̄: _Problem)
 
     def below(z):
         out = prob.values(z)
@@ -975,7 +974,7 @@ def random_search(
     n_val = n if validation is None else _validate.integer("validation", validation, 0)
     train = prob.batch(seed, prob.n)
     loss = prob.forward_loss(prob.n)
-    cap = _random_search_mu_cap(prob, ranges)
+    cap = _random_search_mu_cap(prob)
     rng = np.random.default_rng(seed)
     n_cand = budget // prob.n
     hist = {"cost": []} | {f"value_{k}": [] for k in prob.names}
