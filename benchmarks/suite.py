@@ -265,8 +265,11 @@ def section_montecarlo(plan, ctx, results):
     from . import bench_montecarlo
 
     rows = bench_montecarlo.measure(plan.montecarlo_runs, t_final=30.0)
+    rows += bench_montecarlo.measure_processes(max(plan.montecarlo_runs), t_final=30.0)
     return dict(study="jm.montecarlo.run(wing_rock(mu=85), d0 ~ U[0.7, 1.3], gamma ~ "
-                "logU[200, 2000], 30 s, store on); 'first' includes compilation", rows=rows)  # fmt: skip
+                "logU[200, 2000], 30 s, store on); 'first' includes compilation; 'new "
+                "process, ...': the largest study alone in two new processes that share a new "
+                "persistent compilation cache", rows=rows)  # fmt: skip
 
 
 def section_mu_bar(plan, ctx, results):
@@ -583,6 +586,10 @@ def tables(results):
                         f"({_dur(first['wall_s'])})")  # fmt: skip
         if second:
             text.append(f"{second['runs_per_s']:,.0f} runs/s warm ({_dur(second['wall_s'])})")
+        fresh = calls.get("new process, warm cache")
+        if fresh:
+            text.append(f"a new process with a warm compilation cache {_dur(fresh['wall_s'])} "
+                        f"({_dur(fresh['process_s'])} with its start)")  # fmt: skip
         body.append([f"Monte Carlo, {n:,} wing-rock runs × 30 s, store on", ", ".join(text)])
     grad = (results.get("gradient") or {}).get("rows", [])
     for case in dict.fromkeys(r["case"] for r in grad):

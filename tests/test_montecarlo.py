@@ -18,6 +18,7 @@ import pytest
 
 import jaxmrac as jm
 from jaxmrac import montecarlo as mc
+from jaxmrac.montecarlo import _store
 
 T = 3.0
 
@@ -616,7 +617,9 @@ def test_stores_written_before_the_hash_version(wr, tmp_path):
         mc.run(_Scale(wr, 1.0), vals, T, store=tmp_path / "make", progress=False)
 
 
-def test_a_wrong_argument_leaves_no_store_and_partial_arms_are_not_compared(wr, tmp_path):
+def test_a_wrong_argument_leaves_no_store_and_partial_arms_are_not_compared(
+    wr, tmp_path, monkeypatch
+):
     for bad, match in (({"t_final": 1.0013}, "t_final"), ({"layout": "bogus"}, "layout"),
                        ({"metrics": {"x": 3}}, r"metrics\['x'\]")):  # fmt: skip
         path = tmp_path / f"s_{len(match)}"
@@ -628,6 +631,16 @@ def test_a_wrong_argument_leaves_no_store_and_partial_arms_are_not_compared(wr, 
     (tmp_path / "a_file").write_text("x")
     with pytest.raises(ValueError, match=r"store='.*a_file/s' cannot be created"):
         mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "a_file" / "s", progress=False)
+
+    # a new store's arrays are written on a thread while the first chunk compiles: what that
+    # thread raises reaches the caller (a full disk: as a folder that cannot be written)
+    def full_disk(*args):
+        raise OSError(28, "No space left on device")
+
+    with monkeypatch.context() as m:
+        m.setattr(_store, "_create", full_disk)
+        with pytest.raises(ValueError, match=r"store='.*s_bg' cannot be created \(No space left"):
+            mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "s_bg", progress=False)
     # a sample of a make function named like a metric would collide with its column
     with pytest.raises(ValueError, match=r"sample name\(s\) \['ise'\] are also the name"):
         mc.run(lambda v: wr.replace(d0=v["ise"]), {"ise": np.ones(2)}, T, progress=False)

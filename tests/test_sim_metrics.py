@@ -188,6 +188,20 @@ def test_metrics_run_in_float32():
         )
 
 
+def test_rate_rms_on_the_host_equals_the_compiled_one_bitwise():
+    """`rate_rms` with NumPy (what a Monte Carlo study records, compiling nothing) gives the
+    values of `Metrics.control_rate_rms`, in the dtype of its sum, for float64 and float32."""
+    rng = np.random.default_rng(0)
+    for dtype in (np.float64, np.float32):
+        s = (rng.lognormal(size=1000) * 1e3).astype(dtype)
+        n = rng.integers(0, 7000, size=1000).astype(np.int32)
+        host = M.rate_rms(s, n, np)
+        dev = np.asarray(M.rate_rms(jnp.asarray(s), jnp.asarray(n)))
+        assert host.dtype == dev.dtype, dtype
+        assert np.array_equal(host, dev), dtype
+        np.testing.assert_allclose(host, np.sqrt(s.astype(float) / np.maximum(n, 1)), rtol=1e-6)
+
+
 @pytest.mark.slow
 def test_float32_sums_do_not_drift_over_a_million_samples():
     """1.2 M samples (6000 s of the wing rock at μ = 85) in float32: the streamed ISE and

@@ -30,6 +30,7 @@ import json
 import os
 import shutil
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -50,26 +51,63 @@ def _atomic_json(path: Path, obj) -> None:
 
 
 class Store:
-    """An open study store (`open_store`)."""
+    """An open study store (`open_store`); `creating`: the thread that is still writing a new
+    store's arrays (`open_store(..., background=True)`), waited for before the store is used."""
 
-    def __init__(self, path: Path, spec: dict):
+    def __init__(self, path: Path, spec: dict, creating: _Creation | None = None):
         self.path = path
         self.spec = spec
+        self._creating = creating
+
+    def ready(self) -> None:
+        """Wait until a store created in the background is complete (its errors raised here)."""
+        if self._creating is not None:
+            creating, self._creating = self._creating, None
+            creating.join()
 
     def done(self) -> set[int]:
+        if self._creating is not None:
+            return set()  # (a store still being created has no chunk written)
         return done_chunks(self.path)
 
     def write(self, c: int, lo: int, hi: int, metrics: dict) -> None:
         """Write chunk `c` (runs `lo:hi`), then record it as done (atomically)."""
         import xarray as xr
 
+        self.ready()
         ds = xr.Dataset({k: (("run",), np.asarray(v)) for k, v in metrics.items()})
         ds.to_zarr(self.path / ZARR, region={"run": slice(lo, hi)}, mode="r+",
                    consolidated=False)  # fmt: skip
         mark_done(self.path, c)
 
     def read(self):
+        self.ready()
         return open_study(self.path)
+
+
+class _Creation(threading.Thread):
+    """`_create` on a thread of its own: a new store's arrays are written (xarray and zarr
+    imported, 0.6–1 s in a fresh process) while the study's first chunk compiles, which runs
+    on one core and releases the GIL. `join` raises what `_create` raised."""
+
+    def __init__(self, *args):
+        super().__init__(name="jaxmrac-store", daemon=False)
+        self._args, self._error = args, None
+        self.start()
+
+    def run(self):
+        try:
+            _create(*self._args)
+        except BaseException as e:  # (raised again in the thread that waits)
+            self._error = e
+
+    def join(self, timeout=None):
+        super().join(timeout)
+        if self._error is not None:
+            error, self._error = self._error, None
+            if isinstance(error, OSError):
+                raise _unwritable(self._args[0], error) from None
+            raise error
 
 
 def done_chunks(path) -> set[int]:
@@ -109,8 +147,11 @@ def _spec_of(path: Path) -> dict:
     return spec
 
 
-def open_store(store, spec: dict, values: dict, names, units=None) -> Store:
-    """Create the store for study `spec`, or open it to resume; refuse another study's."""
+def open_store(store, spec: dict, values: dict, names, units=None, background=False) -> Store:
+    """Create the store for study `spec`, or open it to resume; refuse another study's.
+    `background`: write a new store's arrays on a thread (`Store.ready` waits for them); the
+    folder and its creation marker are made here, so that a folder that cannot be written is
+    an error before anything runs."""
     path = _path(store)
     if path.exists() and not path.is_dir():
         raise ValueError(f"store={str(path)!r} is a file; give a folder (new or of this study)")
@@ -139,16 +180,26 @@ def open_store(store, spec: dict, values: dict, names, units=None) -> Store:
             )
         shutil.rmtree(path)  # an interrupted creation (our marker, no specification): afresh
     try:
-        _create(path, spec, values, names, units or {})
+        path.mkdir(parents=True, exist_ok=True)
+        (path / CREATING).touch()
+        if not background:
+            _create(path, spec, values, names, units or {})
     except OSError as e:  # (an unwritable or impossible folder: before anything runs)
-        raise ValueError(
-            f"store={str(path)!r} cannot be created ({e.strerror or e}); give a folder you can "
-            "write"
-        ) from None
+        raise _unwritable(path, e) from None
+    if background:
+        return Store(path, spec, _Creation(path, spec, values, names, units or {}))
     return Store(path, spec)
 
 
+def _unwritable(path: Path, e: OSError) -> ValueError:
+    return ValueError(
+        f"store={str(path)!r} cannot be created ({e.strerror or e}); give a folder you can write"
+    )
+
+
 def _create(path: Path, spec, values, names, units):
+    """Write a new store's arrays (the samples; the metrics NaN, status -1), then its
+    specification; `path` and its creation marker exist already."""
     import xarray as xr
 
     n, chunk = spec["n"], spec["chunk_size"]
@@ -164,8 +215,6 @@ def _create(path: Path, spec, values, names, units):
             data[k] = (("run",), np.full(n, np.nan), attrs.get(k, {}))
         enc[k] = {"chunks": (chunk,)}
     ds = xr.Dataset(data, coords={"run": np.arange(n)})
-    path.mkdir(parents=True, exist_ok=True)
-    (path / CREATING).touch()
     ds.to_zarr(path / ZARR, mode="w", encoding=enc, consolidated=False)
     (path / DONE).mkdir()
     _atomic_json(path / SPEC, spec)  # its presence means the store is complete
@@ -179,7 +228,7 @@ def _update_units(path: Path, units: dict) -> None:
     import xarray as xr
     import zarr
 
-    with xr.open_zarr(path / ZARR, consolidated=False) as ds:
+    with xr.open_zarr(path / ZARR, consolidated=False, chunks=None) as ds:
         stale = {k for k in ds.data_vars if ds[k].attrs.get("units") != units.get(k)}
     if stale:
         group = zarr.open_group(str(path / ZARR), mode="r+")
@@ -203,7 +252,9 @@ def open_study(store):
         raise ValueError(f"store={str(path)!r} holds no jaxmrac study ({SPEC} missing)")
     spec = _spec_of(path)
     try:
-        with xr.open_zarr(path / ZARR, consolidated=False) as ds:
+        # (chunks=None: NumPy arrays read once, not Dask arrays computed one by one, whose
+        # first compute imports distributed to look for a client, 0.2 s)
+        with xr.open_zarr(path / ZARR, consolidated=False, chunks=None) as ds:
             samples = {k: np.asarray(ds[k].values) for k in spec["names"]}
             metrics = {k: np.asarray(ds[k].values) for k in spec["metrics"]}
             units = {k: str(ds[k].attrs["units"]) for k in (*samples, *metrics)

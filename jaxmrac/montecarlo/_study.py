@@ -30,7 +30,7 @@ import numpy as np
 from .. import _validate
 from ..sim import _layout
 from ..sim._batch import BatchRunner
-from ..sim.metrics import check_user_metrics
+from ..sim.metrics import check_user_metrics, rate_rms
 from ..sim.status import Status
 from ..sim.system import ClosedLoop
 from ._samplers import Sampler, grid, name_rng
@@ -392,8 +392,13 @@ def run_keys(seed: int, n: int):
     """One key per run: run i gets `fold_in(key(seed), i)`."""
     _check_seed(seed)
     n = _validate.integer("n", n, 0)
-    base = jax.random.key(int(seed))
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(n))
+    return _fold_in_each(jax.random.key(int(seed)), jnp.arange(n))
+
+
+@jax.jit
+def _fold_in_each(base, runs):
+    """`fold_in(base, i)` for each run i (one compiled program, not one per operation)."""
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(runs)
 
 
 def system_hash(system) -> str:
@@ -655,7 +660,8 @@ def run(
             )
         from ._store import open_store
 
-        st = open_store(store, spec, values, names, units)
+        # (a new store's arrays are written on a thread while the first chunk compiles)
+        st = open_store(store, spec, values, names, units, background=executor is None)
     if keys is None:
         keys = run_keys(seed, n)
     done = set() if st is None else st.done()
@@ -720,9 +726,14 @@ def default_chunk_size(n: int) -> int:
 
 
 def _metrics_of(m, names) -> dict:
+    """A chunk's metrics as NumPy arrays (the derived control-rate RMS computed on the host:
+    compiling its three eager operations per chunk shape took longer than running them)."""
     got = {}
     for k in names:
-        v = np.asarray(m[k])
+        if k == "control_rate_rms" and k not in m.extra:
+            v = rate_rms(np.asarray(m.sum_du2), np.asarray(m.n_rate), np)
+        else:
+            v = np.asarray(m[k])
         got[k] = v.astype(np.int32) if k == "status" else v.astype(float)
     return got
 

@@ -23,6 +23,7 @@ lifetime: the unit of a Monte Carlo study (write a chunk, tick a progress bar, r
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
 from collections.abc import Callable, Sequence
@@ -241,8 +242,10 @@ class BatchRunner:
         if out is NotImplemented:
             out = _run(self._make, _shared, params, keys, arrays, user_static, self._mesh,
                        self._n_chunks, self._chunk, opts)  # fmt: skip
-        dev = self.devices[0]
-        out = jax.tree_util.tree_map(lambda x: jax.device_put(x[:n], dev), out)
+        if n < self.padded_size:
+            out = _first(out, n)
+        dev = self.devices[0]  # (one leaf at a time, as in `_placed`)
+        out = jax.tree_util.tree_map(lambda x: jax.device_put(x, dev), out)
         _warn_non_finite_inputs(out.metrics.status)
         return out
 
@@ -501,6 +504,12 @@ def _warn_non_finite_inputs(status):
             RuntimeWarning,
             stacklevel=3,
         )
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _first(out, n: int):
+    """The first `n` runs of every leaf (one compiled program, not one slice per leaf)."""
+    return jax.tree_util.tree_map(lambda x: x[:n], out)
 
 
 def _place(x, sharding):

@@ -419,7 +419,7 @@ class Metrics(eqx.Module):
 
     @property
     def control_rate_rms(self):
-        return jnp.sqrt(self.sum_du2 / jnp.maximum(self.n_rate, 1))
+        return rate_rms(self.sum_du2, self.n_rate, jnp)
 
     def __getitem__(self, name: str):
         if name in self.extra:
@@ -427,6 +427,14 @@ class Metrics(eqx.Module):
         if name in _DEFAULT_NAMES:
             return getattr(self, name)
         raise KeyError(f"no metric {name!r}; user metrics: {sorted(self.extra)}")
+
+
+def rate_rms(sum_du2, n_rate, xp=jnp):
+    """The control-rate RMS $\\sqrt{\\sum_k |\\dot u_k|^2 / \\max(n, 1)}$ of `Metrics`' two fields,
+    with `xp` = `jax.numpy` or NumPy (on the host: no compilation; the same values, in the
+    dtype of `sum_du2`: both round each operation correctly)."""
+    n = xp.maximum(n_rate, 1)
+    return xp.sqrt(sum_du2 / (n if xp is jnp else n.astype(sum_du2.dtype)))
 
 
 #: the names `Metrics` has of its own (its fields but `extra`, and `control_rate_rms`)
