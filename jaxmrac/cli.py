@@ -47,7 +47,7 @@ def _parser():
     r.add_argument("--format", default="png", type=_formats,
                    help="file format(s) of the figures: png, pdf or svg, or several "
                    "comma-separated, e.g. png,pdf (default: png)")  # fmt: skip
-    r.add_argument("--dpi", type=int, default=200,
+    r.add_argument("--dpi", type=_dpi, default=200,
                    help="resolution of PNG figures, dots per inch (default: 200)")  # fmt: skip
     m = sub.add_parser(
         "montecarlo",
@@ -103,6 +103,24 @@ def _formats(text: str) -> str:
         return ",".join(_check(text, 1)[0])
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _dpi(text: str) -> int:
+    """``--dpi``: a whole number of dots per inch in [1, MAX_DPI], checked by argparse (also
+    beside ``--list``, which writes no figure: a wrong flag is wrong whatever runs)."""
+    import argparse
+
+    from ._validate import MAX_DPI
+
+    try:
+        dpi = int(text)
+    except ValueError:
+        dpi = 0
+    if not 0 < dpi <= MAX_DPI:
+        raise argparse.ArgumentTypeError(
+            f"give a resolution in [1, {MAX_DPI}] dots per inch, e.g. --dpi 300 (got {text!r})"
+        )
+    return dpi
 
 
 def pairs(items, flag: str = "--set") -> dict:
@@ -292,10 +310,7 @@ def main(argv=None) -> int:
 
         return _cli_bench.run(args)
     if not args.list:
-        from ._validate import MAX_DPI
-
-        bad_dpi = f"--dpi {args.dpi}: give a resolution in [1, {MAX_DPI}], e.g. --dpi 300"
-        problem = bad_dpi if not 0 < args.dpi <= MAX_DPI else _check_out(args.out)
+        problem = _check_out(args.out)
         if problem:
             print(f"jaxmrac: {problem}", file=sys.stderr)
             return 2

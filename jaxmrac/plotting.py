@@ -24,6 +24,7 @@ colour bar) to say otherwise.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +84,8 @@ def _status_names():
 
 def save(ax_or_fig, path, dpi: int = 150) -> Path:
     """Save the figure of `ax_or_fig` to `path` (format from the suffix: .png, .pdf, .svg)."""
+    if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)):
+        raise ValueError(f"path must be a file path (str or os.PathLike), got {path!r}")
     path = Path(path)
     if path.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise ValueError(f"path must end in .png, .pdf or .svg, got {path.name!r}")
@@ -120,6 +123,15 @@ def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", l
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{arg} must be finite to be drawn, got {a.tolist()[:8]}: map the "
                              f"runs of a non-finite value (mu = inf) on their own")  # fmt: skip
+    for arg, a, log in (("x", x, log_x), ("y", y, log_y)):
+        if log and not np.all(a > 0):
+            raise ValueError(f"log_{arg}=True needs {arg} > 0 (a logarithmic axis), got "
+                             f"min {a.min():g}: give log_{arg}=False")  # fmt: skip
+    for arg, v in (("vmin", vmin), ("vmax", vmax)):
+        if v is not None:
+            _validate.number(arg, v, "real", what="an end of the colour scale")
+    if vmin is not None and vmax is not None and not vmin < vmax:
+        raise ValueError(f"vmin must be below vmax (the colour scale), got {vmin!r} >= {vmax!r}")
     if value is None and status is None:
         raise ValueError("give value= (what to colour by), status= (Status codes), or both")
     gridded = value is not None and np.ndim(value) == 2

@@ -60,11 +60,15 @@ def test_cli_writes_the_claims_report_and_the_chosen_format(tmp_path, capsys):
     ]
     assert "### Fig. 6: Limit" in (tmp_path / "claims.md").read_text()
     assert "1 of 2 thesis claims reproduce as printed" in capsys.readouterr().out
-    assert main([*args, "--dpi", "0"]) == 2
-    assert "--dpi 0" in capsys.readouterr().err
-    assert main([*args, "--dpi", "100000"]) == 2
-    assert "give a resolution in [1, 2400]" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exit:  # argparse's usage error, before any work
+    for bad in (["--dpi", "0"], ["--dpi", "100000"], ["--dpi", "2.5"]):
+        with pytest.raises(SystemExit) as exit:  # argparse's usage error, before any work
+            main([*args, *bad])
+        err = capsys.readouterr().err
+        assert exit.value.code == 2 and "argument --dpi: give a resolution in [1, 2400]" in err
+    with pytest.raises(SystemExit) as exit:  # (also beside --list, which writes no figure)
+        main(["reproduce", "--list", "--dpi", "-1"])
+    assert exit.value.code == 2 and "(got '-1')" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit:
         main([*args[:-1], "png,jpg"])
     assert exit.value.code == 2 and "format must be one of" in capsys.readouterr().err
 

@@ -349,6 +349,14 @@ def test_plots_mark_the_stopped_runs_and_save_every_format(wr, tmp_path):
         plotting.save(None, tmp_path / "h.png")
     with pytest.raises(ValueError, match="is a scalar per run"):
         plotting.scatter(study, "d0", "ise", x_index=5)
+    with pytest.raises(
+        ValueError, match=r"path must be a file path \(str or os.PathLike\), got None"
+    ):
+        plotting.save(ax, None)
+    with pytest.raises(
+        ValueError, match=r"vmin must be below vmax \(the colour scale\), got 2 >= 1"
+    ):
+        plotting.study_map(study, "d0", "gamma", "ise", vmin=2, vmax=1)
 
 
 def test_infinite_metric_values_are_quantiles_and_left_out_of_histograms(tmp_path):
@@ -396,6 +404,10 @@ def test_robustness_map_leaves_runs_not_run_out_and_checks_its_shapes():
         plotting.robustness_map(x, [1.0, 2.0, np.inf, 3.0], np.ones(4))
     with pytest.raises(ValueError, match=r"value must have shape \(4, 3\)"):
         plotting.robustness_map(x, np.arange(3.0), np.ones((3, 4)))
+    with pytest.raises(ValueError, match=r"log_x=True needs x > 0 .*got min 0: give log_x=False"):
+        plotting.robustness_map(x, y, np.ones(4), log_x=True)  # (x starts at 0)
+    with pytest.raises(ValueError, match="vmax must be a real number"):
+        plotting.robustness_map(x, y, np.ones(4), vmax="1")
 
 
 def test_paired_comparison_needs_the_same_samples(wr):
@@ -411,6 +423,8 @@ def test_paired_comparison_needs_the_same_samples(wr):
         ValueError, match=r"not run on the same samples, seed.*\(it differs in its seed\)"
     ):
         mc.compare({"a": a, "b": other})
+    with pytest.raises(ValueError, match="metric='status' is a cause code, not a quantity"):
+        mc.compare({"mu 85": a, "mu 60": b}, metric="status")
 
 
 def test_cli_runs_a_study_and_prints_its_summary(tmp_path, capsys):

@@ -148,6 +148,9 @@ def test_bad_metrics():
     assert M.ISE(t0=jnp.asarray(2.0)).t0 == 2.0  # (a static array broke the loop's trace)
     with pytest.raises(ValueError, match="t0 must be a real number"):
         M.ISE(t0="2")
+    for name in ("", " ", "a/b"):  # (a study's column, a zarr array: "a/b" would be a group)
+        with pytest.raises(ValueError, match="metric names must be non-empty str without '/'"):
+            jm.simulate(s, 1.0, metrics={name: M.ISE()})
 
 
 def test_piecewise_constant_switches_on_its_samples_in_float32_too():

@@ -481,6 +481,13 @@ def test_tune_errors_before_tracing():
         jm.tuning.tune(s, ("gamma",), constraints=[C.Log()], **kw)
     with pytest.raises(ValueError, match="Affine needs a nonzero scale"):
         jm.tuning.tune(s, ("gamma",), constraints={"gamma": C.Affine(0.0, 0.0)}, **kw)
+    with pytest.raises(
+        ValueError, match=r"constraints\['gamma'\] is Affine, which lets gamma leave"
+    ):
+        jm.tuning.tune(s, ("gamma",), constraints={"gamma": C.Affine()}, **kw)
+    for bad in ("10", True):  # (float() would take both)
+        with pytest.raises(ValueError, match="Design 'kappa': value must be a real number"):
+            jm.tuning.Design("kappa", bad, lambda k: {"gamma": k})
     with pytest.raises(ValueError, match="Log scale must be a number"):
         jm.tuning.tune(s, ("gamma",), constraints={"gamma": C.Log("1")}, **kw)
     with pytest.raises(ValueError, match="Interval lo must be a real number"):

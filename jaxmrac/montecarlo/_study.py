@@ -807,6 +807,12 @@ def compare(arms: dict, metric: str = "ise") -> Comparison:
         raise ValueError(f"arms {bad} are not a jaxmrac.montecarlo.Study (what run returns)")
     names = list(arms)
     ref = arms[names[0]]
+    if metric == "status":  # (a code per cause, not a quantity: differences mean nothing)
+        raise ValueError(
+            "metric='status' is a cause code, not a quantity to compare: every Comparison "
+            "already gives each arm's stopped fraction and the runs only one arm stopped; "
+            "give a metric such as 'ise'"
+        )
     if metric not in ref.metrics:
         raise ValueError(f"metric {metric!r} is not in arm {names[0]!r}: {sorted(ref.metrics)}")
     for k in names:

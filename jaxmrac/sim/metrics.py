@@ -469,8 +469,11 @@ def check_user_metrics(metrics) -> dict:
             f"{type(metrics).__name__}"
         )
     for name, m in metrics.items():
-        if not isinstance(name, str):
-            raise ValueError(f"metric names must be str, got {name!r}")
+        if not isinstance(name, str) or not name.strip() or "/" in name:
+            raise ValueError(
+                f"metric names must be non-empty str without '/' (a study stores one column "
+                f"per name), got {name!r}"
+            )
         if not isinstance(m, AbstractMetric):
             raise ValueError(
                 f"metrics[{name!r}] must be a jaxmrac.sim.metrics.AbstractMetric (init / "

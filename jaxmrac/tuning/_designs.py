@@ -14,7 +14,8 @@ import dataclasses
 from collections.abc import Callable
 
 import jax.numpy as jnp
-import numpy as np
+
+from .. import _validate
 
 RANGES = ("positive", "real")
 
@@ -45,12 +46,9 @@ class Design:
             raise ValueError(f"Design {self.name!r}: sets must be a function value -> dict")
         if self.range not in RANGES:
             raise ValueError(f"Design {self.name!r}: range must be one of {RANGES}")
-        v = np.asarray(self.value, dtype=float)
-        if v.ndim or not np.isfinite(v) or (self.range == "positive" and v <= 0):
-            raise ValueError(
-                f"Design {self.name!r}: value must be a finite {self.range} scalar, got "
-                f"{self.value!r}"
-            )
+        # (a real scalar: a string or a bool is refused, though float() would take it)
+        _validate.number(f"Design {self.name!r}: value", self.value, self.range,
+                         what="the starting value, a scalar")  # fmt: skip
 
     def parameters(self, value) -> dict:
         """``sets(value)`` checked to be a non-empty dict of arrays."""
