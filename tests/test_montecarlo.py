@@ -5,10 +5,12 @@ a SIGKILL mid-way), summaries against closed forms, and bad input."""
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import jax
@@ -19,6 +21,7 @@ import pytest
 import jaxmrac as jm
 from jaxmrac import montecarlo as mc
 from jaxmrac.montecarlo import _store
+from jaxmrac.sim._batch import BatchRunner
 
 T = 3.0
 
@@ -655,6 +658,19 @@ def test_a_wrong_argument_leaves_no_store_and_partial_arms_are_not_compared(
         m.setattr(_store, "_create", full_disk)
         with pytest.raises(ValueError, match=r"store='.*s_bg' cannot be created \(No space left"):
             mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "s_bg", progress=False)
+
+    # a study stopped after its store's creation began (here by its first chunk) leaves no
+    # thread still writing the store: a rerun on the same folder finds it complete
+    def boom(*args, **kw):
+        raise RuntimeError("boom")
+
+    with monkeypatch.context() as m:
+        m.setattr(BatchRunner, "_call", boom)
+        with pytest.raises(RuntimeError, match="boom"):
+            mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "s_retry", progress=False)
+    assert not [t for t in threading.enumerate() if t.name == "jaxmrac-store" and t.is_alive()]
+    assert (tmp_path / "s_retry" / _store.SPEC).exists()
+    assert mc.run(wr, SAMPLES, T, n=8, store=tmp_path / "s_retry", progress=False).complete
     # a sample of a make function named like a metric would collide with its column
     with pytest.raises(ValueError, match=r"sample name\(s\) \['ise'\] are also the name"):
         mc.run(lambda v: wr.replace(d0=v["ise"]), {"ise": np.ones(2)}, T, progress=False)
@@ -708,6 +724,13 @@ def test_more_bad_input(wr):
         mc.run(wr, SAMPLES, T, n=4, keys=mc.run_keys(0, 3), progress=False)
     with pytest.raises(ValueError, match="progress must be True or False"):
         mc.run(wr, SAMPLES, T, n=4, progress="no")  # (a non-empty string is truthy)
+    # a column of the store is a zarr array: '/' would make a group, a '.' name a hidden file
+    # (these were written, and only reading the store back failed, after the whole study)
+    for col in ("a/b", "a\\b", ".", "..", ".x", "zarr.json"):
+        with pytest.raises(ValueError, match=rf"sample name {re.escape(repr(col))} cannot name"):
+            mc.run(lambda v, c=col: wr.replace(d0=v[c]), {col: np.ones(2)}, T, progress=False)
+    with pytest.raises(ValueError, match="metric name 'u/2' cannot name a column"):
+        mc.run(wr, SAMPLES, T, n=4, metrics={"u/2": jm.sim.metrics.ISE()}, progress=False)
     # more runs than this machine's memory holds: said before anything is drawn
     with pytest.raises(ValueError, match=r"n=1000000000000000 runs need .* GiB of host memory"):
         mc.run(wr, SAMPLES, T, n=10**15, progress=False)

@@ -148,8 +148,8 @@ def test_bad_metrics():
     assert M.ISE(t0=jnp.asarray(2.0)).t0 == 2.0  # (a static array broke the loop's trace)
     with pytest.raises(ValueError, match="t0 must be a real number"):
         M.ISE(t0="2")
-    for name in ("", " ", "a/b"):  # (a study's column, a zarr array: "a/b" would be a group)
-        with pytest.raises(ValueError, match="metric names must be non-empty str without '/'"):
+    for name in ("", " "):
+        with pytest.raises(ValueError, match="metric names must be non-empty str, got"):
             jm.simulate(s, 1.0, metrics={name: M.ISE()})
 
 
@@ -192,17 +192,23 @@ def test_metrics_run_in_float32():
 
 
 def test_rate_rms_on_the_host_equals_the_compiled_one_bitwise():
-    """`rate_rms` with NumPy (what a Monte Carlo study records, compiling nothing) gives the
-    values of `Metrics.control_rate_rms`, in the dtype of its sum, for float64 and float32."""
+    """`rate_rms` with NumPy (what a Monte Carlo study records of runs on the CPU, compiling
+    nothing) gives the values of `Metrics.control_rate_rms` on XLA:CPU, in the dtype of its
+    sum, for float64 and float32, with the count as the loop keeps it (the sum's dtype) and as
+    an integer; and those of a real run."""
     rng = np.random.default_rng(0)
+    cpu = jax.devices("cpu")[0]
     for dtype in (np.float64, np.float32):
         s = (rng.lognormal(size=1000) * 1e3).astype(dtype)
-        n = rng.integers(0, 7000, size=1000).astype(np.int32)
-        host = M.rate_rms(s, n, np)
-        dev = np.asarray(M.rate_rms(jnp.asarray(s), jnp.asarray(n)))
-        assert host.dtype == dev.dtype, dtype
-        assert np.array_equal(host, dev), dtype
-        np.testing.assert_allclose(host, np.sqrt(s.astype(float) / np.maximum(n, 1)), rtol=1e-6)
+        for n in (rng.integers(0, 7000, size=1000).astype(dtype), np.arange(1000, dtype=np.int32)):
+            host = M.rate_rms(s, n, np)
+            dev = np.asarray(M.rate_rms(jax.device_put(s, cpu), jax.device_put(n, cpu)))
+            assert host.dtype == dev.dtype == dtype, dtype
+            assert np.array_equal(host, dev), dtype
+            ref = np.sqrt(s.astype(float) / np.maximum(n, 1))
+            np.testing.assert_allclose(host, ref, rtol=1e-6)
+    m = jm.simulate(jm.scenarios.wing_rock(mu=85.0), 1.0, save=False).metrics
+    assert M.rate_rms(m.sum_du2, m.n_rate, np) == m.control_rate_rms
 
 
 @pytest.mark.slow

@@ -481,10 +481,10 @@ def test_tune_errors_before_tracing():
         jm.tuning.tune(s, ("gamma",), constraints=[C.Log()], **kw)
     with pytest.raises(ValueError, match="Affine needs a nonzero scale"):
         jm.tuning.tune(s, ("gamma",), constraints={"gamma": C.Affine(0.0, 0.0)}, **kw)
-    with pytest.raises(
-        ValueError, match=r"constraints\['gamma'\] is Affine, which lets gamma leave"
-    ):
-        jm.tuning.tune(s, ("gamma",), constraints={"gamma": C.Affine()}, **kw)
+    with pytest.raises(ValueError, match=r"constraints\['mu'\] is Affine, which lets mu"):
+        jm.tuning.tune(s, ("mu",), constraints={"mu": C.Affine()}, **kw)
+    with pytest.warns(RuntimeWarning, match=r"constraints\['gamma'\] is Affine, which lets"):
+        _problem(s, ("gamma",), 2.0, None, 2, constraints={"gamma": C.Affine()})  # gamma >= 0
     for bad in ("10", True):  # (float() would take both)
         with pytest.raises(ValueError, match="Design 'kappa': value must be a real number"):
             jm.tuning.Design("kappa", bad, lambda k: {"gamma": k})

@@ -65,6 +65,14 @@ class Store:
             creating, self._creating = self._creating, None
             creating.join()
 
+    def abandon(self) -> None:
+        """Wait for a store created in the background, its own error dropped (the caller is
+        raising another)."""
+        try:
+            self.ready()
+        except Exception:
+            pass
+
     def done(self) -> set[int]:
         if self._creating is not None:
             return set()  # (a store still being created has no chunk written)
@@ -72,9 +80,9 @@ class Store:
 
     def write(self, c: int, lo: int, hi: int, metrics: dict) -> None:
         """Write chunk `c` (runs `lo:hi`), then record it as done (atomically)."""
+        self.ready()
         import xarray as xr
 
-        self.ready()
         ds = xr.Dataset({k: (("run",), np.asarray(v)) for k, v in metrics.items()})
         ds.to_zarr(self.path / ZARR, region={"run": slice(lo, hi)}, mode="r+",
                    consolidated=False)  # fmt: skip
@@ -92,12 +100,12 @@ class _Creation(threading.Thread):
 
     def __init__(self, *args):
         super().__init__(name="jaxmrac-store", daemon=False)
-        self._args, self._error = args, None
+        self._create_args, self._error = args, None
         self.start()
 
     def run(self):
         try:
-            _create(*self._args)
+            _create(*self._create_args)
         except BaseException as e:  # (raised again in the thread that waits)
             self._error = e
 
@@ -106,7 +114,7 @@ class _Creation(threading.Thread):
         if self._error is not None:
             error, self._error = self._error, None
             if isinstance(error, OSError):
-                raise _unwritable(self._args[0], error) from None
+                raise _unwritable(self._create_args[0], error) from None
             raise error
 
 

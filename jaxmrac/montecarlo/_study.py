@@ -517,6 +517,11 @@ def _typed(keys) -> bool:
     return jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key)
 
 
+#: what a study's column may be called: a zarr array's name in its store (no path separator,
+#: not hidden, not '.' or '..')
+_COLUMN = re.compile(r"[^./\\][^/\\]*")
+
+
 def run(
     system_or_make,
     samples: dict,
@@ -583,6 +588,12 @@ def run(
             "study's 'run' coordinate): a study has one column per name; rename the metric"
         )
     names = METRICS + tuple(k for k in user if k not in METRICS)
+    for kind, col in [*(("sample", k) for k in samples), *(("metric", k) for k in user)]:
+        if not isinstance(col, str) or not _COLUMN.fullmatch(col) or col == "zarr.json":
+            raise ValueError(
+                f"{kind} name {col!r} cannot name a column of a study (a zarr array of its "
+                "store): give a name without '/' or '\\' that does not start with '.'"
+            )
     taken = sorted(set(samples) & (set(names) | {"run"}))
     if taken:  # (a make function's names are its own: they may be anything)
         raise ValueError(
@@ -650,6 +661,8 @@ def run(
         for c in range(n_chunks):
             lo, hi = c * chunk_size, min(n, (c + 1) * chunk_size)
             runner._screen(shared, {k: jnp.asarray(values[k][lo:hi]) for k in samples}, lo)
+    if keys is None:
+        keys = run_keys(seed, n)
     st = None
     if store is not None:
         if spec["system"] is None and study_id is None:
@@ -662,8 +675,6 @@ def run(
 
         # (a new store's arrays are written on a thread while the first chunk compiles)
         st = open_store(store, spec, values, names, units, background=executor is None)
-    if keys is None:
-        keys = run_keys(seed, n)
     done = set() if st is None else st.done()
     if executor is not None:
         # (the store's path made absolute, not resolved: every worker reaches the same folder,
@@ -678,18 +689,25 @@ def run(
     out = {k: np.full(n, np.nan) for k in names}
     prog = _Progress(progress, n, n - _runs_in(set(range(n_chunks)) - done, n, chunk_size),
                      on_chunk)  # fmt: skip
-    for c in range(n_chunks):
-        lo, hi = c * chunk_size, min(n, (c + 1) * chunk_size)
-        if c in done:
-            continue
-        params = {k: jnp.asarray(values[k][lo:hi]) for k in samples}
-        res = runner._call(shared, params, keys[lo:hi], lo)
-        chunk = _metrics_of(res.metrics, names)
-        for k in names:
-            out[k][lo:hi] = chunk[k]
+    try:
+        for c in range(n_chunks):
+            lo, hi = c * chunk_size, min(n, (c + 1) * chunk_size)
+            if c in done:
+                continue
+            params = {k: jnp.asarray(values[k][lo:hi]) for k in samples}
+            res = runner._call(shared, params, keys[lo:hi], lo)
+            chunk = _metrics_of(res.metrics, names)
+            for k in names:
+                out[k][lo:hi] = chunk[k]
+            if st is not None:
+                st.write(c, lo, hi, chunk)
+            prog.tick(c, lo, hi, int(np.sum(chunk["status"] != int(Status.ok))))
+    except BaseException:
+        # (a store still being created is finished first, whatever stopped the study: a rerun
+        # on the same folder must not meet a thread still writing it)
         if st is not None:
-            st.write(c, lo, hi, chunk)
-        prog.tick(c, lo, hi, int(np.sum(chunk["status"] != int(Status.ok))))
+            st.abandon()
+        raise
     prog.close()
     if st is not None:
         return st.read()
@@ -726,11 +744,14 @@ def default_chunk_size(n: int) -> int:
 
 
 def _metrics_of(m, names) -> dict:
-    """A chunk's metrics as NumPy arrays (the derived control-rate RMS computed on the host:
-    compiling its three eager operations per chunk shape took longer than running them)."""
+    """A chunk's metrics as NumPy arrays (the derived control-rate RMS computed on the host
+    where the runs ran on the CPU, with the same rounding: compiling its three eager
+    operations per chunk shape took longer than running them; a GPU's float32 division is
+    not correctly rounded, so there it stays on the device)."""
     got = {}
+    on_cpu = all(d.platform == "cpu" for d in m.sum_du2.devices())
     for k in names:
-        if k == "control_rate_rms" and k not in m.extra:
+        if k == "control_rate_rms" and k not in m.extra and on_cpu:
             v = rate_rms(np.asarray(m.sum_du2), np.asarray(m.n_rate), np)
         else:
             v = np.asarray(m[k])

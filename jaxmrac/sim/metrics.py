@@ -431,10 +431,13 @@ class Metrics(eqx.Module):
 
 def rate_rms(sum_du2, n_rate, xp=jnp):
     """The control-rate RMS $\\sqrt{\\sum_k |\\dot u_k|^2 / \\max(n, 1)}$ of `Metrics`' two fields,
-    with `xp` = `jax.numpy` or NumPy (on the host: no compilation; the same values, in the
-    dtype of `sum_du2`: both round each operation correctly)."""
-    n = xp.maximum(n_rate, 1)
-    return xp.sqrt(sum_du2 / (n if xp is jnp else n.astype(sum_du2.dtype)))
+    with `xp` = `jax.numpy` or NumPy (on the host: no compilation; in the dtype of `sum_du2`,
+    the values of XLA:CPU, where both round each operation correctly; a GPU's float32 division
+    is not correctly rounded)."""
+    if xp is jnp:
+        return jnp.sqrt(sum_du2 / jnp.maximum(n_rate, 1))
+    sum_du2 = np.asarray(sum_du2)
+    return np.sqrt(sum_du2 / np.maximum(np.asarray(n_rate), 1).astype(sum_du2.dtype))
 
 
 #: the names `Metrics` has of its own (its fields but `extra`, and `control_rate_rms`)
@@ -469,11 +472,8 @@ def check_user_metrics(metrics) -> dict:
             f"{type(metrics).__name__}"
         )
     for name, m in metrics.items():
-        if not isinstance(name, str) or not name.strip() or "/" in name:
-            raise ValueError(
-                f"metric names must be non-empty str without '/' (a study stores one column "
-                f"per name), got {name!r}"
-            )
+        if not isinstance(name, str) or not name.strip():
+            raise ValueError(f"metric names must be non-empty str, got {name!r}")
         if not isinstance(m, AbstractMetric):
             raise ValueError(
                 f"metrics[{name!r}] must be a jaxmrac.sim.metrics.AbstractMetric (init / "

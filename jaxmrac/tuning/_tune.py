@@ -532,14 +532,18 @@ class _Problem:
                     f"give {k} another constraint (e.g. Interval, Log)"
                 )
             self.constraints[k] = C.resolve(c, x0[k])
-            if isinstance(c, C.Affine) and rng in ("positive", "nonnegative") and not evaluation:
-                # (inside the optimiser's trace no range is checked: a step below 0 would
-                # simulate a loop the thesis does not define)
+            # (inside the optimiser's trace no range is checked: a step below 0 would
+            # simulate a loop the thesis does not define)
+            if isinstance(c, C.Affine) and rng == "positive" and not evaluation:
                 raise ValueError(
-                    f"constraints[{k!r}] is Affine, which lets {k} leave its range ({k} "
-                    f"{'> 0' if rng == 'positive' else '>= 0'}): give Log or Softplus (the "
-                    "default), or Interval(lo, hi) with lo >= 0"
+                    f"constraints[{k!r}] is Affine, which lets {k} leave its range ({k} > 0): "
+                    "give Log (the default) or Softplus, or Interval(lo, hi) with lo >= 0"
                 )
+            if isinstance(c, C.Affine) and rng == "nonnegative" and not evaluation:
+                warnings.warn(f"constraints[{k!r}] is Affine, which lets {k} go below 0 (its "
+                              f"range is {k} >= 0); Log, Softplus or Interval(0, hi) keep it "
+                              "there once it starts above 0", RuntimeWarning,
+                              stacklevel=3)  # fmt: skip
         self.mu_bounded = "mu" in self.names and isinstance(self.constraints["mu"], C.Interval)
         if self.mu_bounded and not self.moves_mu_bar and "mu" not in constraints_given:
             self._check_mu_bounds(system, Q0)
