@@ -9,9 +9,10 @@ store in a temporary folder. For each size: the wall time of the first study of 
 (compilation included) and of a second one (compiled code reused: what a warm persistent
 compilation cache gives a new process, minus its ~1.5 s of imports), runs/s, ns per run-step,
 and the process's peak resident memory so far. With `--processes`, the largest size again in
-two new processes that share a new persistent compilation cache (`enable_compilation_cache`, as
-`jaxmrac montecarlo` turns on): the first fills it, the second is what a rerun of a script
-gets; each row gives the study's wall time and the whole process' (interpreter start, imports).
+two new processes that share new caches, those `jaxmrac montecarlo` turns on (the persistent
+compilation cache, `enable_compilation_cache`, and the traced programs, `jaxmrac._programs`):
+the first fills them, the second is what a rerun of the command gets; each row gives the
+study's wall time and the whole process' (interpreter start, imports).
 
 The issue's targets (10⁵ runs × 30 s): at most 12 s wall including compilation and writing, at
 most 8 s warm, memory under 2 GiB.
@@ -45,7 +46,11 @@ def main(argv=None):
 
     jax.config.update("jax_enable_x64", True)
     if args.child:  # (one study in this new process, its row printed as JSON)
+        # the caches of `jaxmrac montecarlo`: compiled programs and traced ones
+        from jaxmrac import _programs
+
         jaxmrac.enable_compilation_cache(args.child)
+        _programs.enable(os.path.join(args.child, "programs"))
         (row,) = measure(args.runs[:1], t_final=args.t_final, chunk=args.chunk, verbose=False,
                          calls=("new process",))  # fmt: skip
         print(json.dumps(row))

@@ -23,7 +23,9 @@ The key must change whenever the traced program could. It is a SHA-256 of:
 
 Anything it cannot describe for certain makes the call uncached (the normal path): a node type,
 a function or an object from outside jaxmrac, jax, numpy and equinox (a user's plant or `make`
-function), a tracer, a mesh of more than one device. So the cache is for jaxmrac's own
+function), a tracer, an argument spread over several devices other than by a `NamedSharding`
+(a batch placed on its mesh is described by the mesh's devices and the partition). So the
+cache is for jaxmrac's own
 programs, which is what the command line runs; it is off unless `enable` is called (the
 command line does, beside the compilation cache; ``JAXMRAC_NO_CACHE=1`` switches both off).
 A file is what `jax.export` serialises (a flatbuffer around the StableHLO bytecode of the
@@ -214,7 +216,14 @@ def _key(name, static, dynamic, compiler_options) -> str:
             raise Unkeyable(type(x).__name__)
         sharding = getattr(x, "sharding", None)
         if sharding is not None and len(sharding.device_set) != 1:
-            raise Unkeyable("an argument on several devices")
+            # (a batch placed on a mesh, `BatchRunner._placed`: the exported program keeps
+            # the shardings its trace saw; other shardings are not described for certain)
+            if type(sharding) is not jax.sharding.NamedSharding:
+                raise Unkeyable(f"an argument on several devices by {type(sharding).__name__}")
+            if not sharding.is_fully_addressable:
+                raise Unkeyable("an argument on the devices of several processes")
+            _describe(sharding.mesh, h)
+            h.update(f"sharded {sharding.spec!r} {sharding.memory_kind!r};".encode())
         aval = jax.typeof(x) if isinstance(x, jax.Array) else None
         weak = bool(getattr(aval, "weak_type", False))
         h.update(f"arg {x.dtype} {tuple(x.shape)} {weak};".encode())
@@ -326,10 +335,11 @@ def _describe(obj, h, depth: int = 0) -> None:
         put(f"dtype:{obj.str}")
     elif isinstance(obj, type):
         _describe_type(obj, h)
-    elif isinstance(obj, jax.sharding.Mesh):
-        if obj.devices.size != 1:
-            raise Unkeyable("a mesh of several devices")
-        put(f"mesh {obj.axis_names} {[(x.platform, x.id) for x in obj.devices.flat]}")
+    elif type(obj) is jax.sharding.Mesh:
+        # (its devices in order, by platform and id: the devices of the environment are in
+        # the key, with their kinds; the axis types decide how shard_map traces)
+        put(f"mesh {obj.axis_names} {obj.devices.shape} {getattr(obj, 'axis_types', None)!r} "
+            f"{[(x.platform, x.id) for x in obj.devices.flat]}")  # fmt: skip
     elif type(obj) is functools.partial:
         put("partial")
         _describe(obj.func, h, d)

@@ -238,14 +238,29 @@ def samples_of(specs) -> dict:
     return out
 
 
+def _caches(no_cache: bool):
+    """Turn on the persistent compilation cache (a second run loads its compiled programs:
+    `benchmarks/bench_startup.py`) unless `no_cache`; returns the context in which the
+    command's traced programs are kept too (`jaxmrac._programs`, in ``programs/`` of the
+    cache's folder; ``JAXMRAC_NO_PROGRAM_CACHE=1`` keeps the compilation cache only)."""
+    if no_cache:
+        return contextlib.nullcontext()
+    from ._xla import enable_compilation_cache
+
+    folder = enable_compilation_cache()
+    keep_traces = os.environ.get("JAXMRAC_NO_PROGRAM_CACHE", "").strip() in ("", "0")
+    if folder is None or not keep_traces:
+        return contextlib.nullcontext()
+    from . import _programs
+
+    return _programs.using(Path(folder) / "programs")
+
+
 def _montecarlo(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    if not args.no_cache:
-        from ._xla import enable_compilation_cache
-
-        enable_compilation_cache()
+    caches = _caches(args.no_cache)
     from . import configure_cpu, montecarlo
 
     try:
@@ -260,9 +275,10 @@ def _montecarlo(args) -> int:
         if args.store is not None and Path(args.store).is_file():
             raise ValueError(f"--store {args.store} is a file; give a folder")
         system = scenario(args.scenario, kwargs)
-        study = montecarlo.run(system, samples, args.t_final, n=args.n, seed=args.seed,
-                               chunk_size=args.chunk_size, store=args.store,
-                               progress=not args.no_progress)  # fmt: skip
+        with caches:
+            study = montecarlo.run(system, samples, args.t_final, n=args.n, seed=args.seed,
+                                   chunk_size=args.chunk_size, store=args.store,
+                                   progress=not args.no_progress)  # fmt: skip
     except (ValueError, TypeError) as err:
         words = {"n": "--n", "t_final": "--t-final", "seed": "--seed"}
         print(f"jaxmrac montecarlo: {flags(str(err), words)}", file=sys.stderr)
@@ -319,16 +335,7 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    programs = contextlib.nullcontext()
-    if not args.no_cache:  # a second run loads its compiled programs (benchmarks/bench_startup.py)
-        from ._xla import enable_compilation_cache
-
-        folder = enable_compilation_cache()
-        keep_traces = os.environ.get("JAXMRAC_NO_PROGRAM_CACHE", "").strip() in ("", "0")
-        if folder is not None and keep_traces:  # and its traced ones (jaxmrac._programs)
-            from . import _programs
-
-            programs = _programs.using(Path(folder) / "programs")
+    programs = _caches(args.no_cache)
     from . import figures
 
     if args.list:

@@ -90,8 +90,9 @@ def test_what_is_not_jaxmracs_is_not_cached(cache):
 SCRIPT = textwrap.dedent(
     """
     import sys, jax, numpy as np
-    jax.config.update("jax_enable_x64", True)
     import jaxmrac as jm
+    jm.configure_cpu(n_devices=2)  # (a batch on a mesh of two devices, and on one)
+    jax.config.update("jax_enable_x64", True)
     from jaxmrac import _programs
     from jaxmrac.sim import _simulate
     if sys.argv[2] != "off":
@@ -103,8 +104,10 @@ SCRIPT = textwrap.dedent(
     r = jm.simulate(wr, 1.0, save_every=4)
     batched = jax.vmap(lambda m: wr.replace(mu=m))(np.array([70.0, 80.0, 85.0]))
     b = jm.sim.simulate_batch(batched, 1.0)  # (a batched system: no user function)
+    one = jm.sim.simulate_batch(batched, 1.0, devices=jax.devices()[:1])
     np.savez(sys.argv[3], phi=np.asarray(r.y_r), u=np.asarray(r.u), ise=np.asarray(b.metrics.ise),
-             t_div=np.asarray(b.t_diverged), traced=len(traced), loaded=len(_programs._LOADED))
+             t_div=np.asarray(b.t_diverged), ise1=np.asarray(one.metrics.ise),
+             traced=len(traced), loaded=len(_programs._LOADED), devices=len(jax.devices()))
     print(_programs.MISSES)
     """
 )
@@ -125,13 +128,14 @@ def test_a_program_from_disk_gives_the_traced_programs_results(tmp_path):
         out[name] = dict(np.load(path))
         if name == "first":
             files = {f.name: f.stat().st_mtime_ns for f in folder.iterdir()}
-            assert len(files) == 2  # the single run and the batch
+            assert len(files) == 3  # the single run, the batch on two devices and on one
+    assert int(out["off"]["devices"]) == 2
     for name in ("first", "second"):
-        for k in ("phi", "u", "ise", "t_div"):
+        for k in ("phi", "u", "ise", "t_div", "ise1"):
             np.testing.assert_array_equal(out[name][k], out["off"][k], err_msg=f"{name} {k}")
     assert out["off"]["traced"] > 0 and out["first"]["traced"] > 0
     assert out["second"]["traced"] == 0  # loaded: nothing traced again
-    assert int(out["second"]["loaded"]) == 2
+    assert int(out["second"]["loaded"]) == 3
     assert {f.name: f.stat().st_mtime_ns for f in folder.iterdir()} == files  # not rewritten
 
 
@@ -195,6 +199,29 @@ def test_the_command_line_keeps_its_figures_programs(tmp_path):
                         "--out", str(tmp_path / "third")], env=env, capture_output=True,
                        text=True, timeout=300)  # fmt: skip
     assert p.returncode == 0 and not (tmp_path / "cache2" / "programs").exists()
+
+
+def test_the_montecarlo_command_keeps_its_chunk_runners_program(tmp_path):
+    # `jaxmrac montecarlo` keeps the traced program of its chunk runner (on the mesh of every
+    # core's device); a second run loads it and writes the same study
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAXMRAC_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("JAXMRAC_NO_CACHE", None)
+    studies, listed = [], []
+    for run in ("first", "second"):
+        store = tmp_path / run
+        p = subprocess.run([sys.executable, "-m", "jaxmrac.cli", "montecarlo", "wing_rock",
+                            "--set", "mu=85.0", "--n", "40", "--sample", "d0=uniform(0.7, 1.3)",
+                            "--t-final", "0.5", "--chunk-size", "16", "--no-progress",
+                            "--store", str(store)], env=env, capture_output=True, text=True,
+                           timeout=300)  # fmt: skip
+        assert p.returncode == 0, p.stderr[-2000:]
+        studies.append(jm.montecarlo.open_study(store))
+        listed.append(
+            {f.name: f.stat().st_mtime_ns for f in (tmp_path / "cache" / "programs").iterdir()}
+        )
+    assert len(listed[0]) == 1 and listed[1] == listed[0]  # loaded, not exported again
+    for k, v in studies[0].metrics.items():
+        np.testing.assert_array_equal(studies[1].metrics[k], v, err_msg=k)
 
 
 def test_descriptions_tell_values_apart_and_refuse_the_unknown():
