@@ -36,7 +36,7 @@ def main(argv=None):
     p.add_argument("--t-final", type=float, default=30.0)
     p.add_argument("--chunk", type=int, default=None, help="default: montecarlo's")
     p.add_argument("--processes", action="store_true",
-                   help="also the largest size in two new processes sharing a new cache")  # fmt: skip
+                   help="also the largest size in two new processes sharing new caches")  # fmt: skip
     p.add_argument("--child", metavar="CACHE", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     import jaxmrac
@@ -46,13 +46,13 @@ def main(argv=None):
 
     jax.config.update("jax_enable_x64", True)
     if args.child:  # (one study in this new process, its row printed as JSON)
-        # the caches of `jaxmrac montecarlo`: compiled programs and traced ones
-        from jaxmrac import _programs
+        from jaxmrac.cli import _caches  # the caches `jaxmrac montecarlo` turns on, as it does
 
-        jaxmrac.enable_compilation_cache(args.child)
-        _programs.enable(os.path.join(args.child, "programs"))
-        (row,) = measure(args.runs[:1], t_final=args.t_final, chunk=args.chunk, verbose=False,
-                         calls=("new process",))  # fmt: skip
+        os.environ["JAXMRAC_CACHE_DIR"] = args.child
+        os.environ.pop("JAXMRAC_NO_CACHE", None)
+        with _caches(no_cache=False):
+            (row,) = measure(args.runs[:1], t_final=args.t_final, chunk=args.chunk,
+                             verbose=False, calls=("new process",))  # fmt: skip
         print(json.dumps(row))
         return 0
     measure(args.runs, t_final=args.t_final, chunk=args.chunk)
@@ -62,8 +62,8 @@ def main(argv=None):
 
 
 def measure_processes(n=100000, *, t_final=30.0, chunk=None, verbose=True):
-    """The study of `n` runs in two new processes, one after the other, sharing a new
-    persistent compilation cache: rows as `measure`'s, `call` "new process, empty cache" and
+    """The study of `n` runs in two new processes, one after the other, sharing new caches
+    (those of `jaxmrac montecarlo`): rows as `measure`'s, `call` "new process, empty cache" and
     "new process, warm cache", with `process_s`, the whole process' wall time."""
     rows = []
     with tempfile.TemporaryDirectory() as cache:
