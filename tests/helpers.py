@@ -130,3 +130,27 @@ class MatmulError(eqx.Module):
     def step(self, d, state, inputs):
         e = self.scale * (self.M @ (inputs.y - inputs.y_hat))
         return state, e, e
+
+
+def mu_bar_kyp(Ae, B, Ce, Q0):
+    """Independent μ̄ = 1 / max_ω λmax(G*Q0G - T - T*) (KYP; dense grid + golden refinement)."""
+    n = Ae.shape[0]
+
+    def phi(w):
+        G = np.linalg.solve(1j * w * np.eye(n) - Ae, B)
+        T = Ce @ G
+        F = G.conj().T @ Q0 @ G - T - T.conj().T
+        return float(np.linalg.eigvalsh(0.5 * (F + F.conj().T))[-1])
+
+    w = np.concatenate([[0.0], np.geomspace(1e-3, 1e3, 4000)])
+    v = np.array([phi(x) for x in w])
+    k = int(np.argmax(v))
+    a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(80):
+        c, d = b - g * (b - a), a + g * (b - a)
+        if phi(c) > phi(d):
+            b = d
+        else:
+            a = c
+    return 1.0 / max(v[k], phi(0.5 * (a + b)))

@@ -12,6 +12,7 @@ number and the discrepancy are recorded next to each test):
 import numpy as np
 import pytest
 import scipy.linalg
+from helpers import mu_bar_kyp
 
 from jaxmrac.design import (
     lqe,
@@ -41,30 +42,6 @@ GAMMA = np.vstack([Z3, I3])  # process noise enters z2' (2.87)
 
 def _rel(a, b):
     return abs(a - b) / abs(b)
-
-
-def _mu_bar_kyp(Ae, B, Ce, Q0):
-    """Independent μ̄ = 1 / max_ω λmax(G*Q0G - T - T*) (KYP; dense grid + golden refinement)."""
-    n = Ae.shape[0]
-
-    def phi(w):
-        G = np.linalg.solve(1j * w * np.eye(n) - Ae, B)
-        T = Ce @ G
-        F = G.conj().T @ Q0 @ G - T - T.conj().T
-        return float(np.linalg.eigvalsh(0.5 * (F + F.conj().T))[-1])
-
-    w = np.concatenate([[0.0], np.geomspace(1e-3, 1e3, 4000)])
-    v = np.array([phi(x) for x in w])
-    k = int(np.argmax(v))
-    a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
-    g = (np.sqrt(5.0) - 1.0) / 2.0
-    for _ in range(80):
-        c, d = b - g * (b - a), a + g * (b - a)
-        if phi(c) > phi(d):
-            b = d
-        else:
-            a = c
-    return 1.0 / max(v[k], phi(0.5 * (a + b)))
 
 
 # =============================================================================================
@@ -107,7 +84,9 @@ def test_wing_rock_observer_gains(wing_rock):
     # The thesis prints L = [20.9762, 200.0000] under "κ = 8": that is the κ = 10 gain. Its
     # μ̄ = 87.59 belongs to κ = 8 (next test); with the printed gain μ̄ would be 136.95.
     Ae_printed = A_WR - np.array([[20.9762], [200.0]]) @ C_WR
-    assert mu_bar(Ae_printed, B_WR, C_WR, np.eye(2)) == pytest.approx(136.95, rel=1e-3)
+    mb_printed = mu_bar(Ae_printed, B_WR, C_WR, np.eye(2))
+    assert mb_printed == pytest.approx(136.95, rel=1e-3)
+    assert _rel(mb_printed, mu_bar_kyp(Ae_printed, B_WR, C_WR, np.eye(2))) < 1e-6
 
 
 def test_wing_rock_mu_bar_kappa_8(wing_rock):
@@ -115,7 +94,7 @@ def test_wing_rock_mu_bar_kappa_8(wing_rock):
     Ae = A_WR - observer_gain_kappa(A_WR, B_WR, C_WR, Kx, 8.0) @ C_WR
     mb = mu_bar(Ae, B_WR, C_WR, np.eye(2))  # M = 1, Q0 = I2
     assert _rel(mb, 87.59) < 5e-3  # thesis: 87.59 (we get 87.568, -0.03 %)
-    assert _rel(mb, _mu_bar_kyp(Ae, B_WR, C_WR, np.eye(2))) < 1e-6
+    assert _rel(mb, mu_bar_kyp(Ae, B_WR, C_WR, np.eye(2))) < 1e-6
     solve_pdre(Ae, B_WR, C_WR, np.eye(2), 70.0)  # the thesis' μ = 70 < μ̄ is admissible
 
 
@@ -134,7 +113,7 @@ def test_spacecraft_25_mu_bar():
     _, Ae = _spacecraft(B_SC25)
     mb = mu_bar(Ae, B_SC25, C_SC, np.eye(6))
     assert _rel(mb, 14160.0) < 5e-3  # thesis: 14160 (we get 14168, +0.06 %)
-    assert _rel(mb, _mu_bar_kyp(Ae, B_SC25, C_SC, np.eye(6))) < 1e-6
+    assert _rel(mb, mu_bar_kyp(Ae, B_SC25, C_SC, np.eye(6))) < 1e-6
 
 
 def test_spacecraft_kalman_gain_closed_form():
@@ -188,11 +167,12 @@ def test_spacecraft_44_mu_bar(spacecraft_44):
     mb = mu_bar(Ae, B_SC44, M0 @ C_SC, np.eye(6))
     # the 6-state μ̄ equals the per-axis 2-state μ̄ (block-diagonal problem), computed
     # independently from the KYP frequency condition
-    ref = _mu_bar_kyp(AE_AX, B_AX, -C_AX, np.eye(2))
+    ref = mu_bar_kyp(AE_AX, B_AX, -C_AX, np.eye(2))
     assert _rel(mb, ref) < 1e-6
     assert mb == pytest.approx(5.2428, abs=5e-4)  # thesis prints 5.42 (-3.3 %, see above)
     mb_printed_m = mu_bar(Ae, B_SC44, -0.9659 * C_SC, np.eye(6))
     assert mb_printed_m == pytest.approx(5.3026, abs=5e-4)  # M = -0.9659 I3: still not 5.42
+    assert _rel(mb_printed_m, mu_bar_kyp(AE_AX, B_AX, -0.9659 * C_AX, np.eye(2))) < 1e-6
 
 
 def test_spacecraft_44_c(spacecraft_44):
@@ -234,7 +214,7 @@ def test_fig06_curve_matches_direct_computation(wing_rock):
     assert curve.shape == (3,) and curve.dtype == np.float64
     for k, mb in zip(kappas, curve):
         Ae = A_WR - observer_gain_kappa(A_WR, B_WR, C_WR, Kx, k) @ C_WR
-        assert _rel(mb, _mu_bar_kyp(Ae, B_WR, C_WR, np.eye(2))) < 1e-6
+        assert _rel(mb, mu_bar_kyp(Ae, B_WR, C_WR, np.eye(2))) < 1e-6
     assert _rel(curve[1], 87.59) < 5e-3
     # a heavier Q0 shrinks the admissible mu (Phi grows with Q0)
     assert mu_bar_vs_kappa([8.0], Q0=2 * np.eye(2))[0] < curve[1]

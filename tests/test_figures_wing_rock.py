@@ -21,10 +21,17 @@ def test_fig9_nominal_with_uncertainty_diverges():
 
 
 def test_fig9_delay_line_bounded_with_mu_85():
-    res = _run(mu=85.0)
+    late = jm.sim.metrics.MaxAbsError(t0=45.0)
+    res = jm.simulate(jm.scenarios.wing_rock(mu=85.0, error_bound=math.inf), 60.0, save=False,
+                      metrics={"late": late})  # fmt: skip
     assert not bool(res.diverged)
-    # bounded, not merely finite: the roll angle error stays below 45° over 30 s
-    assert float(res.metrics.max_abs_error) < math.radians(45.0)
+    # a regression value, not a thesis number: the largest roll-angle error over the run is
+    # the transient's 42.0° (docs/wing_rock.md); 45° leaves 7 %
+    transient = float(res.metrics.max_abs_error)
+    assert transient < math.radians(45.0)
+    # ultimately bounded, not merely finite (Theorem 2.3.1): over [45, 60] s the error has
+    # settled to a tenth of the transient's (2.8° of 42°, measured)
+    assert float(res.metrics["late"]) < 0.1 * transient
 
 
 def test_fig9_printed_configuration_drifts_to_divergence():

@@ -38,6 +38,8 @@ SAMPLES = {"d0": mc.uniform(0.7, 1.3), "gamma": mc.loguniform(200.0, 2000.0)}
 
 
 def test_samplers_are_seeded_per_name_and_within_their_definitions():
+    import scipy.stats
+
     rng = lambda name: mc._samplers.name_rng(7, name)  # noqa: E731
     u = mc.uniform([0.5, 1.0, 2.0], 3.0).draw(4000, (3,), rng("Lambda"))
     assert u.shape == (4000, 3) and np.all(u >= [0.5, 1.0, 2.0]) and np.all(u <= 3.0)
@@ -48,12 +50,23 @@ def test_samplers_are_seeded_per_name_and_within_their_definitions():
     assert abs(np.mean(np.log10(lg)) - 1.0) < 0.02  # uniform in log10 over [0, 2]
     tn = mc.truncnormal(1.0, 0.5, 0.2, 1.5).draw(20000, (), rng("t"))
     assert tn.min() >= 0.2 and tn.max() <= 1.5
-    import scipy.stats
 
     want = scipy.stats.truncnorm.mean((0.2 - 1) / 0.5, (1.5 - 1) / 0.5, loc=1.0, scale=0.5)
     assert abs(tn.mean() - want) < 0.01
     nm = mc.normal(2.0, 3.0).draw(20000, (), rng("n"))
     assert abs(nm.mean() - 2.0) < 0.1 and abs(nm.std() - 3.0) < 0.1
+    # the distributions themselves (Kolmogorov–Smirnov against SciPy's; p < 1e-6 would be a
+    # wrong distribution, not bad luck, at these sizes), and the entries of a vector drawn
+    # independently of each other
+    ks = scipy.stats.kstest
+    for j, lo in enumerate((0.5, 1.0, 2.0)):
+        assert ks(u[:, j], "uniform", args=(lo, 3.0 - lo)).pvalue > 1e-6, j
+    c = np.corrcoef(u.T)
+    assert np.max(np.abs(c - np.eye(3))) < 5.0 / np.sqrt(4000)
+    assert ks(np.log10(lg), "uniform", args=(0.0, 2.0)).pvalue > 1e-6
+    assert ks(nm, "norm", args=(2.0, 3.0)).pvalue > 1e-6
+    a, b = (0.2 - 1) / 0.5, (1.5 - 1) / 0.5
+    assert ks(tn, "truncnorm", args=(a, b, 1.0, 0.5)).pvalue > 1e-6
     # Latin hypercube: each of n strata of each entry holds exactly one run
     lh = mc.latin_hypercube(0.0, 1.0).draw(50, (2,), rng("l"))
     for j in range(2):
@@ -112,6 +125,27 @@ def test_study_equals_simulate_batch_with_the_same_values_and_keys(wr):
     np.testing.assert_array_equal(fn.metrics["ise"], study.metrics["ise"])
 
 
+def test_a_noisy_study_gives_run_i_the_documented_key_whatever_the_chunks():
+    # sensor noise makes each run read its key: run i of a study must be `simulate` with
+    # fold_in(key(seed), i) (built here by hand, not with `run_keys`), in chunks of any size
+    noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
+    t, n, seed = 1.0, 12, 3
+    a = mc.run(noisy, {"d0": mc.uniform(0.8, 1.2)}, t, n=n, seed=seed, chunk_size=5,
+               progress=False)  # fmt: skip
+    b = mc.run(noisy, {"d0": mc.uniform(0.8, 1.2)}, t, n=n, seed=seed, chunk_size=n,
+               progress=False)  # fmt: skip
+    for k in a.metrics:
+        np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-13, atol=0, err_msg=k)
+    for i in (0, 6, 11):  # (in the first, second and last chunk of 5)
+        key = jax.random.fold_in(jax.random.key(seed), i)
+        one = jm.simulate(noisy.replace(d0=a.samples["d0"][i]), t, key, save=False)
+        assert a.metrics["ise"][i] == pytest.approx(float(one.metrics.ise), rel=1e-12)
+    # the same sample under another run's key gives another run: the noise is per run
+    key5 = jax.random.fold_in(jax.random.key(seed), 5)
+    other = jm.simulate(noisy.replace(d0=a.samples["d0"][0]), t, key5, save=False)
+    assert abs(float(other.metrics.ise) - a.metrics["ise"][0]) > 1e-9 * a.metrics["ise"][0]
+
+
 def test_user_metrics_and_tables(wr):
     hp = jm.sim.metrics.MaxAbs("u_ad")
     study = mc.run(wr, {"Lambda": mc.uniform(0.6, 1.4)}, T, n=12, metrics={"uad": hp},
@@ -124,6 +158,15 @@ def test_user_metrics_and_tables(wr):
     assert "uniform" in ds.attrs["sampler_Lambda"]
     df = study.to_pandas()
     assert len(df) == 12 and set(df["status"]) <= {s.name for s in jm.sim.Status}
+    # both tables hold the study's own numbers, row i for run i
+    for k in (*mc.METRICS, "uad"):
+        if k != "status":
+            np.testing.assert_array_equal(ds[k].values, study.metrics[k], err_msg=k)
+            np.testing.assert_array_equal(df[k].to_numpy(), study.metrics[k], err_msg=k)
+    np.testing.assert_array_equal(ds["status"].values, study.metrics["status"])
+    assert df["status"].tolist() == [jm.sim.Status(int(c)).name for c in study.metrics["status"]]
+    np.testing.assert_array_equal(ds["Lambda"].values, study.samples["Lambda"])
+    np.testing.assert_array_equal(df["Lambda"].to_numpy(), study.samples["Lambda"])
 
 
 def test_summary_against_closed_forms(wr):
@@ -145,6 +188,22 @@ def test_summary_against_closed_forms(wr):
     ok = st == 0
     assert s.quantiles["ise"][0.5] == pytest.approx(np.median(study.metrics["ise"][ok]))
     assert all(study.metrics["status"][i] == 0 for i, _, _ in s.worst)
+    # the worst bounded runs: the largest ISE of the bounded runs, largest first
+    ise = study.metrics["ise"]
+    want = np.argsort(-np.where(ok, ise, -np.inf), kind="stable")[:5]
+    assert [i for i, *_ in s.worst] == want.tolist()
+    assert [v for _, v, _ in s.worst] == ise[want].tolist()
+    assert s.worst[0][2] == {"d0": float(study.samples["d0"][want[0]])}
+    # each cause counted apart, the causes adding up to "any"
+    for c in jm.sim.Status:
+        if c != jm.sim.Status.ok:
+            assert s.stopped[c.name][0] == int(np.sum(st == int(c))), c.name
+    assert sum(v[0] for c, v in s.stopped.items() if c != "any") == k
+    # the default levels 5, 50, 95 %, NumPy's linear quantiles of the bounded runs
+    d = study.summary()
+    for q in (0.05, 0.5, 0.95):
+        for name in ("ise", "max_abs_u"):
+            assert d.quantiles[name][q] == pytest.approx(np.quantile(study.metrics[name][ok], q))
     assert "stopped (any)" in str(s)
     # the stopped runs that stopped first, with their cause, time and samples
     t_div = np.where(st != 0, study.metrics["t_diverged"], np.inf)
@@ -411,6 +470,29 @@ def test_robustness_map_leaves_runs_not_run_out_and_checks_its_shapes():
         plotting.robustness_map(x, y, np.ones(4), log_x=True)  # (x starts at 0)
     with pytest.raises(ValueError, match="vmax must be a real number"):
         plotting.robustness_map(x, y, np.ones(4), vmax="1")
+
+
+def test_paired_comparison_counts_the_runs_only_one_arm_stopped(wr):
+    # two arms on the same 40 samples where each arm stops some runs (d0 far below 1): the
+    # counts and the statistics from the statuses and values by hand
+    samples = {"d0": mc.uniform(0.5, 1.5)}
+    a = mc.run(wr, samples, 8.0, n=40, seed=1, progress=False)
+    b = mc.run(wr.replace(mu=60.0), samples, 8.0, n=40, seed=1, progress=False)
+    oka, okb = a.metrics["status"] == 0, b.metrics["status"] == 0
+    assert 0 < np.sum(~oka) < 40 and np.sum(oka != okb) > 0  # (not a vacuous comparison)
+    c = mc.compare({"mu 85": a, "mu 60": b})
+    p = c.paired["mu 60"]
+    assert p["only_this_stopped"] == int(np.sum(~okb & oka))
+    assert p["only_reference_stopped"] == int(np.sum(okb & ~oka))
+    assert p["both_bounded"] == int(np.sum(oka & okb))
+    d = b.metrics["ise"][oka & okb] - a.metrics["ise"][oka & okb]
+    assert p["median_difference"] == pytest.approx(np.median(d))
+    for name, arm, ok in (("mu 85", a, oka), ("mu 60", b, okb)):
+        k = int(np.sum(~ok))
+        assert c.arms[name]["stopped"] == k / 40
+        assert c.arms[name]["stopped_ci"] == pytest.approx(mc.wilson(k, 40))
+        assert c.arms[name]["median"] == pytest.approx(np.median(arm.metrics["ise"][ok]))
+        assert c.arms[name]["q95"] == pytest.approx(np.quantile(arm.metrics["ise"][ok], 0.95))
 
 
 def test_paired_comparison_needs_the_same_samples(wr):

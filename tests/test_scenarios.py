@@ -37,7 +37,8 @@ def test_mu_bar_and_output_map():
     M0 = jm.design.optimal_output_map(d["C"], d["B"], d["Ae"], np.eye(6))
     np.testing.assert_allclose(M0, -np.eye(3), atol=1e-6)
     mb4 = jm.design.mu_bar(d["Ae"], d["B"], M0 @ d["C"], np.eye(6))
-    assert 5.2 < mb4 < 5.3
+    # the per-axis KYP value of tests/test_design_thesis_numbers.py (5.24278; thesis 5.42)
+    assert mb4 == pytest.approx(5.2428, abs=5e-4)
     sys4 = helpers.spacecraft(4)
     np.testing.assert_allclose(np.asarray(sys4.parameters()["M"]), M0)
 

@@ -5,6 +5,7 @@ import control
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import mu_bar_kyp
 
 import jaxmrac as jm
 from jaxmrac.figures import uav_figs as F
@@ -49,10 +50,15 @@ def test_M_is_the_normalised_M0_and_mu_is_below_mu_bar():
     assert np.abs(M0n - np.array(S.M_PRINTED)).max() < 0.07
     assert np.linalg.norm(np.array(S.M_PRINTED)) == pytest.approx(1.0, abs=1e-3)
     assert 35.0 < d["mu_bar"]
+    # mu_bar (601.1 for the printed M, Q0 = I) against the KYP frequency condition
+    assert d["mu_bar"] == pytest.approx(mu_bar_kyp(d["Ae"], d["B"], d["M"] @ d["C"], np.eye(6)),
+                                        rel=1e-6)  # fmt: skip
     # mu_bar is invariant to scaling Q0 and M together; for the printed M, Q0 = c I gives a
     # larger mu_bar for smaller c: Q0 = I gives ~600, Q0 = I / ||M0|| ~119 (thesis 98.3)
     mb = jm.design.mu_bar(d["Ae"], d["B"], d["M"] @ d["C"], np.eye(6) / np.linalg.norm(d["M0"]))
     assert 100 < mb < 130 < d["mu_bar"]
+    Q0 = np.eye(6) / np.linalg.norm(d["M0"])
+    assert mb == pytest.approx(mu_bar_kyp(d["Ae"], d["B"], d["M"] @ d["C"], Q0), rel=1e-6)
 
 
 def test_mu_bar_98_3_needs_an_unprinted_Q0_and_c_of_4_32_fails_for_the_identity():

@@ -50,6 +50,23 @@ def test_same_trajectory_as_numpy_loop(batch):
     np.testing.assert_allclose(np.asarray(res.final_W[0][:, :, 0]), W, rtol=0, atol=1e-10)
 
 
+def test_reference_model_output_equals_its_exact_discretisation(batch):
+    # y_m of (2.13) against x_m(k+1) = e^{A_m dt} x_m(k) + ∫e^{A_m s}ds B_m r, x_m(0) = 0, from
+    # scipy.linalg.expm of the augmented matrix (`loop_args`); y_m = φ_m (C_m = [1, 0]). It
+    # prices every run (ISE, the error bound, the tuning costs): a forward-Euler reference model
+    # would be off by 1.8e-3 here
+    system, *_, res, _ = batch
+    kw = loop_args(system)
+    n = round(T / system.dt)
+    xm, ym = np.zeros(2), np.empty(n)
+    for k in range(n):
+        ym[k] = xm[0]
+        xm = kw["Phi_m"] @ xm + kw["Gam_m"] * kw["r0"]
+    got = np.asarray(res.y_m[:, :, 0])
+    assert np.ptp(ym) > 0.5  # the step command is followed (not a vacuous comparison)
+    np.testing.assert_allclose(got, np.broadcast_to(ym, got.shape), rtol=0, atol=1e-12)
+
+
 def test_simulate_batch_same_trajectory_as_numpy_loop(batch):
     _, gamma, b, make, _, (phi, _, _) = batch
     res = jm.sim.simulate_batch(

@@ -1,6 +1,7 @@
 """jaxmrac.tuning: constraints, costs (stopped runs keep the cost continuous), gradients against
 finite differences and forward mode, one compilation for the whole optimiser loop, errors."""
 
+import dataclasses
 import re
 
 import jax
@@ -42,6 +43,24 @@ def test_constraint_round_trip(c, x):
     z = c.start(jnp.asarray(x))
     assert np.isfinite(float(z))
     np.testing.assert_allclose(float(c.value(z)), x, rtol=1e-12)
+
+
+def test_constraints_are_their_closed_forms():
+    # the maps themselves (a wrong value() paired with a matching wrong start() would pass the
+    # round trip): a log-scaled interval's midpoint is the geometric mean, a linear one's the
+    # arithmetic mean; values stay inside; Softplus(s) is s at z = 0, s·softplus(z)/ln 2
+    geo = C.Interval(10.0, 1e4)
+    assert float(geo.value(jnp.asarray(0.0))) == pytest.approx(np.sqrt(10.0 * 1e4), rel=1e-12)
+    assert float(C.Interval(-1.0, 3.0).value(jnp.asarray(0.0))) == pytest.approx(1.0)
+    for z in (-40.0, -3.0, 3.0, 40.0):
+        assert 10.0 <= float(geo.value(jnp.asarray(z))) <= 1e4
+        assert -1.0 <= float(C.Interval(-1.0, 3.0).value(jnp.asarray(z))) <= 3.0
+    for z in (-2.0, 0.0, 1.5):
+        want = 2.0 * np.log1p(np.exp(z)) / np.log(2.0)
+        assert float(C.Softplus(scale=2.0).value(jnp.asarray(z))) == pytest.approx(want, rel=1e-12)
+        assert float(C.Log(scale=3.0).value(jnp.asarray(z))) == pytest.approx(3.0 * np.exp(z))
+        assert float(C.Affine(offset=1.0, scale=2.0).value(jnp.asarray(z))) == 1.0 + 2.0 * z
+    assert float(C.BelowMuBar(fraction=0.99).value(jnp.asarray(0.0), 80.0)) == pytest.approx(39.6)
 
 
 def test_below_mu_bar_stays_inside():
@@ -124,6 +143,37 @@ def test_cost_of_a_stopped_run_counts_its_remaining_window():
     assert float(jm.tuning.Cost(aggregate="cvar", alpha=0.7).reduce(per_run)) == pytest.approx(
         float(jnp.max(per_run))
     )
+    # every other term, by hand, with a window from t0 = 2 s: the third run now stopped by the
+    # error bound at 1 s, before the window (all of its window is priced), and the barrier at
+    # level 0.25 priced at (e_b - level)^2 per second after a stop
+    m2 = dataclasses.replace(
+        m, status=jnp.array([S.ok, S.error_bound, S.error_bound]), t_diverged=jnp.array(
+            [jnp.inf, 4.0, 1.0]), extra={"tune_ise": jnp.array([0.5, 1.5, 0.0]),
+            "tune_effort": jnp.array([16.0, 4.0, 0.0]), "tune_overshoot": jnp.array([0.1, 0.3, 0.0]),
+            "tune_noise": jnp.array([2.0, 1.0, 0.5]), "tune_barrier": jnp.array([0.0, 0.4, 0.0])},
+    )  # fmt: skip
+    full = jm.tuning.Cost(tracking=1.0, effort=0.5, rate=2.0, overshoot=3.0, noise=4.0,
+                          barrier=5.0, t0=2.0, barrier_level=0.25)  # fmt: skip
+    t2 = full.terms(m2, jnp.asarray(0.5), 10.0, 0.01, level=0.25)
+    rem = np.array([0.0, 6.0, 8.0])  # (the third: the whole window [2, 10])
+    hand = {
+        "tracking": (np.array([0.5, 1.5, 0.0]) + 0.25 * rem) / 8.0,
+        "effort": np.array([16.0, 4.0, 0.0]) / 8.0,
+        "rate": np.array([8.0, 2.0, 2.0]) / 1000,
+        "overshoot": np.array([0.1, 0.3, 0.0]),
+        "noise": np.array([2.0, 1.0, 0.5]),
+        "barrier": (np.array([0.0, 0.4, 0.0]) + 0.0625 * rem) / 8.0,
+    }
+    assert set(t2) == set(hand)
+    for k, v in hand.items():
+        np.testing.assert_allclose(np.asarray(t2[k]), v, rtol=1e-14, err_msg=k)
+    weights = dict(tracking=1.0, effort=0.5, rate=2.0, overshoot=3.0, noise=4.0, barrier=5.0)
+    np.testing.assert_allclose(np.asarray(full.per_run(t2)),
+                               sum(w * hand[k] for k, w in weights.items()), rtol=1e-14)  # fmt: skip
+    # CVaR at alpha = 0.5 of three runs: the mean of the worst ceil(1.5) = 2
+    x = jnp.array([3.0, 1.0, 2.0])
+    assert float(jm.tuning.Cost(aggregate="cvar", alpha=0.5).reduce(x)) == pytest.approx(2.5)
+    assert float(jm.tuning.Cost().reduce(x)) == pytest.approx(2.0)
 
 
 # --- gradients: reverse mode against central differences and forward mode, per tuned name
@@ -710,6 +760,14 @@ def test_a_float32_system_tunes_in_forward_mode_under_x64():
     res = jm.tuning.tune(s, ("gamma",), t_final=0.1, n=4, steps=2, mode="forward", progress=False)
     assert np.isfinite(float(res.parameters["gamma"]))
     assert float(res.parameters["gamma"]) != 1000.0  # (the steps were applied)
+    assert res.system.adaptive.channels[0].gamma.dtype == jnp.float32  # (still a float32 loop)
+    # the same steps as the float64 system's, to float32's accuracy (1.7e-4 measured on a
+    # cost of 1.8e-9)
+    r64 = jm.tuning.tune(jm.scenarios.wing_rock(mu=85.0), ("gamma",), t_final=0.1, n=4, steps=2,
+                         mode="forward", progress=False)  # fmt: skip
+    np.testing.assert_allclose(res.history["cost"], r64.history["cost"], rtol=1e-3)
+    assert float(res.parameters["gamma"]) == pytest.approx(float(r64.parameters["gamma"]),
+                                                           rel=1e-5)  # fmt: skip
 
 
 def test_an_evaluation_of_a_loop_with_nothing_varying_runs_n_alike():
