@@ -85,6 +85,12 @@ def ultimate_bounds(
     Outside $|\tilde x| \le \Psi_1$, $\|\tilde W\| \le \Psi_2$, $|x_d| \le \Psi_3$ the bound
     (2.45) on $\dot V$ is negative. Norms are spectral norms.
 
+    The $x_d$ terms are as printed, $d_3^2/c_3$ in (2.44) and $d_3/c_3$ in (2.49), although
+    completing the square of $-c_3|x_d|^2 + d_3|x_d|$ in (2.38) gives $d_3^2/(4c_3)$ and
+    $d_3/(2c_3)$ (as the thesis does for $d_2$: $d_2^2/(4\sigma)$, $d_2/(2\sigma)$). The
+    printed terms are larger, so the bounds stay valid, only conservative where $d_3$
+    dominates (by up to 2× in $\Psi_3$'s first term).
+
     Arguments:
         P: PDRE solution of (2.24) at this `mu` (e.g. `solve_pdre(...)`), (n, n), SPD.
         B: input matrix, (n, m).

@@ -253,12 +253,17 @@ def mu_bar(Ae, B, Ce, Q0, *, rtol=1e-6, mu_max=1e12):
     $1/\mu > \sup_\omega \lambda_{\max}\Phi(\omega)$ is monotone in $\mu$), so a bracket and
     a bisection find its end:
 
+    0. *Positive real.* $\gamma_g = \max_\omega \lambda_{\max}\Phi$ over a frequency grid
+       (`_peak_frequency_bound`) at most $10^{-10}$ of the system's scale: the frequency
+       condition holds for every μ *on the grid*; warn and return `inf` (Remark 2.2.5: the
+       Hamiltonian test cannot show this for large μ, its tolerance grows with ‖H‖ ∝ μ). A
+       positive peak of Φ between the grid's points would be missed here: a grid inference,
+       not a certificate.
     1. *Ceiling.* If $\mu$ = `mu_max` is feasible, every smaller $\mu$ is: warn and return
        `inf` ("no failure found up to mu_max").
-    2. *Bracket.* $\gamma_g = \max_\omega \lambda_{\max}\Phi$ over a frequency grid is a lower
-       bound of the supremum, so $1/\gamma_g \ge \bar\mu$ is an upper end (grown by ×2 until
-       infeasible, to absorb round-off); without a positive $\gamma_g$ the upper end is found
-       by growing $\mu$ ×10 from 1. The lower end is the upper end halved until feasible.
+    2. *Bracket.* $\gamma_g > 0$ is a lower bound of the supremum, so $1/\gamma_g \ge
+       \bar\mu$ is an upper end (grown by ×2 until infeasible, to absorb round-off). The lower
+       end is the upper end halved until feasible.
     3. *Bisect* geometrically until $\mu_{hi}/\mu_{lo} \le 1 +$ `rtol`.
 
     The feasibility test inside the search is the cheap one: the Hamiltonian (2.30) has no
@@ -294,8 +299,8 @@ def mu_bar(Ae, B, Ce, Q0, *, rtol=1e-6, mu_max=1e12):
     if gamma <= 1e-10 * _frequency_scale(Ae, B, Ce, Q0):
         warnings.warn(
             f"mu_bar: sup_w lambda_max Phi(w) = {gamma:.3g} <= 0 on the frequency grid, so "
-            "(2.24) has a solution for every mu; returning inf (the output-error system is "
-            "positive real, Remark 2.2.5)",
+            "(2.24) has a solution for every mu at the grid's frequencies; returning inf (the "
+            "output-error system is positive real there, Remark 2.2.5)",
             RuntimeWarning,
             stacklevel=2,
         )
@@ -310,10 +315,9 @@ def mu_bar(Ae, B, Ce, Q0, *, rtol=1e-6, mu_max=1e12):
         )
         return float("inf")
 
-    hi = min(1.0 / gamma, mu_max) if gamma > 0.0 else 1.0
-    factor = 2.0 if gamma > 0.0 else 10.0
+    hi = min(1.0 / gamma, mu_max)  # (gamma > 0 here: step 0 returned otherwise)
     while feasible(hi):
-        hi = min(hi * factor, mu_max)
+        hi = min(hi * 2.0, mu_max)
     lo = hi / 2.0
     while not feasible(lo):
         hi = lo

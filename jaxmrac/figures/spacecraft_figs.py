@@ -193,6 +193,10 @@ def reproduce_fig13_16(out_dir) -> FigureReport:
     mb = design.mu_bar(d["Ae"], d["B"], d["C"], np.eye(6))
     e13 = _err(f13, t0=T / 2)
     e15 = _err(f15, t0=T / 2)
+    # the reference model's DC gain -C A_m^-1 B K_r must be the identity (zero steady-state
+    # error to a constant command)
+    dc_gain = -np.asarray(d["C"]) @ np.linalg.solve(np.asarray(d["Am"]), np.asarray(d["B"]))
+    dc_err = float(np.max(np.abs(dc_gain @ np.asarray(d["Kr"]) - np.eye(3))))
     claims = [
         Claim(
             "mu_bar for M = I3 (Lemma 2.2.1)",
@@ -205,9 +209,9 @@ def reproduce_fig13_16(out_dir) -> FigureReport:
             "Kr giving zero steady-state error",
             float(d["Kr"][0, 0]),
             "-(C_r A_m B)^-1",
-            True,
-            "Kr = -(C A_m^-1 B)^-1 = 31.62 I3; the printed -(C_r A_m B)^-1 is -2J (a negative "
-            "gain), read as a typo",
+            dc_err < 1e-9,
+            f"Kr = -(C A_m^-1 B)^-1 = 31.62 I3 (the DC gain -C A_m^-1 B Kr is I3 to {dc_err:.0e}); "
+            "the printed -(C_r A_m B)^-1 is -2J (a negative gain), read as a typo",
             design=True,
         ),
         Claim(

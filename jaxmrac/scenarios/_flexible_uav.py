@@ -40,7 +40,8 @@ q** (its structure $L R_v = P C^{*T}_s$ with $P$ symmetric forces it). `observer
 0.5) and $n_u = 41$ taps of $u$ (potential 2; 43 in §5.5, as printed there), $d = 0.004$ s
 $= \Delta t$, so that $4\cdot44 + 3\cdot41 + 1 = 300$ basis functions (306 with 43 taps);
 γ = 1000, μ = 35, σ = 2.5·10⁻⁵; $M$ (5.20) $= M_0/\|M_0\|_F$ of (2.29) with $Q_0 = I$
-(`M="printed"` or ``"M0"``). Ch. 4 (§5.5): $\hat W_2$ on sigmoids of $\hat x^*$ with potential
+(`M="printed"`, the printed matrix, or ``"M0-normalised"``, computed; ``"M0"`` is $M_0$
+itself, not normalised: $\|M_0\|_F = 0.023$, μ̄ = 4390 instead of 601). Ch. 4 (§5.5): $\hat W_2$ on sigmoids of $\hat x^*$ with potential
 1/50, no bias, as §5.5 prints it ("activation potential for $\hat x$ is chosen as 1/50"; the
 theory's (4.8)–(4.9) write $\zeta(u_x)$), $\gamma_{W_2} =
 0$ (Fig. 32) or 10 (Fig. 33), $\sigma_{W_2} = 2.5\cdot10^{-5}$; $K_r = 0$ so the $\hat D$ law

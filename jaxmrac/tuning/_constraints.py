@@ -80,7 +80,8 @@ class Interval(Constraint):
 
     def value(self, z, mu_bar=None):
         a, b, out, _ = self._ends()
-        return out(a + (b - a) * jax.nn.sigmoid(z))
+        # (clipped: exp(log h) may round to one ulp above h where the sigmoid saturates)
+        return jnp.clip(out(a + (b - a) * jax.nn.sigmoid(z)), self.lo, self.hi)
 
     def start(self, x, mu_bar=None):
         a, b, _, into = self._ends()
