@@ -12,7 +12,8 @@ Storage is one ring buffer of records $(y_k, u_{k-1})$, time-major with shape
 `(n_buf, n_y + n_u)`, $n_{buf} = (\max(n_y, n_u) - 1) D + 1$: every tap is a whole multiple of
 $D$ back from the newest record, so one write and one gather per step suffice and the buffer is
 updated in place inside `lax.scan`. Before $t = 0$ the buffer holds the initial values
-$(y_0, u_{-1})$.
+$(y_0, u_{-1})$, with $y_0$ the plant's noise-free output at $x_0$ (the simulation fills it
+so): sample 0 itself records the measurement $y_0 + v_0$ where there is sensor noise.
 
 A step **reads before it writes**: `read(state, k, rec)` gives $\xi_k$ from the buffer and the
 new record (tap 0 *is* the new record, every other tap lies a whole multiple of $D$ back, in a
