@@ -12,8 +12,9 @@ def add_parser(sub):
         "mubar",
         help="the limit mu_bar of Lemma 2.2.1 for a scenario's design",
         description="Print mu_bar of (2.24) for a scenario's design: A_e = A - LC of its "
-        "observer, B, C_e = M C with its output map, Q0 (default the identity), and the mu the "
-        "scenario uses. Example: jaxmrac mubar wing_rock --set kappa=10",
+        "observer, B, C_e = M C with its output map, Q0 (default the identity; another with "
+        "--set Q0='[[...], ...]'), and the mu the scenario uses. Example: jaxmrac mubar "
+        "wing_rock --set kappa=10",
     )
     add_scenario(m, "--set kappa=10")
     return m
@@ -36,6 +37,12 @@ def run(args) -> int:
             raise ValueError(
                 "the scenario has no adaptive element (--set adaptive=False), so no mu to "
                 "bound: leave adaptive on"
+            )
+        err = getattr(system.adaptive, "error", None)
+        if getattr(getattr(err, "error", err), "M", None) is None:
+            raise ValueError(
+                "this configuration's law has no output-error map M (e.g. basis=state-mrac "
+                "adapts on the state error), so Lemma 2.2.1 gives it no mu_bar"
             )
         Q0 = kwargs.get("Q0")
         mb = tuning.mu_bar_of(system, None if Q0 is None else np.asarray(Q0, dtype=float))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -24,8 +25,9 @@ def add_parser(sub):
     )
     add_scenario(t, "--set mu=85.0")
     t.add_argument("--params", default="gamma,mu",
-                   help="names to tune, comma-separated (system.parameters(); for wing_rock "
-                   "also kappa, the observer speed-up, through its design)")  # fmt: skip
+                   help="names to tune, comma-separated (default gamma,mu; the Python API's "
+                   "default is gamma, sigma, mu): any of system.parameters(), for wing_rock "
+                   "also kappa, the observer speed-up, through its design")  # fmt: skip
     t.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(...)",
                    help="a sampled parameter of the training and held-out runs (as for "
                    "jaxmrac montecarlo)")  # fmt: skip
@@ -33,7 +35,12 @@ def add_parser(sub):
                    help="a jaxmrac.tuning.Cost field (a Python literal, or a bare word for a "
                    "string), e.g. --cost rate=0.01 --cost t0=5 --cost aggregate=cvar")  # fmt: skip
     t.add_argument("--n-train", type=int, default=32, help="training runs per step (32)")
-    t.add_argument("--n-validation", type=int, default=None, help="held-out runs (n-train)")
+    t.add_argument(
+        "--n-validation",
+        type=int,
+        default=None,
+        help="held-out runs (default: as many as --n-train; 0: no held-out report)",
+    )
     t.add_argument("--steps", type=int, default=100, help="optimiser steps (100)")
     t.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate (0.05)")
     t.add_argument("--mode", choices=("auto", "forward", "reverse"), default="auto",
@@ -49,6 +56,7 @@ def add_parser(sub):
 
 
 def run(args, check_out) -> int:
+    created = not Path(args.out).exists()  # (removed again, if empty, after a bad argument)
     problem = check_out(args.out)
     if problem:
         print(f"jaxmrac tune: {problem}", file=sys.stderr)
@@ -99,8 +107,11 @@ def run(args, check_out) -> int:
                           progress=not args.no_progress)  # fmt: skip
     except (ValueError, TypeError) as err:
         words = {"n": "--n-train", "validation": "--n-validation", "t_final": "--t-final",
-                 "seed": "--seed"}  # fmt: skip
-        print(f"jaxmrac tune: {flags(str(err), words)}", file=sys.stderr)
+                 "seed": "--seed", "params": "--params"}  # fmt: skip
+        text = re.sub(r"\bCost (\w+)=", r"--cost \1=", str(err))  # (a field of --cost)
+        print(f"jaxmrac tune: {flags(text, words)}", file=sys.stderr)
+        if created and Path(args.out).is_dir() and not any(Path(args.out).iterdir()):
+            Path(args.out).rmdir()
         return 2
     out = Path(args.out)
     write_json(res, out / "tuning.json", scenario=args.scenario, scenario_kwargs=kwargs,

@@ -144,7 +144,12 @@ def flags(message: str, names: dict) -> str:
     import re
 
     pattern = r"(?<![\w.-])(" + "|".join(map(re.escape, names)) + r")=([^\s,;:)]+)"
-    return re.sub(pattern, lambda m: f"{names[m.group(1)]} {m.group(2)}", message)
+    message = re.sub(pattern, lambda m: f"{names[m.group(1)]} {m.group(2)}", message)
+    # and a message about one of them that starts with its name: "n must be ..." -> "--n ..."
+    lead = re.match(r"(\w+)(?= (?:must|is|needs|cannot)\b)", message)
+    if lead and lead.group(1) in names:
+        message = names[lead.group(1)] + message[lead.end() :]
+    return message
 
 
 SAMPLERS = ("uniform", "loguniform", "normal", "truncnormal", "latin_hypercube", "sobol", "grid")
@@ -161,9 +166,18 @@ def _literal(text: str, what: str):
                 f"{what}: {text!r} is ambiguous; write True, False or None as Python spells "
                 "them, and an infinity as 1e999"
             ) from None
-        if text.isidentifier():  # a bare word is a string: aggregate=cvar, measurement=q
+        import re
+
+        # a bare word is a string: aggregate=cvar, measurement=q, basis=observer-states,
+        # model=9-state: letters, digits, '_', '-' and '.', starting with a letter or with a
+        # letter other than an exponent's e in it (2-1 and 1e5e are not words)
+        if re.fullmatch(r"[A-Za-z_][\w.-]*", text) or (
+            re.fullmatch(r"[0-9][\w.-]*", text) and re.search(r"[A-DF-Za-df-z_]", text)
+        ):
             return text
-        raise ValueError(f"{what}: {text!r} is not a Python literal") from None
+        raise ValueError(
+            f"{what}: {text!r} is not a Python literal (quote a string: {what.split()[-1]}='...')"
+        ) from None
 
 
 #: bare words that look like another literal: refused, not read as strings
@@ -191,7 +205,10 @@ def _sampler(spec: str):
     except TypeError as err:  # (the sampler's arguments: how many, which names)
         need = ", ".join(inspect.signature(sampler).parameters)
         raise ValueError(f"--sample {name}: {dist} takes ({need}); {err}") from None
-    return name, sampler(*values, **keywords)
+    try:
+        return name, sampler(*values, **keywords)
+    except ValueError as err:  # (the sampler's own check: which --sample it was)
+        raise ValueError(f"--sample {name}: {err}") from None
 
 
 def _call_args(text: str, what: str) -> tuple[list, dict]:
@@ -280,12 +297,14 @@ def _montecarlo(args) -> int:
                                    chunk_size=args.chunk_size, store=args.store,
                                    progress=not args.no_progress)  # fmt: skip
     except (ValueError, TypeError) as err:
-        words = {"n": "--n", "t_final": "--t-final", "seed": "--seed"}
+        words = {"n": "--n", "t_final": "--t-final", "seed": "--seed",
+                 "chunk_size": "--chunk-size", "store": "--store"}  # fmt: skip
         print(f"jaxmrac montecarlo: {flags(str(err), words)}", file=sys.stderr)
         return 2
     print(study.summary())
     if args.store is not None:
-        print(f"results in {args.store}/ (jaxmrac.montecarlo.open_study or xarray.open_zarr)")
+        print(f"results in {args.store}/ (jaxmrac.montecarlo.open_study, or xarray.open_zarr "
+              "of its results.zarr with consolidated=False)")  # fmt: skip
     return 0
 
 
@@ -373,7 +392,8 @@ def main(argv=None) -> int:
             reports.append(report)
             tqdm.write("\n".join(report.lines()) + f"\n  ({time.perf_counter() - t0:.1f} s)")
     # substitute settings and surrogate-model numbers are counted apart from reproductions
-    pj, pm = figures.write_claims(reports, args.out, figures.CATALOG)
+    # (a run of some figures into a folder that has a report updates theirs, keeps the rest)
+    pj, pm = figures.write_claims(reports, args.out, figures.CATALOG, merge=not args.all)
     print(f"\n{figures.summary_line(reports)}; figures and the claims report ({pm.name}, "
           f"{pj.name}) in {Path(args.out)}/")  # fmt: skip
     return 0

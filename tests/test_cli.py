@@ -11,6 +11,28 @@ def test_cli_reproduces_figure_6(tmp_path, capsys):
     assert "87.5" in capsys.readouterr().out
 
 
+def test_cli_a_run_of_some_figures_updates_the_folders_claims_report(tmp_path):
+    # fig 6, then figs 7-8 into one folder: the report holds both, with the counts of the two
+    # runs apart added up; running fig 6 again replaces its entries (nothing counted twice)
+    import json
+
+    docs = {}
+    for fig in ("6", "7"):
+        assert main(["reproduce", "--figure", fig, "--out", str(tmp_path / fig)]) == 0
+        docs[fig] = json.loads((tmp_path / fig / "claims.json").read_text())
+        assert main(["reproduce", "--figure", fig, "--out", str(tmp_path / "both")]) == 0
+    both = json.loads((tmp_path / "both" / "claims.json").read_text())
+    assert set(both["figures"]) == set(docs["6"]["figures"]) | set(docs["7"]["figures"])
+    assert both["figures"]["6"] == docs["6"]["figures"]["6"]
+    for k, v in both["summary"].items():
+        if k != "line":
+            assert v == docs["6"]["summary"][k] + docs["7"]["summary"][k], k
+    assert main(["reproduce", "--figure", "6", "--out", str(tmp_path / "both")]) == 0
+    again = json.loads((tmp_path / "both" / "claims.json").read_text())
+    assert again["summary"] == both["summary"] and set(again["figures"]) == set(both["figures"])
+    assert again["summary"]["line"] in (tmp_path / "both" / "claims.md").read_text()
+
+
 def test_cli_unknown_figure_is_a_clear_error(tmp_path, capsys):
     assert main(["reproduce", "--figure", "99", "--out", str(tmp_path)]) == 2
     assert "no reproduction for figure [99]" in capsys.readouterr().err

@@ -4,6 +4,7 @@ errors, and `jaxmrac --help`."""
 import json
 
 import numpy as np
+import pytest
 
 import jaxmrac as jm
 from jaxmrac.cli import main
@@ -21,6 +22,12 @@ def test_cli_tune_writes_history_report_and_curves(tmp_path, capsys):
     s = doc["settings"]  # mu stays below the mu_bar of the tuned observer, which is reported
     assert s["mu_bar_tuned"] != s["mu_bar"] and doc["values"]["mu"] < s["mu_bar_tuned"]
     assert len(doc["history"]["cost"]) == 2
+    # the point the last update reached, after the history's last step, is in the JSON; where
+    # it is the returned point, its values are the tuned ones
+    last = s["last_point"]
+    assert last["step"] == 2 and np.isfinite(last["cost"])
+    if s["kept_step"] == 2:
+        assert last["values"] == doc["values"]
     assert set(doc["report"]) == {"initial", "tuned"}
     assert doc["values"]["kappa"] == doc["report"]["tuned"]["values"]["kappa"] != 8.0
     # the parameters rebuild the tuned loop from the scenario: kappa set L = [2.09762 k, 2 k^2]
@@ -31,6 +38,17 @@ def test_cli_tune_writes_history_report_and_curves(tmp_path, capsys):
     assert float(tuned.adaptive.mu) == doc["values"]["mu"]
     assert (out / "tuning_curves.png").stat().st_size > 5_000
     assert "held-out" in capsys.readouterr().out
+
+
+def test_cli_bare_words_are_strings_and_expressions_are_refused():
+    from jaxmrac.cli import pairs
+
+    got = pairs(["basis=observer-states", "model=9-state", "aggregate=cvar", "x=1e-3", "q='a b'"])
+    assert got == dict(basis="observer-states", model="9-state", aggregate="cvar", x=1e-3,
+                       q="a b")  # fmt: skip
+    for bad in ("2-1", "1e5e", "a b", "x+y"):
+        with pytest.raises(ValueError, match=r"is not a Python literal \(quote a string: v="):
+            pairs([f"v={bad}"])
 
 
 def test_cli_tune_errors_are_one_line(tmp_path, capsys):
@@ -46,6 +64,8 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
         (["--cost", "rate=0.01.2"], "not a Python literal"),
         (["--set", "adaptive=false"], "'false' is ambiguous"),  # not the string 'false
         (["--lr", "nan"], "--lr must be a finite number > 0"),
+        (["--params", ","], "--params must name at least one parameter"),
+        (["--cost", "t0=5"], "--cost t0=5 must be below the horizon --t-final 1"),
         (["--set", "foo=1"], "wing_rock has no keyword 'foo'; it takes uncertainty"),
         (["--sample", "d0=uniform(0.8)"], "uniform takes (low, high)"),
         (["--sample", "d0=uniform(0.8, 1.2)", "--sample", "d0=uniform(1, 2)"], "given twice"),
@@ -67,6 +87,10 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
     a_file.write_text("x")
     assert main(["tune", "wing_rock", "--out", str(a_file)]) == 2
     assert "is a file" in capsys.readouterr().err
+    # a new --out folder is not left behind, empty, by a bad argument
+    new = tmp_path / "new" / "out"
+    assert main(["tune", "wing_rock", "--params", "gama", "--out", str(new), "--no-cache"]) == 2
+    assert "unknown parameter" in capsys.readouterr().err and not new.exists()
 
 
 def test_cli_tune_without_samples_keeps_the_order_of_the_names(tmp_path, capsys):

@@ -182,7 +182,10 @@ def counts(reports) -> dict:
 
 def summary_line(reports) -> str:
     """The one-line summary the command line prints."""
-    n = counts(reports)
+    return _line(counts(reports))
+
+
+def _line(n: dict) -> str:
     own = n["reproduces"] + n["substitute"] + n["does-not-reproduce"]
     parts = []
     if own:
@@ -337,14 +340,57 @@ def claims_markdown(doc: dict) -> str:
     return "\n".join(out)
 
 
-def write_claims(reports, out_dir, catalog=None) -> tuple[Path, Path]:
-    """Write `claims.json` and `claims.md` for `reports` into `out_dir`; returns their paths."""
+def write_claims(reports, out_dir, catalog=None, merge=False) -> tuple[Path, Path]:
+    """Write `claims.json` and `claims.md` for `reports` into `out_dir`; returns their paths.
+
+    `merge`: keep what a `claims.json` already in `out_dir` says of the reproductions not in
+    `reports` (so that ``reproduce --figure 9`` into the folder of a ``--all`` run updates
+    Figs. 9–10 and keeps the rest); the counts are then those of the merged report."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     doc = claims_document(reports, catalog, out)
     pj, pm = out / "claims.json", out / "claims.md"
+    if merge and pj.is_file():
+        try:
+            old = json.loads(pj.read_text())
+        except (OSError, ValueError):
+            old = None  # (unreadable: replaced)
+        if isinstance(old, dict) and isinstance(old.get("figures"), dict):
+            doc = merged_claims(doc, old)
     pj.write_text(
         json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False, default=_json_value) + "\n"
     )
     pm.write_text(claims_markdown(doc) + "\n")
     return pj, pm
+
+
+def merged_claims(doc: dict, old: dict) -> dict:
+    """`doc` (a `claims_document`) with the reproductions of `old` (an earlier `claims.json`)
+    that `doc` does not hold, and the counts of the two together."""
+    ran = {f["report"] for f in doc["figures"].values()}
+    ran |= {d["report"] for d in doc["design_numbers"]}
+    ran |= {o["reproduction"] for o in doc["other_reproductions"]}
+    figs = {k: f for k, f in old.get("figures", {}).items()
+            if f.get("report") not in ran and k not in doc["figures"]}  # fmt: skip
+    design = [d for d in old.get("design_numbers", []) if d.get("report") not in ran]
+    other = [o for o in old.get("other_reproductions", []) if o.get("reproduction") not in ran]
+    # the kept claims once each (a claim about two figures is listed under both)
+    kept = {(f["report"], c["claim"]): c for f in figs.values() for c in f["claims"]}
+    kept.update({(d["report"], d["claim"]): d for d in design})
+    kept.update({(o["reproduction"], c["claim"]): c for o in other for c in o["claims"]})
+    n = {k: v for k, v in doc["summary"].items() if k != "line"}
+    for c in kept.values():
+        if c["diagnostic"]:
+            n["diagnostics"] += 1
+            continue
+        n[c["status"]] += 1
+        n["thesis_claims"] += 1
+        n["surrogate_holding"] += bool(c["surrogate"] and c["holds"])
+    all_figs = {**doc["figures"], **figs}
+    return {
+        **doc,
+        "summary": {**n, "line": _line(n)},
+        "figures": {k: all_figs[k] for k in sorted(all_figs, key=int)},
+        "design_numbers": doc["design_numbers"] + design,
+        "other_reproductions": doc["other_reproductions"] + other,
+    }
