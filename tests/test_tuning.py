@@ -365,6 +365,17 @@ def test_tune_compiles_once_and_lowers_the_cost():
     assert "held-out" in str(res)
     fig = res.plot()  # the values' axes carry the units the system gives (μ's: none)
     assert [a.get_ylabel() for a in fig.axes] == ["cost (–)", "gamma", "mu"]
+    # the curves end at the returned last iterate (step 6, after the history's 0-5), whose
+    # training cost is the forward cost of the tuned system on the training runs
+    last = res.settings["last_point"]
+    assert last["step"] == 6
+    assert fig.axes[0].lines[0].get_xdata().tolist() == list(range(7))
+    assert fig.axes[0].lines[0].get_ydata()[-1] == last["cost"]
+    assert fig.axes[1].lines[0].get_ydata()[-1] == pytest.approx(last["values"]["gamma"])
+    last_system = s.replace(**last["values"])
+    again = jm.tuning.evaluate({"last": last_system}, t_final=4.0, samples=samples, n=4,
+                               held_out=False)  # fmt: skip
+    assert again["last"]["cost"] == pytest.approx(last["cost"], rel=1e-9)
     # the public held-out evaluation finds the names the arms differ in and gives tune's
     # report on the same runs (to rounding: tune's mu is a sigmoid of its variable)
     rep = jm.tuning.evaluate({"initial": s, "tuned": res}, t_final=4.0, samples=samples, n=4)
@@ -496,10 +507,15 @@ def test_tune_errors_before_tracing():
     with pytest.raises(ValueError, match="barrier_level=5 must be below the system's error_bound"):
         jm.tuning.tune(s, ("gamma",), cost=jm.tuning.Cost(barrier=1.0, barrier_level=5.0), **kw)
     # each argument is named, before anything is traced
+    with pytest.raises(ValueError, match=r"gamma \(params\) and gamma_W1 \(params\) name the "
+                                         "same value of the loop: give it once"):  # fmt: skip
+        jm.tuning.tune(s, ("gamma", "gamma_W1"), **kw)
     with pytest.raises(ValueError, match="tracking must be a real number"):
         jm.tuning.Cost(tracking="1")
     with pytest.raises(ValueError, match="noise_cutoff_hz must be a finite number > 0"):
         jm.tuning.Cost(noise=1.0, noise_cutoff_hz=-1.0)
+    with pytest.raises(ValueError, match=r"Cost noise_signal must be one of \['y', .*got 'foo'"):
+        jm.tuning.Cost(noise=1.0, noise_signal="foo")
     with pytest.raises(ValueError, match="below the Nyquist frequency 100 Hz"):
         jm.tuning.tune(s, ("gamma",), cost=jm.tuning.Cost(noise=1.0, noise_cutoff_hz=150.0),
                        **kw)  # fmt: skip

@@ -114,6 +114,10 @@ class Cost(eqx.Module):
             raise ValueError(
                 f"noise_signal must be a signal's name ('u_ad', 'u', ...), got {self.noise_signal!r}"
             )
+        try:
+            sm._check_signal(self.noise_signal, allow_weights=True)  # (as HighPassPower checks)
+        except ValueError as err:
+            raise ValueError(f"Cost noise_{err}") from None
         _validate.number("noise_cutoff_hz", self.noise_cutoff_hz, what="the noise term's cut-off")
         if not 0 <= self.alpha < 1:
             raise ValueError(f"alpha must be in [0, 1), got {self.alpha}")

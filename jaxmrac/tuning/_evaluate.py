@@ -20,7 +20,7 @@ from ..montecarlo._study import METRICS, Study, _hash_arrays, _metrics_of, _type
 from ..sim.system import ClosedLoop
 from . import _constraints as C
 from ._costs import Cost
-from ._tune import VALIDATION_SEED_OFFSET, TuneResult, _Problem, _report
+from ._tune import VALIDATION_SEED_OFFSET, TuneResult, _one_name_per_leaf, _Problem, _report
 
 
 class Evaluator:
@@ -184,26 +184,6 @@ class Evaluator:
         call compiles a program of its own (the cost alone); each call after it runs only
         that, without the report's host-side work."""
         return float(self._prob.forward_loss(self.n)(self._z(arm), self._batch))
-
-
-def _one_name_per_leaf(system: ClosedLoop, params, samples: dict) -> None:
-    """An error where two of `params` and the sampled names reach one leaf (``gamma`` and
-    ``gamma_W1``, ``Lambda`` and ``d0``, or a name both in params and sampled)."""
-    specs = system.parameter_specs()
-    named = [(k, "params") for k in params if k in specs]  # (unknown names: _Problem's error)
-    named += [(k, "samples") for k in samples if k in specs]
-    seen = {}
-    for (name, where), leaf in zip(named, system._leaf_index([k for k, _ in named])):
-        if leaf in seen:
-            first, was = seen[leaf]
-            why = " (a value the systems differ in cannot be sampled too)" if (
-                "samples" in (was, where)
-            ) else ""  # fmt: skip
-            raise ValueError(
-                f"{first} ({was}) and {name} ({where}) name the same value of the loop: give "
-                f"it once{why}"
-            )
-        seen[leaf] = (name, where)
 
 
 def evaluate(

@@ -85,7 +85,9 @@ class TuneResult:
         report: the held-out evaluation of ``"initial"`` and ``"tuned"`` (the keys of an
             `Evaluator` report; the values named as tuned, a `Design` by its own name, where
             `evaluate` names the parameters it sets).
-        settings: the arguments (names, n, seed, horizon, layout, steps, seconds).
+        settings: the arguments (names, n, seed, horizon, layout, steps, seconds), and
+            ``last_point``: the last iterate, which the last update reached after `history`'s
+            last step (its step, training cost and values; None where the loop stopped).
         parameters: the system's parameters that the tuned values set (a `Design`'s value
             replaced by what it sets: κ by the observer gain L), so that
             ``system.replace(**result.parameters)`` rebuilds `system` from the starting one
@@ -128,7 +130,8 @@ class TuneResult:
         kept = self.settings.get("kept_step")
         if kept is not None and kept == self.settings.get("last_step"):
             kept = None
-        return plot_history(self.history, path, kept, units=self.system.units())
+        return plot_history(self.history, path, kept, units=self.system.units(),
+                            final=self.settings.get("last_point"))  # fmt: skip
 
 
 def _fmt(v):
@@ -315,6 +318,7 @@ def tune(
         bar.close()
     seconds = time.perf_counter() - t_start
     last_step = steps if stopped_at is None else max(stopped_at - 1, 0)  # the step of z
+    last_point = None  # (the last iterate's training cost and values, where history lacks it)
     if stopped_at is None and steps:
         # the last update was not evaluated: if it left the set where the cost exists,
         # report the point before it
@@ -323,8 +327,11 @@ def tune(
         if not np.isfinite(last) or not _all_finite(at.values()):
             _stop_warning(steps, np.isfinite(last), z, at, evaluated=False)
             stopped_at, z, last_step = steps, z_good, steps - 1
-        elif last < best[0]:
-            best = (last, steps, z)
+        else:
+            last_point = {"step": steps, "cost": last,
+                          "values": {k: v.tolist() for k, v in at.items()}}  # fmt: skip
+            if last < best[0]:
+                best = (last, steps, z)
     if val is not None:  # the held-out curve follows the path to its last point
         vsteps.append(last_step)
         vcost.append(float(val_loss(z, val)))
@@ -343,7 +350,7 @@ def tune(
     settings = dict(
         names=list(prob.names), n=prob.n, seed=seed, t_final=t_final, steps=steps,
         stopped_at=stopped_at, keep=keep, kept_step=kept, last_step=last_step,
-        n_validation=n_val, validate_every=validate_every,
+        last_point=last_point, n_validation=n_val, validate_every=validate_every,
         layout=prob.training_layout, mode=prob.mode,
         block=prob.block if prob.mode == "reverse" else None,
         optimizer="adam(0.05)" if optimizer is None else repr(optimizer),
@@ -424,6 +431,26 @@ def _divisor_near(n: int, target: int = 50) -> int:
     return min(divs, key=lambda d: (abs(d - target), -d))
 
 
+def _one_name_per_leaf(system: ClosedLoop, params, samples: dict) -> None:
+    """An error where two of `params` and the sampled names reach one leaf (``gamma`` and
+    ``gamma_W1``, ``Lambda`` and ``d0``, or a name both in params and sampled)."""
+    specs = system.parameter_specs()
+    named = [(k, "params") for k in params if k in specs]  # (unknown names: _Problem's error)
+    named += [(k, "samples") for k in samples if k in specs]
+    seen = {}
+    for (name, where), leaf in zip(named, system._leaf_index([k for k, _ in named])):
+        if leaf in seen:
+            first, was = seen[leaf]
+            why = " (a value the systems differ in cannot be sampled too)" if (
+                "samples" in (was, where)
+            ) else ""  # fmt: skip
+            raise ValueError(
+                f"{first} ({was}) and {name} ({where}) name the same value of the loop: give "
+                f"it once{why}"
+            )
+        seen[leaf] = (name, where)
+
+
 class _Problem:
     """The checked pieces of a tuning problem: names, constraints, batches, runners, loss."""
 
@@ -468,6 +495,7 @@ class _Problem:
         clash = [k for k in self.samples if k in self.names]
         if clash:
             raise ValueError(f"{clash} are both sampled and tuned: a name is one or the other")
+        _one_name_per_leaf(system, [k for k in self.names if k not in self.designs], self.samples)
         self.fixed = [k for k, v in self.samples.items()
                       if not isinstance(v, Sampler) or isinstance(v, grid)]  # fmt: skip
         self.cost = Cost() if cost is None else cost
@@ -890,10 +918,12 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_history(history: dict, path=None, kept: int | None = None, units=None):
+def plot_history(history: dict, path=None, kept: int | None = None, units=None, final=None):
     """The training cost per step, the held-out cost, and each tuned value (log scale where
     positive); `kept`: the step of the returned point, marked where it is not the last;
-    `units`: ``{name: unit}`` for the values' axes (`jaxmrac.sim.ClosedLoop.units`). A
+    `units`: ``{name: unit}`` for the values' axes (`jaxmrac.sim.ClosedLoop.units`); `final`:
+    the last iterate, after the last step (``settings["last_point"]``: its step, training
+    cost and values), drawn at the end of the curves. A
     `matplotlib.figure.Figure` (no `pyplot`: no backend is chosen and no figure is kept open);
     `path`: saved there too."""
     from matplotlib.figure import Figure
@@ -903,13 +933,19 @@ def plot_history(history: dict, path=None, kept: int | None = None, units=None):
     axes = np.atleast_1d(fig.subplots(1 + len(names), 1, sharex=True, squeeze=False)[:, 0])
     ax = axes[0]
     steps = np.arange(len(history["cost"]))
-    ax.plot(steps, history["cost"], label="training")
+    cost = np.asarray(history["cost"], dtype=float)
+    if final is not None:  # (the point the last update reached: the history ends before it)
+        steps, cost = np.append(steps, final["step"]), np.append(cost, final["cost"])
+    ax.plot(steps, cost, label="training")
     if len(history.get("validation_cost", [])):
         ax.plot(history["validation_step"], history["validation_cost"], "o-", label="held-out")
     ax.set_ylabel("cost (–)")
     ax.legend(frameon=False)
     for ax, k in zip(axes[1:], names):
-        v = np.asarray(history[f"value_{k}"])
+        v = np.asarray(history[f"value_{k}"], dtype=float)
+        if final is not None:
+            v = np.concatenate([v.reshape(len(history["cost"]), -1),
+                                np.asarray(final["values"][k], dtype=float).reshape(1, -1)])  # fmt: skip
         v = v.reshape(len(steps), -1) if v.size else np.zeros((len(steps), 1))
         ax.plot(steps, v)
         if np.all(v > 0):
@@ -976,7 +1012,9 @@ def random_search(
     same held-out set as `tune`'s. Its `history` holds every candidate's cost and values.
     As `tune`, it keeps μ below μ̄ (Lemma 2.2.1, $Q_0 = I$): a range of ``mu`` that reaches
     the μ̄ of a fixed observer is an error; with the observer tuned, a candidate with μ at or
-    above the μ̄ of its own observer is drawn again."""
+    above the μ̄ of its own observer is drawn again. Each range must hold the system's own
+    value of its name (the search starts from the system, as `tune` does): an error names it
+    otherwise."""
     if not isinstance(ranges, dict) or not ranges:
         raise ValueError("ranges must be a non-empty dict {name: (lo, hi)}")
     progress = _validate.flag("progress", progress)
