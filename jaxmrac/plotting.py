@@ -162,7 +162,9 @@ def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", l
         v = np.array(value, dtype=float)
         if status is not None:
             v[np.asarray(status) != 0] = np.nan
-        im = ax.pcolormesh(x, y, v.T, shading="nearest", cmap=cmap, vmin=vmin, vmax=vmax)
+        ix, iy = np.argsort(x, kind="stable"), np.argsort(y, kind="stable")
+        im = ax.pcolormesh(_edges(x[ix], log_x), _edges(y[iy], log_y), v[np.ix_(ix, iy)].T,
+                           shading="flat", cmap=cmap, vmin=vmin, vmax=vmax)  # fmt: skip
         ax.figure.colorbar(im, ax=ax, label=label)
         if status is not None:
             st = np.asarray(status)
@@ -182,6 +184,24 @@ def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", l
     if log_y:
         ax.set_yscale("log")
     return ax
+
+
+def _edges(a, log: bool):
+    """The cell edges of grid values `a` (sorted): halfway between neighbours, in log where
+    `log`; the outer cells as wide as their neighbour's half, geometrically where the values
+    are positive and a linear extension would cross 0 (a gain's axis stays positive)."""
+    a = np.asarray(a, dtype=float)
+    if a.size == 1:
+        return a[0] * np.array([0.5, 1.5]) if a[0] > 0 else a[0] + np.array([-0.5, 0.5])
+    if log:
+        g = np.log(a)
+        mid = 0.5 * (g[1:] + g[:-1])
+        return np.exp(np.concatenate([[2 * g[0] - mid[0]], mid, [2 * g[-1] - mid[-1]]]))
+    mid = 0.5 * (a[1:] + a[:-1])
+    lo, hi = 2 * a[0] - mid[0], 2 * a[-1] - mid[-1]
+    if a[0] > 0 and lo <= 0:
+        lo = a[0] ** 2 / mid[0]
+    return np.concatenate([[lo], mid, [hi]])
 
 
 def _stopped_crosses(ax, x, y, st, names):

@@ -27,3 +27,26 @@ def test_readme_example_runs(capsys):
         fd, rel=1e-5
     )
     assert ns["study"].n == 256 and ns["result"].history["cost"].shape[0] >= 5
+
+
+def test_docstrings_have_no_control_characters():
+    # a "\t" or "\b" in a docstring that is not raw (r"""...""") turns LaTeX's \text or \bar
+    # into a tab or a backspace: help() shows "$[<TAB>ext{low}, ...]$"
+    import importlib
+    import inspect
+    import pkgutil
+
+    import jaxmrac
+
+    bad = []
+    for m in pkgutil.walk_packages(jaxmrac.__path__, "jaxmrac."):
+        if m.name.endswith("__main__"):
+            continue
+        mod = importlib.import_module(m.name)
+        objs = [mod, *vars(mod).values()]
+        objs += [v for o in list(objs) if inspect.isclass(o) for v in vars(o).values()]
+        for o in objs:
+            doc = o.__doc__ if isinstance(getattr(o, "__doc__", None), str) else ""
+            if any(c in doc for c in "\t\a\b\f\v"):
+                bad.append(f"{m.name}: {getattr(o, '__qualname__', o)}")
+    assert not bad, sorted(set(bad))

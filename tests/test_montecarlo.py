@@ -213,6 +213,9 @@ def test_summary_against_closed_forms(wr):
     assert cause == jm.sim.Status(int(st[i])).name and t == study.metrics["t_diverged"][i]
     assert samp == {"d0": float(study.samples["d0"][i])}
     assert f"run {i}: {cause} at t = " in str(s)
+    for by in ("status", "t_diverged"):
+        with pytest.raises(ValueError, match=f"by='{by}' does not rank bounded runs"):
+            study.summary(by=by)
 
 
 # ------------------------------------------------------------------------------ the store
@@ -230,6 +233,14 @@ def test_store_resumes_refuses_another_study_and_reads_back(wr, tmp_path):
     assert again == []  # every chunk was done: nothing runs
     for k in a.metrics:
         np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
+    # without a chunk size, a resume takes the store's; another one is named, not "a
+    # different study"
+    c = mc.run(wr, SAMPLES, T, n=40, store=path, progress=False,
+               on_chunk=lambda c, lo, hi: again.append(c))  # fmt: skip
+    assert again == [] and c.settings["chunk_size"] == 16
+    with pytest.raises(ValueError, match=r"written in chunks of 16 runs, not 8: to resume it, "
+                                         r"pass chunk_size=16"):  # fmt: skip
+        mc.run(wr, SAMPLES, T, n=40, chunk_size=8, store=path, progress=False)
     c = mc.open_study(path)
     np.testing.assert_array_equal(c.samples["d0"], a.samples["d0"])
     # the units come back from the store (each variable's `units`), as the system gives them
@@ -449,6 +460,28 @@ def test_infinite_metric_values_are_quantiles_and_left_out_of_histograms(tmp_pat
     assert [i for i, *_ in hand.summary(by="settle").earliest_stopped] == [1, 3]
 
 
+def test_a_gridded_map_keeps_a_positive_axis_positive_and_its_cells_on_their_values():
+    from jaxmrac import plotting
+
+    # gamma on [100, 1000] (linear): the cells' edges are halfway between the values, and the
+    # outer one stays above 0 (a linear extension put it at -350); unsorted grids are drawn
+    # sorted, each value in its own cell
+    v = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])  # (x, y)
+    ax = plotting.robustness_map([0.8, 0.4, 1.2], [1000.0, 100.0], v)
+    mesh = ax.collections[0]
+    assert ax.get_ylim()[0] > 0
+    xs, ys = mesh.get_coordinates()[0, :, 0], mesh.get_coordinates()[:, 0, 1]
+    np.testing.assert_allclose(xs, [0.2, 0.6, 1.0, 1.4])
+    np.testing.assert_allclose(ys, [100.0**2 / 550.0, 550.0, 1450.0])
+    # row j of the image is y's j-th sorted value, column i x's: x = 0.4 (row 1 of v), y = 100
+    # (column 1 of v) is cell (0, 0)
+    img = np.asarray(mesh.get_array()).reshape(2, 3)
+    np.testing.assert_array_equal(img, [[4.0, 2.0, 6.0], [3.0, 1.0, 5.0]])
+    ax = plotting.robustness_map([1.0, 10.0], [100.0, 1000.0], v[:2], log_y=True)
+    np.testing.assert_allclose(ax.collections[0].get_coordinates()[:, 0, 1],
+                               [10**1.5, 10**2.5, 10**3.5])  # fmt: skip
+
+
 def test_robustness_map_leaves_runs_not_run_out_and_checks_its_shapes():
     from jaxmrac import plotting
 
@@ -535,6 +568,10 @@ def test_cli_runs_a_study_and_prints_its_summary(tmp_path, capsys):
          "--set mu is given twice"),
         (["--n", "2", "--sample", "d0=uniform(1, high=2, low=0)"], "uniform takes (low, high)"),
         (["--n", "2", "--sample", "d0=uniform(*x)"], "'*x' is not a list of Python literals"),
+        (["--n", "0", "--sample", "d0=uniform(1, 2)"], "--n must be a positive int, got 0"),
+        (["--n", "2", "--chunk-size", "0", "--sample", "d0=uniform(1, 2)"],
+         "--chunk-size must be a positive int"),
+        (["--n", "2", "--sample", "d0=uniform(1.5, 0.5)"], "--sample d0: low must not exceed high"),
     ):  # fmt: skip
         assert cli.main(base + extra) == 2
         err = capsys.readouterr().err

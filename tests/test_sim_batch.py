@@ -120,7 +120,9 @@ def test_bad_input(stable):
     with pytest.raises(ValueError, match="pass keys="):
         noisy = jm.scenarios.wing_rock(mu=85.0, noise_psd=1e-6)
         jm.sim.simulate_batch(_make(noisy), T, params=p)
-    with pytest.raises(ValueError, match="save_every must be a positive int dividing"):
+    with pytest.raises(
+        ValueError, match=r"save_every \(or SaveAt\(every=...\)\) must be a positive int dividing"
+    ):
         jm.sim.simulate_batch(make, T, params=p, save_every=7)
     with pytest.raises(ValueError, match="must return a ClosedLoop"):
         jm.sim.simulate_batch(lambda q: q, T, params=p)

@@ -826,7 +826,9 @@ def mu_bar_jax(
 
     Failure (`ok` False: the certificate failed — a peak the search missed, $A_e$ not Hurwitz,
     non-finite input): `return_info=True` gives `(nan, False)` with zero tangent;
-    `return_info=False` raises at run time via `equinox.error_if`.
+    `return_info=False` raises at run time via `equinox.error_if`. That is for traced inputs
+    (under `jit`, `grad`, `vmap`): shapes are checked before tracing, and with concrete inputs
+    the values are too ($A_e$ Hurwitz, $Q_0$ symmetric PD, all finite), raising `ValueError`.
 
     Arguments:
         Ae: $A_e = A - L C$, (n, n), Hurwitz.

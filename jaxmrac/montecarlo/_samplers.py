@@ -139,7 +139,7 @@ class truncnormal(Sampler):
 
 @dataclasses.dataclass(frozen=True)
 class _Box(Sampler):
-    """A unit-cube design (`unit`) mapped onto the box $[\text{low}, \text{high}]$."""
+    r"""A unit-cube design (`unit`) mapped onto the box $[\text{low}, \text{high}]$."""
 
     low: object
     high: object
@@ -162,7 +162,7 @@ class _Box(Sampler):
 
 @dataclasses.dataclass(frozen=True)
 class latin_hypercube(_Box):
-    """A Latin hypercube over the box $[\text{low}, \text{high}]$ of the parameter's entries
+    r"""A Latin hypercube over the box $[\text{low}, \text{high}]$ of the parameter's entries
     (`scipy.stats.qmc.LatinHypercube`): each entry's range cut into `n` strata, one run each."""
 
     def unit(self, n, d, rng):
@@ -173,7 +173,7 @@ class latin_hypercube(_Box):
 
 @dataclasses.dataclass(frozen=True)
 class sobol(_Box):
-    """A scrambled Sobol' sequence over the box $[\text{low}, \text{high}]$
+    r"""A scrambled Sobol' sequence over the box $[\text{low}, \text{high}]$
     (`scipy.stats.qmc.Sobol`; balanced when `n` is a power of 2)."""
 
     def unit(self, n, d, rng):

@@ -155,6 +155,18 @@ def _spec_of(path: Path) -> dict:
     return spec
 
 
+def written_chunk_size(store) -> int | None:
+    """The chunk size of the study a store at `store` holds (None: no study there yet, or
+    not one this function can read; `open_store` then says what is wrong)."""
+    path = _path(store)
+    try:
+        spec = json.loads((path / SPEC).read_text()) if (path / SPEC).is_file() else None
+    except (OSError, ValueError):
+        return None
+    size = spec.get("chunk_size") if isinstance(spec, dict) else None
+    return size if isinstance(size, int) and size > 0 else None
+
+
 def open_store(store, spec: dict, values: dict, names, units=None, background=False) -> Store:
     """Create the store for study `spec`, or open it to resume; refuse another study's.
     `background`: write a new store's arrays on a thread (`Store.ready` waits for them); the
@@ -170,6 +182,13 @@ def open_store(store, spec: dict, values: dict, names, units=None, background=Fa
             mine.pop("system_hash_version", None)  # ClosedLoop, an older one of a make)
         if theirs != mine:
             diff = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
+            if diff == ["chunk_size"]:  # (the same runs: only written in other chunks)
+                raise ValueError(
+                    f"store={str(path)!r} holds this study written in chunks of "
+                    f"{theirs['chunk_size']} runs, not {mine['chunk_size']}: to resume it, pass "
+                    f"chunk_size={theirs['chunk_size']} (or leave chunk_size out, which takes "
+                    "the store's)"
+                )
             old = (", or this study written by an earlier jaxmrac, whose hash of a make function"
                    " covered its pickle only (the two cannot be told apart)")  # fmt: skip
             raise ValueError(

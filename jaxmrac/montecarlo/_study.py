@@ -208,6 +208,11 @@ class Summary:
                 continue
             vals = np.asarray(v, dtype=float)[ok]
             quant[name] = {q: quantile(vals, q) for q in qs}
+        if by in ("status", "t_diverged"):  # (a cause code, and inf for every bounded run)
+            raise ValueError(
+                f"by={by!r} does not rank bounded runs (the stopped ones are listed apart, by "
+                "time and cause): give a metric such as 'ise'"
+            )
         if by not in study.metrics:
             raise ValueError(f"by={by!r} is not a metric of this study: {sorted(study.metrics)}")
         idx = np.nonzero(ok)[0]
@@ -554,7 +559,8 @@ def run(
         keys: one key per run instead (default: run i gets `fold_in(key(seed), i)`).
         metrics: the user's metrics by name (`jaxmrac.sim.metrics`), recorded with `METRICS`.
         chunk_size: runs per compiled call (default `default_chunk_size(n)`: at most 16384,
-            the chunks of equal size); with a `store`, the unit that is written and resumed.
+            the chunks of equal size; resuming a `store`, the size it was written in); with a
+            `store`, the unit that is written and resumed.
         store: a folder for the results (zarr through xarray, `open_store`); an existing store
             of the same study resumes, skipping its finished chunks; one of another study is
             refused.
@@ -576,6 +582,10 @@ def run(
     progress = _validate.flag("progress", progress)
     values, n = draw(system_or_make, samples, n, seed)
     t_final = _validate.number("t_final", t_final, what="the horizon (s)")
+    if chunk_size is None and store is not None:  # (resuming: the chunks it was written in)
+        from ._store import written_chunk_size
+
+        chunk_size = written_chunk_size(store)
     if chunk_size is None:
         chunk_size = default_chunk_size(n)
     chunk_size = _validate.positive_int("chunk_size", chunk_size)

@@ -169,8 +169,8 @@ def _n_steps(t_final, dt, save_every=1):
     n = _whole_samples(t_final, dt)
     if n % save_every:
         raise ValueError(
-            f"save_every must be a positive int dividing the number of steps ({n}), "
-            f"got {save_every!r}"
+            f"save_every (or SaveAt(every=...)) must be a positive int dividing the number "
+            f"of steps ({n}), got {save_every!r}"
         )
     return n
 
