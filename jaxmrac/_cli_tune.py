@@ -56,7 +56,10 @@ def add_parser(sub):
 
 
 def run(args, check_out) -> int:
-    created = not Path(args.out).exists()  # (removed again, if empty, after a bad argument)
+    # the first folder of --out that does not exist yet: removed again, if still empty, after
+    # a bad argument (check_out creates it and its parents)
+    created = next((p for p in [*reversed(Path(args.out).parents), Path(args.out)]
+                    if not p.exists()), None)  # fmt: skip
     problem = check_out(args.out)
     if problem:
         print(f"jaxmrac tune: {problem}", file=sys.stderr)
@@ -108,10 +111,11 @@ def run(args, check_out) -> int:
     except (ValueError, TypeError) as err:
         words = {"n": "--n-train", "validation": "--n-validation", "t_final": "--t-final",
                  "seed": "--seed", "params": "--params"}  # fmt: skip
-        text = re.sub(r"\bCost (\w+)=", r"--cost \1=", str(err))  # (a field of --cost)
+        fields = "|".join(f.name for f in dataclasses.fields(tuning.Cost))
+        text = re.sub(rf"\bCost ({fields})\b", r"--cost \1", str(err))  # (a field of --cost)
         print(f"jaxmrac tune: {flags(text, words)}", file=sys.stderr)
-        if created and Path(args.out).is_dir() and not any(Path(args.out).iterdir()):
-            Path(args.out).rmdir()
+        if created is not None:
+            _remove_empty(Path(args.out), created)
         return 2
     out = Path(args.out)
     write_json(res, out / "tuning.json", scenario=args.scenario, scenario_kwargs=kwargs,
@@ -121,6 +125,15 @@ def run(args, check_out) -> int:
     print(f"history, values and the held-out report in {out / 'tuning.json'}; "
           f"curves in {out / 'tuning_curves.png'}")  # fmt: skip
     return 0
+
+
+def _remove_empty(path: Path, top: Path) -> None:
+    """Remove `path` and its parents up to `top`, each only while it is an empty folder."""
+    while path.is_dir() and not any(path.iterdir()):
+        path.rmdir()
+        if path == top:
+            return
+        path = path.parent
 
 
 def write_json(res, path: Path, **extra):

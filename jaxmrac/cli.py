@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import sys
 import time
@@ -161,27 +162,29 @@ def _literal(text: str, what: str):
     try:
         return ast.literal_eval(text)
     except (ValueError, SyntaxError):
-        if text.lower() in NOT_WORDS:  # (`false` would be a string, and a true one)
+        if text.lower().lstrip("+-") in NOT_WORDS:  # (`false` would be a string, and a true one)
             raise ValueError(
                 f"{what}: {text!r} is ambiguous; write True, False or None as Python spells "
-                "them, and an infinity as 1e999"
+                "them, and an infinity as 1e999 (or -1e999)"
             ) from None
         import re
 
         # a bare word is a string: aggregate=cvar, measurement=q, basis=observer-states,
         # model=9-state: letters, digits, '_', '-' and '.', starting with a letter or with a
         # letter other than an exponent's e in it (2-1 and 1e5e are not words)
-        if re.fullmatch(r"[A-Za-z_][\w.-]*", text) or (
-            re.fullmatch(r"[0-9][\w.-]*", text) and re.search(r"[A-DF-Za-df-z_]", text)
+        if re.fullmatch(r"[^\W\d][\w.-]*", text) or (
+            re.fullmatch(r"[0-9][\w.-]*", text) and re.search(r"[^\W\deE]", text)
         ):
             return text
+        key = what.split()[-1]
         raise ValueError(
-            f"{what}: {text!r} is not a Python literal (quote a string: {what.split()[-1]}='...')"
+            f"{what}: {text!r} is not a Python literal (a string with other characters goes in "
+            f"quotes, inside the shell's: {what.split()[0]} \"{key}='...'\")"
         ) from None
 
 
 #: bare words that look like another literal: refused, not read as strings
-NOT_WORDS = ("true", "false", "none", "null", "inf", "nan", "infinity")
+NOT_WORDS = ("true", "false", "none", "null", "inf", "nan", "infinity", "on", "off", "yes", "no")
 
 
 def _sampler(spec: str):
@@ -394,8 +397,12 @@ def main(argv=None) -> int:
     # substitute settings and surrogate-model numbers are counted apart from reproductions
     # (a run of some figures into a folder that has a report updates theirs, keeps the rest)
     pj, pm = figures.write_claims(reports, args.out, figures.CATALOG, merge=not args.all)
-    print(f"\n{figures.summary_line(reports)}; figures and the claims report ({pm.name}, "
-          f"{pj.name}) in {Path(args.out)}/")  # fmt: skip
+    line = figures.summary_line(reports)
+    whole = json.loads(pj.read_text())["summary"]["line"]
+    if whole != line:  # (the report holds figures of an earlier run too)
+        line = f"this run: {line}\nthe report in {pj.name}, with earlier figures kept: {whole}"
+    print(f"\n{line}; figures and the claims report ({pm.name}, {pj.name}) in "
+          f"{Path(args.out)}/")  # fmt: skip
     return 0
 
 

@@ -23,7 +23,7 @@ def test_cli_a_run_of_some_figures_updates_the_folders_claims_report(tmp_path):
         assert main(["reproduce", "--figure", fig, "--out", str(tmp_path / "both")]) == 0
     both = json.loads((tmp_path / "both" / "claims.json").read_text())
     assert set(both["figures"]) == set(docs["6"]["figures"]) | set(docs["7"]["figures"])
-    assert both["figures"]["6"] == docs["6"]["figures"]["6"]
+    assert both["figures"]["6"] == dict(docs["6"]["figures"]["6"], carried_over=True)
     for k, v in both["summary"].items():
         if k != "line":
             assert v == docs["6"]["summary"][k] + docs["7"]["summary"][k], k
@@ -31,6 +31,14 @@ def test_cli_a_run_of_some_figures_updates_the_folders_claims_report(tmp_path):
     again = json.loads((tmp_path / "both" / "claims.json").read_text())
     assert again["summary"] == both["summary"] and set(again["figures"]) == set(both["figures"])
     assert again["summary"]["line"] in (tmp_path / "both" / "claims.md").read_text()
+    assert again["figures"]["7"]["carried_over"] and "carried_over" not in again["figures"]["6"]
+    # a report this jaxmrac cannot read is replaced, with a warning, not a traceback
+    bad = dict(again, figures={"7": dict(again["figures"]["7"], claims=[{"status": "partial"}])})
+    (tmp_path / "both" / "claims.json").write_text(json.dumps(bad))
+    with pytest.warns(RuntimeWarning, match="is not a claims report this jaxmrac can read"):
+        assert main(["reproduce", "--figure", "6", "--out", str(tmp_path / "both")]) == 0
+    new = json.loads((tmp_path / "both" / "claims.json").read_text())
+    assert set(new["figures"]) == {"6"} and new["summary"] == docs["6"]["summary"]
 
 
 def test_cli_unknown_figure_is_a_clear_error(tmp_path, capsys):

@@ -47,7 +47,10 @@ def test_cli_bare_words_are_strings_and_expressions_are_refused():
     assert got == dict(basis="observer-states", model="9-state", aggregate="cvar", x=1e-3,
                        q="a b")  # fmt: skip
     for bad in ("2-1", "1e5e", "a b", "x+y"):
-        with pytest.raises(ValueError, match=r"is not a Python literal \(quote a string: v="):
+        with pytest.raises(ValueError, match="is not a Python literal .*: --set \"v='...'\""):
+            pairs([f"v={bad}"])
+    for bad in ("off", "Yes", "-inf"):  # (a flag or a number meant: not silently a string)
+        with pytest.raises(ValueError, match="is ambiguous"):
             pairs([f"v={bad}"])
 
 
@@ -87,10 +90,10 @@ def test_cli_tune_errors_are_one_line(tmp_path, capsys):
     a_file.write_text("x")
     assert main(["tune", "wing_rock", "--out", str(a_file)]) == 2
     assert "is a file" in capsys.readouterr().err
-    # a new --out folder is not left behind, empty, by a bad argument
+    # a new --out folder (and the parents made for it) is not left behind by a bad argument
     new = tmp_path / "new" / "out"
     assert main(["tune", "wing_rock", "--params", "gama", "--out", str(new), "--no-cache"]) == 2
-    assert "unknown parameter" in capsys.readouterr().err and not new.exists()
+    assert "unknown parameter" in capsys.readouterr().err and not (tmp_path / "new").exists()
 
 
 def test_cli_tune_without_samples_keeps_the_order_of_the_names(tmp_path, capsys):

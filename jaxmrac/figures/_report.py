@@ -319,6 +319,8 @@ def claims_markdown(doc: dict) -> str:
         out += [f"### Fig. {key}: {f.get('caption', '')}", ""]
         out.append(f"Status: **{_md_statuses(f)}**. Files: "
                    + ", ".join(f"`{p}`" for p in f["files"]) + ".")  # fmt: skip
+        if f.get("carried_over"):
+            out[-1] += " (Carried over from this folder's earlier report: not rerun this time.)"
         shared = [p for p in f["report_files"] if not re.match(r"fig\d", Path(p).name)]
         if shared:  # files of the report that belong to no one figure
             out[-1] += " With them: " + ", ".join(f"`{p}`" for p in shared) + "."
@@ -356,7 +358,17 @@ def write_claims(reports, out_dir, catalog=None, merge=False) -> tuple[Path, Pat
         except (OSError, ValueError):
             old = None  # (unreadable: replaced)
         if isinstance(old, dict) and isinstance(old.get("figures"), dict):
-            doc = merged_claims(doc, old)
+            try:
+                doc = merged_claims(doc, old, catalog)
+            except (KeyError, TypeError, ValueError, AttributeError) as err:
+                import warnings
+
+                warnings.warn(
+                    f"{pj} is not a claims report this jaxmrac can read ({err!r}): replaced by "
+                    "this run's, without the figures it held",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
     pj.write_text(
         json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False, default=_json_value) + "\n"
     )
@@ -364,16 +376,24 @@ def write_claims(reports, out_dir, catalog=None, merge=False) -> tuple[Path, Pat
     return pj, pm
 
 
-def merged_claims(doc: dict, old: dict) -> dict:
+def merged_claims(doc: dict, old: dict, catalog=None) -> dict:
     """`doc` (a `claims_document`) with the reproductions of `old` (an earlier `claims.json`)
-    that `doc` does not hold, and the counts of the two together."""
+    that `doc` does not hold, each marked ``"carried_over": true`` (and its figures' statuses
+    compared with `catalog` anew), and the counts of the two together."""
     ran = {f["report"] for f in doc["figures"].values()}
     ran |= {d["report"] for d in doc["design_numbers"]}
     ran |= {o["reproduction"] for o in doc["other_reproductions"]}
-    figs = {k: f for k, f in old.get("figures", {}).items()
-            if f.get("report") not in ran and k not in doc["figures"]}  # fmt: skip
-    design = [d for d in old.get("design_numbers", []) if d.get("report") not in ran]
-    other = [o for o in old.get("other_reproductions", []) if o.get("reproduction") not in ran]
+    figs = {str(int(k)): {**f, "carried_over": True} for k, f in old["figures"].items()
+            if f["report"] not in ran and str(int(k)) not in doc["figures"]}  # fmt: skip
+    design = [{**d, "carried_over": True} for d in old.get("design_numbers") or []
+              if d["report"] not in ran]  # fmt: skip
+    other = [{**o, "carried_over": True} for o in old.get("other_reproductions") or []
+             if o["reproduction"] not in ran]  # fmt: skip
+    for k, f in figs.items():
+        info = (catalog or {}).get(int(k))
+        if info is not None:
+            f.update(caption=info.caption, docs_statuses=list(info.statuses),
+                     docs_verdict=info.verdict, matches_docs=set(f["statuses"]) == set(info.statuses))  # fmt: skip
     # the kept claims once each (a claim about two figures is listed under both)
     kept = {(f["report"], c["claim"]): c for f in figs.values() for c in f["claims"]}
     kept.update({(d["report"], d["claim"]): d for d in design})
@@ -383,6 +403,8 @@ def merged_claims(doc: dict, old: dict) -> dict:
         if c["diagnostic"]:
             n["diagnostics"] += 1
             continue
+        if c["status"] not in STATUSES:
+            raise ValueError(f"unknown status {c['status']!r}")
         n[c["status"]] += 1
         n["thesis_claims"] += 1
         n["surrogate_holding"] += bool(c["surrogate"] and c["holds"])
