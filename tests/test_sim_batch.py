@@ -558,3 +558,91 @@ def test_metric_windows_past_the_horizon_and_narrow_metric_states(stable):
     a = jm.simulate(stable, 1.0, save=False, metrics={"u2": Narrow()}).metrics["u2"]
     b = jm.simulate(stable, 1.0, save=False, metrics={"u2": _SumU2()}).metrics["u2"]
     assert a.dtype == jnp.float64 and float(a) == float(b)
+
+
+class _FullISE(jm.sim.metrics.AbstractMetric):
+    """∫ |y_r - y_m|² dt by a full reduction, declared batch_trailing (wrongly): the check's test
+    signals must differ for y_r and y_m, or it would see zero in both forms."""
+
+    batch_trailing: ClassVar[bool] = True
+
+    def init(self, signals, dt):
+        return jnp.zeros((), signals.y_r.dtype)
+
+    def update(self, state, signals, k, dt):
+        e = signals.y_r - signals.y_m
+        return state + dt * jnp.sum(e * e)
+
+
+class _WeightedX2(jm.sim.metrics.AbstractMetric):
+    """∫ Σ w_i x_i² dt with a weight array (shared by the runs): leading axes only, as
+    documented."""
+
+    batch_trailing: ClassVar[bool] = True
+    w: jax.Array
+
+    def init(self, signals, dt):
+        return jnp.zeros(signals.x.shape[1:], signals.x.dtype)
+
+    def update(self, state, signals, k, dt):
+        return state + dt * jm.ops.sum0(self.w * signals.x**2)
+
+
+class _MultiSine(eqx.Module):
+    """A reference that sums over all axes, declared batch_trailing (wrongly)."""
+
+    batch_trailing: ClassVar[bool] = True
+    a: jax.Array
+    w: jax.Array
+
+    def __call__(self, t):
+        return jnp.sum(self.a * jnp.sin(self.w * t), keepdims=True)
+
+
+def test_the_trailing_checks_see_differences_of_signals_arrays_of_metrics_and_references(stable):
+    gammas = jnp.array([200.0, 1000.0, 3000.0, 1500.0, 700.0])
+    make = lambda g: stable.replace(gamma=g)  # noqa: E731
+    # a full reduction of y_r - y_m (was not caught: the test signals were equal there)
+    with pytest.raises(ValueError, match=r"metric 'e2' \(_FullISE\) declares batch_trailing"):
+        jm.simulate_batch(make, 1.0, params=gammas, metrics={"e2": _FullISE()})
+    # a metric's weight array meets the signal entry by entry, in any batch size (a weight of
+    # shape (4,) against x of (4, runs); it was broadcast against the runs: an error here, and
+    # wrong numbers for a chunk of 4)
+    wm = _WeightedX2(jnp.array([3.0, 1.0, 0.5, 2.0]))
+    one = jax.vmap(lambda g: jm.simulate(make(g), 1.0, save=False,
+                                         metrics={"wu": wm}).metrics["wu"])(gammas)  # fmt: skip
+    got = jm.simulate_batch(make, 1.0, params=gammas, metrics={"wu": wm})
+    assert got.metrics["wu"].shape == (5,)
+    np.testing.assert_allclose(got.metrics["wu"], one, rtol=1e-12)
+    # a reference that reduces every axis is refused in the trailing layout, runs in vmap
+    ref = _MultiSine(jnp.array([0.2, 0.1]), jnp.array([1.0, 3.0]))
+    sine = eqx.tree_at(lambda s: s.reference, stable, ref)
+    with pytest.raises(ValueError, match="the reference _MultiSine declares batch_trailing"):
+        jm.simulate_batch(lambda g: sine.replace(gamma=g), 1.0, params=gammas)
+    want = jax.vmap(lambda g: jm.simulate(sine.replace(gamma=g), 1.0, save=False).metrics.ise)(
+        gammas
+    )
+    got = jm.simulate_batch(lambda g: sine.replace(gamma=g), 1.0, params=gammas, layout="vmap")
+    np.testing.assert_allclose(got.metrics.ise, want, rtol=1e-12)
+
+
+def test_astype_casts_numpy_leaves_and_aliases_under_jit_say_why(stable):
+    # a NumPy leaf is cast too (it was left float64, and the float32 loop failed in scan)
+    s = eqx.tree_at(lambda s: s.plant.b, stable, np.asarray(stable.plant.b))
+    s32 = jm.sim.astype(s, jnp.float32)
+    assert s32.plant.b.dtype == jnp.float32
+    r32 = jm.simulate(s32, 0.5, save=False)
+    r64 = jm.simulate(stable, 0.5, save=False)
+    assert float(r32.metrics.ise) == pytest.approx(float(r64.metrics.ise), rel=1e-3)
+    # two names of one leaf under jit: not "different values", which it cannot know
+    P = {k: v for k, v in stable.parameters().items() if k in ("gamma", "gamma_W1")}
+    with pytest.raises(ValueError, match="under a transform .* cannot be compared: give only one"):
+        jax.jit(lambda P: stable.replace(**P).adaptive.mu)(P)
+    assert float(stable.replace(**P).adaptive.channels[0].gamma) == 1000.0  # concrete: equal
+
+
+def test_one_psd_for_several_outputs_is_refused():
+    sc = jm.scenarios.spacecraft(3)
+    one = eqx.tree_at(lambda s: s.noise, sc, jm.sim.BandLimitedWhiteNoise([2e-4]))
+    with pytest.raises(ValueError, match=r"noise.psd must have shape \(3,\).*jnp.full\(3, psd\)"):
+        jm.simulate(one, 0.1, jax.random.key(0))

@@ -134,6 +134,7 @@ class BatchRunner:
                 with _validate.unchecked():  # (every run is checked alike: `_check_ranges`)
                     system = self._make(shared, _layout.first(params))
                 _layout.check_trailing_plant(system.plant, system.x0)
+                _layout.check_trailing_reference(system.reference)
                 _layout.check_trailing_metrics(system, self._user)
                 _layout.check_trailing_error(system)
             except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):

@@ -137,6 +137,51 @@ def check_trailing_plant(plant, x0, *, tested_too: bool = False):
     _CHECKED.add(key)
 
 
+#: reference structures that passed `check_trailing_reference`
+_CHECKED_REFERENCES: set = set()
+
+
+def check_trailing_reference(reference):
+    """A user's reference command that declares `batch_trailing` must treat trailing axes as a
+    batch: `reference(t)` of two runs at once (each leaf of its own value) against one at a
+    time, at t = 0 and t = 1.3 s (eagerly, once per structure per process; skipped under a
+    transform). ``jnp.sum(a * jnp.sin(w * t))`` would otherwise add up the runs of a chunk."""
+    if type(reference).__module__ == __package__ + ".reference":
+        return
+    try:
+        key = _structure(reference)
+        if key in _CHECKED_REFERENCES:
+            return
+        ref1 = jax.tree_util.tree_map(_another_value, reference)
+        wide = jax.tree_util.tree_map(_two_runs, reference, ref1)
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return
+    with jax.ensure_compile_time_eval():
+        try:
+            ok = True
+            for t in (0.0, 1.3):
+                one = [np.asarray(r(t)) for r in (reference, ref1)]
+                both = np.asarray(wide(t))
+                ok = (
+                    ok
+                    and both.shape == one[0].shape + (2,)
+                    and np.allclose(
+                        both, np.stack(one, axis=-1), rtol=1e-6, atol=1e-12, equal_nan=True
+                    )
+                )
+        except Exception:  # (e.g. an index into the last axis)
+            ok = False
+    if not ok:
+        name = type(reference).__name__
+        raise ValueError(
+            f"the reference {name} declares batch_trailing = True, but {name}(t) does not "
+            "treat trailing axes as a batch (two runs at once differ from one at a time): index "
+            "and reduce the leading axes only (jaxmrac.ops.sum0), or pass layout='vmap' (or set "
+            "batch_trailing = False)"
+        )
+    _CHECKED_REFERENCES.add(key)
+
+
 def _another_value(x):
     """A second run's value of a floating leaf (the same shape, other numbers); other leaves
     (integers, booleans, non-arrays) as they are."""
@@ -177,13 +222,18 @@ def _zeros_shaped(f):
 
 
 def _distinct(tmpl, c):
-    """`tmpl` with every array plus `c` times a ramp (distinct, nonzero test signals)."""
+    """`tmpl` with every floating array plus `c` times a ramp and an offset of its own
+    (distinct, nonzero test signals: two signals of one shape differ, so that a difference
+    such as y_r - y_m or u - u_prev is not zero in the checks)."""
+    leaves, tree = jax.tree_util.tree_flatten(tmpl)
 
-    def fill(z):
+    def fill(i, z):
+        if not z.size or not jnp.issubdtype(z.dtype, jnp.floating):
+            return z
         ramp = jnp.arange(1, z.size + 1, dtype=z.dtype).reshape(z.shape)
-        return z + c * ramp / z.size if z.size else z
+        return z + c * (ramp / z.size + 0.37 * (i + 1))
 
-    return jax.tree_util.tree_map(fill, tmpl)
+    return jax.tree_util.tree_unflatten(tree, [fill(i, z) for i, z in enumerate(leaves)])
 
 
 def _two_equal_one_by_one(both, one0, one1) -> bool:
@@ -231,7 +281,8 @@ def check_trailing_metrics(system, user: dict):
             try:
                 st = jax.tree_util.tree_map(lambda x: pair(x, x), m.init(tmpl, dt))
                 wide = jax.tree_util.tree_map(pair, *sigs)
-                both = m.finalize(m.update(m.update(st, wide, 0, dt), wide, 1, dt), dt)
+                mw = trailing_metric(m)  # (as the trailing layout runs it)
+                both = mw.finalize(mw.update(mw.update(st, wide, 0, dt), wide, 1, dt), dt)
                 ok = _two_equal_one_by_one(both, *one)
             except Exception:  # (e.g. an index into the last axis)
                 ok = False
@@ -369,9 +420,8 @@ def trailing_chunk(make, shared, b, keys, opts, user):
     front = lambda tree: jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), tree)
     carry0 = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1), carry0)
     key = jax.random.key(0) if keys is None else keys
-    carry, hist = _kernel.run(
-        system, consts, carry0, key, n_steps, every, saved, checkpoint, metrics
-    )
+    wide = {k: trailing_metric(m) for k, m in metrics.items()}  # (a user metric's arrays)
+    carry, hist = _kernel.run(system, consts, carry0, key, n_steps, every, saved, checkpoint, wide)
     # why each run stopped: its tripping step replayed, one run at a time (`_kernel.status`)
     code = jax.vmap(
         lambda arr, cs, kk, c, bb: _kernel.status(
@@ -381,7 +431,16 @@ def trailing_chunk(make, shared, b, keys, opts, user):
         axis_size=size,
     )(arrays, consts_bf, keys, front(carry), bad)
     # (the metrics are finalised in the trailing layout, where they reduce leading axes)
-    return front(result(carry, code, hist, metrics, system.dt, tuple(user)))
+    return front(result(carry, code, hist, wide, system.dt, tuple(user)))
+
+
+def trailing_metric(m):
+    """A user's metric with its array fields given a trailing axis of length 1 (shared by the
+    runs, as the system's leaves are), so that a weight vector ``w`` of shape (n,) meets a
+    signal of shape (n, runs) entry by entry; jaxmrac's own metrics as they are."""
+    if type(m).__module__ == __package__ + ".metrics":
+        return m
+    return jax.tree_util.tree_map(lambda x: x[..., None] if eqx.is_array(x) else x, m)
 
 
 def _depends(fn, x, mask=None):

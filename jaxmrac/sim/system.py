@@ -136,11 +136,13 @@ class ClosedLoop(eqx.Module):
         for name, (arr, shape) in expect.items():
             if np.shape(arr) != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {np.shape(arr)}")
-        if self.noise is not None and np.shape(self.noise.psd) not in ((n_y,), (1,)):
+        if self.noise is not None and np.shape(self.noise.psd) != (n_y,):
             raise ValueError(
                 f"noise.psd must have shape ({n_y},) (one PSD per measured output), "
                 f"got {np.shape(self.noise.psd)}"
-            )
+                + (": one PSD would add the same sample to every output; for independent "
+                   f"noise of one PSD give jnp.full({n_y}, psd)" if n_y > 1 else "")
+            )  # fmt: skip
         if self.adaptive is not None:
             n_ref = n_x
             if isinstance(nom, IntegralController) and not nom.observed:
@@ -301,8 +303,12 @@ class ClosedLoop(eqx.Module):
         for name, leaf in zip(values, self._leaf_index(values)):
             first = by_leaf.setdefault(leaf, name)
             if first != name and not _same_value(values[first], values[name]):
+                traced = any(_validate.concrete(values[k]) is None for k in (first, name))
                 raise ValueError(
-                    f"{first} and {name} name the same leaf with different values; give one"
+                    f"{first} and {name} name the same leaf; under a transform (jit, grad, "
+                    "vmap) their values cannot be compared: give only one of them"
+                    if traced
+                    else f"{first} and {name} name the same leaf with different values; give one"
                 )
         names = list(by_leaf.values())
         new = []
@@ -486,9 +492,9 @@ def astype(system: ClosedLoop, dtype) -> ClosedLoop:
     float64 in float32 (or back).
     """
 
-    def cast(x):
-        if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating):
-            return x.astype(dtype)
+    def cast(x):  # (a NumPy array is a leaf too: eqx.is_array)
+        if eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.floating):
+            return jnp.asarray(x, dtype)
         return x
 
     return jax.tree_util.tree_map(cast, system)
