@@ -135,6 +135,10 @@ def robustness_map(x, y, value, *, status=None, ax=None, xlabel="", ylabel="", l
     if value is None and status is None:
         raise ValueError("give value= (what to colour by), status= (Status codes), or both")
     gridded = value is not None and np.ndim(value) == 2
+    for arg, a in (("x", x), ("y", y)):
+        if gridded and np.unique(a).size != a.size:
+            raise ValueError(f"{arg} of a gridded map (value of shape (len(x), len(y))) must "
+                             f"hold distinct values, one per cell, got {a.tolist()[:8]}")  # fmt: skip
     want = (x.size, y.size) if gridded else (x.size,)
     if not gridded and y.size != x.size:
         raise ValueError(f"x and y of scattered samples must have one length, got "

@@ -477,6 +477,8 @@ def test_a_gridded_map_keeps_a_positive_axis_positive_and_its_cells_on_their_val
     # (column 1 of v) is cell (0, 0)
     img = np.asarray(mesh.get_array()).reshape(2, 3)
     np.testing.assert_array_equal(img, [[4.0, 2.0, 6.0], [3.0, 1.0, 5.0]])
+    with pytest.raises(ValueError, match="x of a gridded map .* must hold distinct values"):
+        plotting.robustness_map([0.8, 0.8, 1.2], [1000.0, 100.0], v)
     ax = plotting.robustness_map([1.0, 10.0], [100.0, 1000.0], v[:2], log_y=True)
     np.testing.assert_allclose(ax.collections[0].get_coordinates()[:, 0, 1],
                                [10**1.5, 10**2.5, 10**3.5])  # fmt: skip
