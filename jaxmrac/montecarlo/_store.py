@@ -159,11 +159,12 @@ def written_chunk_size(store) -> int | None:
     """The chunk size of the study a store at `store` holds (None: no study there yet, or
     not one this function can read; `open_store` then says what is wrong)."""
     path = _path(store)
-    try:
-        spec = json.loads((path / SPEC).read_text()) if (path / SPEC).is_file() else None
-    except (OSError, ValueError):
+    if not (path / SPEC).is_file():
         return None
-    size = spec.get("chunk_size") if isinstance(spec, dict) else None
+    try:
+        size = _spec_of(path).get("chunk_size")
+    except ValueError:  # (a damaged store: open_store names it)
+        return None
     return size if isinstance(size, int) and size > 0 else None
 
 

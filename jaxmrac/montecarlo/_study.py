@@ -190,6 +190,13 @@ class Summary:
 
     @classmethod
     def of(cls, study: Study, qs, n_worst, by):
+        if by in ("status", "t_diverged"):  # (a cause code, and inf for every bounded run)
+            raise ValueError(
+                f"by={by!r} does not rank bounded runs (the stopped ones are listed apart, by "
+                "time and cause): give a metric such as 'ise'"
+            )
+        if by not in study.metrics:
+            raise ValueError(f"by={by!r} is not a metric of this study: {sorted(study.metrics)}")
         st = study.metrics["status"][study.ran]  # (the runs of a partial store that ran)
         n = int(st.shape[0])
         stopped = {}
@@ -208,13 +215,6 @@ class Summary:
                 continue
             vals = np.asarray(v, dtype=float)[ok]
             quant[name] = {q: quantile(vals, q) for q in qs}
-        if by in ("status", "t_diverged"):  # (a cause code, and inf for every bounded run)
-            raise ValueError(
-                f"by={by!r} does not rank bounded runs (the stopped ones are listed apart, by "
-                "time and cause): give a metric such as 'ise'"
-            )
-        if by not in study.metrics:
-            raise ValueError(f"by={by!r} is not a metric of this study: {sorted(study.metrics)}")
         idx = np.nonzero(ok)[0]
         order = idx[np.argsort(-np.asarray(study.metrics[by])[idx], kind="stable")][:n_worst]
         worst = [(int(i), float(study.metrics[by][i]),

@@ -10,6 +10,8 @@ attribute) and checked here in one place.
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -107,11 +109,7 @@ def check_trailing_plant(plant, x0, *, tested_too: bool = False):
         one = [f(p, s2[:, i], u2[:, i]) for i, p in enumerate((plant, plant1))]
         return one, f(wide, s2, u2)
 
-    def same(one, both):
-        one, both = np.asarray(one), np.asarray(both)
-        return both.shape == one[0].shape + (2,) and np.allclose(
-            both, np.stack(one, axis=-1), rtol=1e-6, atol=1e-9, equal_nan=True
-        )
+    same = functools.partial(_pair_matches, atol=1e-9)
 
     # (concrete even when the caller is being traced, e.g. a runner first called inside a
     # jitted optimiser step: the plant and the test states are constants)
@@ -158,17 +156,7 @@ def check_trailing_reference(reference):
         return
     with jax.ensure_compile_time_eval():
         try:
-            ok = True
-            for t in (0.0, 1.3):
-                one = [np.asarray(r(t)) for r in (reference, ref1)]
-                both = np.asarray(wide(t))
-                ok = (
-                    ok
-                    and both.shape == one[0].shape + (2,)
-                    and np.allclose(
-                        both, np.stack(one, axis=-1), rtol=1e-6, atol=1e-12, equal_nan=True
-                    )
-                )
+            ok = all(_pair_matches([r(t) for r in (reference, ref1)], wide(t)) for t in (0.0, 1.3))
         except Exception:  # (e.g. an index into the last axis)
             ok = False
     if not ok:
@@ -180,6 +168,14 @@ def check_trailing_reference(reference):
             "batch_trailing = False)"
         )
     _CHECKED_REFERENCES.add(key)
+
+
+def _pair_matches(one, both, atol=1e-12) -> bool:
+    """Whether `both` (two runs at once, trailing axis 2) is the two results `one` stacked."""
+    one, both = np.asarray(one), np.asarray(both)
+    return both.shape == one[0].shape + (2,) and np.allclose(
+        both, np.stack(one, axis=-1), rtol=1e-6, atol=atol, equal_nan=True
+    )
 
 
 def _another_value(x):
